@@ -1,0 +1,327 @@
+"""Find the neon-green placement dot that an image-editing model added, and judge the edit.
+
+Steps: (1) map the edited image onto the input pixel grid (per-axis resize, then an affine ECC
+registration that absorbs the few-pixel shift/zoom editors introduce); (2) normalise global
+colour/lighting with a per-channel gain/offset fit; (3) a pixel is a marker candidate when it is
+neon green *and* became greener than the original there (so green things already in the scene are
+never taken for the marker); (4) connected components -> plausible dots; (5) what changed outside
+the dots decides scene_distorted / object_hallucinated.
+
+The outcome uses the shared status vocabulary; the evidence (masks, blobs, change map, warp) is
+returned so the console can show why.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import InputError, Status
+
+
+@dataclass(frozen=True)
+class MarkerConfig:
+    # neon green in OpenCV HSV (H 0..180): pure (0,255,0) is H=60; (57,255,20) ~ H=53
+    hue_range: tuple[int, int] = (35, 88)
+    min_saturation: int = 90
+    min_value: int = 80
+    min_green_gain: int = 45      # (G - max(R, B)) must grow by this much vs the original
+    faint_saturation: int = 45
+    faint_value: int = 50
+    faint_green_gain: int = 18
+    min_dot_area_frac: float = 8e-6     # of the image area (~2.5 px at 640x480, ~7 px at 1280x720)
+    max_dot_area_frac: float = 0.012    # a "small dot" larger than this is no dot
+    min_fill: float = 0.35              # area / bbox area; a disk is 0.785
+    max_elongation: float = 3.5
+    merge_radius_frac: float = 0.012    # blobs closer than this (x image diagonal) are one dot
+    ambiguous_ratio: float = 0.2        # 2nd dot score >= ratio * best -> ambiguous
+    change_threshold: int = 40          # per-channel difference beyond the local 3x3 range
+    distorted_frac: float = 0.06        # changed pixels outside the dot, fraction of the image
+    region_min_frac: float = 0.002      # a changed region this big (of the image) is an alteration
+    novel_colour_frac: float = 0.45     # share of a region's colours absent nearby -> new object
+    register: bool = True
+    max_register_px: int = 320          # ECC works on a copy at most this wide
+
+
+@dataclass
+class MarkerDetection:
+    status: Status
+    pixel: tuple[float, float] | None
+    message: str
+    blobs: list[dict[str, Any]] = field(default_factory=list)
+    changed_frac: float = 0.0
+    regions: list[dict[str, Any]] = field(default_factory=list)
+    warp: np.ndarray | None = None          # 2x3, input grid -> resized edited grid
+    registered: np.ndarray | None = None    # edited image on the input grid
+    marker_mask: np.ndarray | None = None
+    change_mask: np.ndarray | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        return {"status": str(self.status), "pixel": None if self.pixel is None else [round(self.pixel[0], 2), round(self.pixel[1], 2)],
+                "message": self.message, "blobs": self.blobs, "changed_frac": round(self.changed_frac, 5),
+                "regions": self.regions, "warp": None if self.warp is None else np.round(self.warp, 5).tolist()}
+
+
+def _check_image(img, name: str) -> np.ndarray:
+    if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise InputError(name, f"must be an HxWx3 RGB image, got shape {getattr(img, 'shape', None)}")
+    if img.dtype != np.uint8:
+        raise InputError(name, f"must be uint8, got {img.dtype}")
+    if min(img.shape[:2]) < 16:
+        raise InputError(name, f"is too small ({img.shape[1]}x{img.shape[0]})")
+    return img[..., :3]
+
+
+def map_to_input_grid(edited: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resize an editor's output to the input size, per axis (editors change size and aspect)."""
+    if edited.shape[1] == width and edited.shape[0] == height:
+        return edited
+    shrink = edited.shape[1] * edited.shape[0] > width * height
+    return cv2.resize(edited, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
+    """ECC affine warp W (2x3) with edited(W x) ~ original(x), or None if it does not converge.
+
+    ECC maximises a zero-mean normalised correlation, so global lighting changes do not bias it."""
+    h, w = original.shape[:2]
+    s = min(1.0, max_px / w)
+    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
+    a = cv2.resize(cv2.cvtColor(original, cv2.COLOR_RGB2GRAY), size, interpolation=cv2.INTER_AREA).astype(np.float32)
+    b = cv2.resize(cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY), size, interpolation=cv2.INTER_AREA).astype(np.float32)
+    warp = np.eye(2, 3, dtype=np.float32)
+    try:
+        _, warp = cv2.findTransformECC(a, b, warp, cv2.MOTION_AFFINE,
+                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-5), None, 3)
+    except cv2.error:
+        return None
+    warp = warp.astype(np.float64)
+    sx, sy = size[0] / w, size[1] / h
+    warp[0, 2] /= sx
+    warp[1, 2] /= sy
+    warp[0, 1] *= sy / sx
+    warp[1, 0] *= sx / sy
+    # Editors shift/zoom by a few percent at most; a wild warp means ECC locked onto nonsense.
+    A = warp[:, :2]
+    if (np.abs(A - np.eye(2)).max() > 0.15 or abs(warp[0, 2]) > 0.1 * w or abs(warp[1, 2]) > 0.1 * h):
+        return None
+    return warp
+
+
+def _fit_colour(original: np.ndarray, edited: np.ndarray, exclude: np.ndarray) -> np.ndarray:
+    """Per-channel gain/offset mapping edited -> original (global lighting/colour shift), robust."""
+    keep = ~exclude
+    step = max(1, int(np.sqrt(keep.size / 12000)))
+    sel = keep[::step, ::step]
+    xs = edited[::step, ::step][sel].astype(np.float32)    # (n, 3)
+    ys = original[::step, ::step][sel].astype(np.float32)
+    M = np.zeros((3, 4), np.float32)
+    for c in range(3):
+        x, y = xs[:, c], ys[:, c]
+        gain, off = 1.0, 0.0
+        for _ in range(2):  # refit once without the worst residuals (the edited regions)
+            if len(x) < 10:
+                break
+            vx = float(x.var())
+            gain = float(((x - x.mean()) * (y - y.mean())).mean() / vx) if vx > 1e-6 else 1.0
+            off = float(y.mean() - gain * x.mean())
+            r = np.abs(gain * x + off - y)
+            m = r < max(8.0, float(np.percentile(r, 80)))
+            x, y = x[m], y[m]
+        if not (0.3 < gain < 3.0):
+            gain, off = 1.0, 0.0
+        M[c, c], M[c, 3] = gain, off
+    return cv2.transform(edited, M)  # saturates to uint8
+
+
+def _greenness(img: np.ndarray) -> np.ndarray:
+    i = img.astype(np.int16)
+    return i[..., 1] - np.maximum(i[..., 0], i[..., 2])
+
+
+def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: int) -> tuple[list[dict], list[dict]]:
+    """Plausible dots and too-large green regions among the mask's components."""
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    dots, big = [], []
+    min_area = max(3, cfg.min_dot_area_frac * area_total)
+    max_area = cfg.max_dot_area_frac * area_total
+    for i in range(1, n):
+        x, y, bw, bh, area = (int(v) for v in stats[i])
+        if area < min_area:
+            continue
+        blob = {"pixel": [float(cents[i][0]), float(cents[i][1])], "area_px": area,
+                "bbox": [x, y, bw, bh], "label": i}
+        if area > max_area:
+            big.append(blob)
+            continue
+        fill = area / float(bw * bh)
+        elong = max(bw, bh) / max(1, min(bw, bh))
+        if fill < cfg.min_fill or elong > cfg.max_elongation:
+            continue
+        blob["score"] = float(area * max(1.0, gain[labels == i].mean()))
+        dots.append(blob)
+    return dots, big
+
+
+def _merge_close(dots: list[dict], radius_px: float) -> list[dict]:
+    dots = sorted(dots, key=lambda b: -b["score"])
+    merged: list[dict] = []
+    for b in dots:
+        for m in merged:
+            if np.hypot(b["pixel"][0] - m["pixel"][0], b["pixel"][1] - m["pixel"][1]) < radius_px:
+                tot = m["area_px"] + b["area_px"]
+                m["pixel"] = [(m["pixel"][k] * m["area_px"] + b["pixel"][k] * b["area_px"]) / tot for k in (0, 1)]
+                m["area_px"] = tot
+                m["score"] += b["score"]
+                break
+        else:
+            merged.append(dict(b))
+    return sorted(merged, key=lambda b: -b["score"])
+
+
+def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerConfig = MarkerConfig()) -> MarkerDetection:
+    """Locate the dot on the original's pixel grid and classify the edit (see module doc)."""
+    t0 = time.perf_counter()
+    original = _check_image(original_rgb, "original image")
+    edited = _check_image(edited_rgb, "edited image")
+    h, w = original.shape[:2]
+    area_total = h * w
+    timings: dict[str, float] = {}
+
+    resized = map_to_input_grid(edited, w, h)
+    warp = register_affine(original, resized, cfg.max_register_px) if cfg.register else None
+    if warp is not None:
+        registered = cv2.warpAffine(resized, warp, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                    borderMode=cv2.BORDER_REPLICATE)
+    else:
+        registered = resized
+    t1 = time.perf_counter()
+    timings["register"] = (t1 - t0) * 1e3
+
+    hsv = cv2.cvtColor(registered, cv2.COLOR_RGB2HSV)
+    gain = _greenness(registered) - _greenness(original)   # int16, >0 where it became greener
+    gain_u8 = np.clip(gain, 0, 255).astype(np.uint8)
+    h0, h1 = cfg.hue_range
+    strong = cv2.inRange(hsv, (h0, cfg.min_saturation, cfg.min_value), (h1, 255, 255))
+    strong = cv2.bitwise_and(strong, cv2.inRange(gain_u8, cfg.min_green_gain, 255))
+    faint = cv2.inRange(hsv, (h0, cfg.faint_saturation, cfg.faint_value), (h1, 255, 255))
+    faint = cv2.bitwise_and(faint, cv2.inRange(gain_u8, cfg.faint_green_gain, 255))
+    k3 = np.ones((3, 3), np.uint8)
+    strong = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, k3) > 0
+    faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
+
+    dots, big_green = _blobs(strong, gain, cfg, area_total)
+    diag = float(np.hypot(w, h))
+    dots = _merge_close(dots, cfg.merge_radius_frac * diag)
+    t2 = time.perf_counter()
+    timings["threshold"] = (t2 - t1) * 1e3
+
+    # --- what changed outside the dot(s), judged at <= 640 px wide (coarse decisions) --------
+    s = min(1.0, 640.0 / w)
+    aw, ah = max(16, int(round(w * s))), max(16, int(round(h * s)))
+    small = (lambda im: cv2.resize(im, (aw, ah), interpolation=cv2.INTER_AREA)) if s < 1.0 else (lambda im: im)
+    o_s, r_s = small(original), small(registered)
+    faint_s = small(faint.astype(np.uint8)) > 0
+    normalised = _fit_colour(o_s, r_s, faint_s)
+    lo = cv2.erode(o_s, k3).astype(np.int16)
+    hi = cv2.dilate(o_s, k3).astype(np.int16)
+    e = cv2.GaussianBlur(normalised, (3, 3), 0).astype(np.int16)
+    excess = np.maximum(lo - e, e - hi).max(axis=2)
+    changed = excess > cfg.change_threshold
+    # The dots (and a margin for their halo/JPEG ringing) are the intended change.
+    dot_zone = np.zeros((ah, aw), np.uint8)
+    for b in dots:
+        r = int((np.sqrt(b["area_px"] / np.pi) * 2.5 + 0.006 * diag) * s)
+        cv2.circle(dot_zone, (int(round(b["pixel"][0] * s)), int(round(b["pixel"][1] * s))), r, 1, -1)
+    dot_zone = dot_zone > 0
+    dot_zone |= faint_s & (cv2.dilate(dot_zone.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0)
+    changed &= ~dot_zone
+    changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
+    changed_frac = float(changed.mean())
+    regions = _changed_regions(changed, o_s, r_s, cfg, aw * ah)
+    for r in regions:  # report in input pixels
+        r["bbox"] = [int(round(v / s)) for v in r["bbox"]]
+        r["centroid"] = [round(v / s, 1) for v in r["centroid"]]
+        r["area_px"] = int(round(r["area_px"] / (s * s)))
+    t3 = time.perf_counter()
+    timings["change"] = (t3 - t2) * 1e3
+
+    best = dots[0] if dots else None
+    det = MarkerDetection(status=Status.OK, pixel=None, message="", blobs=[_pub(b) for b in dots],
+                          changed_frac=changed_frac, regions=regions, warp=warp, registered=registered,
+                          marker_mask=strong, change_mask=changed, timings_ms=timings)
+    suggestion = tuple(best["pixel"]) if best else None
+
+    if changed_frac > cfg.distorted_frac:
+        det.status, det.pixel = Status.SCENE_DISTORTED, suggestion
+        det.message = (f"the edit changed {changed_frac:.0%} of the scene outside the marker; the model did not "
+                       "keep the scene unchanged, so its marker cannot be trusted - retry or click the point")
+    elif any(r["kind"] == "new_object" for r in regions) or big_green:
+        det.status, det.pixel = Status.OBJECT_HALLUCINATED, suggestion
+        det.message = ("the edit added an object to the scene besides the marker; retry the model or click the point")
+    elif regions:
+        det.status, det.pixel = Status.SCENE_DISTORTED, suggestion
+        det.message = ("the edit altered part of the scene besides adding the marker; retry or click the point")
+    elif len(dots) >= 2 and dots[1]["score"] >= cfg.ambiguous_ratio * dots[0]["score"]:
+        det.status, det.pixel = Status.AMBIGUOUS_MARKER, None
+        det.message = (f"the edit has {len(dots)} plausible markers, at "
+                       + ", ".join(f"({b['pixel'][0]:.0f}, {b['pixel'][1]:.0f})" for b in dots[:4])
+                       + "; pick one by clicking, or retry")
+    elif best is not None:
+        det.status, det.pixel = Status.OK, suggestion
+        det.message = f"marker at ({best['pixel'][0]:.1f}, {best['pixel'][1]:.1f})"
+    else:
+        fdots, _ = _blobs(faint, gain, cfg, area_total)
+        fdots = _merge_close(fdots, cfg.merge_radius_frac * diag)
+        if fdots:
+            det.status, det.pixel = Status.FAINT_MARKER, tuple(fdots[0]["pixel"])
+            det.blobs = [_pub(b) for b in fdots]
+            det.message = (f"only a faint green mark at ({fdots[0]['pixel'][0]:.0f}, {fdots[0]['pixel'][1]:.0f}); "
+                           "confirm it or click the point")
+        else:
+            det.status = Status.NO_MARKER
+            det.message = "no neon-green marker found in the edited image; retry the model or click the point"
+    det.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
+    return det
+
+
+def _pub(b: dict) -> dict:
+    return {"pixel": [round(b["pixel"][0], 2), round(b["pixel"][1], 2)], "area_px": int(b["area_px"]),
+            "score": round(float(b.get("score", 0.0)), 1)}
+
+
+def _changed_regions(changed: np.ndarray, original: np.ndarray, edited: np.ndarray, cfg: MarkerConfig,
+                     area_total: int) -> list[dict]:
+    """Large changed regions, each labelled new_object (colours not present around it) or altered."""
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(changed.astype(np.uint8), connectivity=8)
+    out = []
+    min_area = cfg.region_min_frac * area_total
+    h, w = changed.shape
+    for i in range(1, n):
+        x, y, bw, bh, area = (int(v) for v in stats[i])
+        if area < min_area:
+            continue
+        # Colour novelty: share of the region's edited pixels whose (coarse) colour is rare in the
+        # original around it. A new object brings new colours; a distortion reshuffles old ones.
+        mx, my = bw // 2 + 4, bh // 2 + 4
+        x0, y0, x1, y1 = max(0, x - mx), max(0, y - my), min(w, x + bw + mx), min(h, y + bh + my)
+        reg = labels[y0:y1, x0:x1] == i
+        q_orig = (original[y0:y1, x0:x1] // 32).astype(np.int32)
+        q_edit = (edited[y0:y1, x0:x1] // 32).astype(np.int32)
+        code_o = (q_orig[..., 0] * 64 + q_orig[..., 1] * 8 + q_orig[..., 2]).ravel()
+        code_e = (q_edit[..., 0] * 64 + q_edit[..., 1] * 8 + q_edit[..., 2])[reg]
+        hist = np.bincount(code_o, minlength=512).astype(np.float64)
+        # tolerate one quantisation step: smear the histogram over neighbouring bins
+        hist3 = hist.reshape(8, 8, 8)
+        sm = hist3.copy()
+        for ax in range(3):
+            sm += np.roll(hist3, 1, axis=ax) + np.roll(hist3, -1, axis=ax)
+        rare = sm.ravel()[code_e] < 0.002 * code_o.size
+        novelty = float(rare.mean()) if rare.size else 0.0
+        out.append({"bbox": [x, y, bw, bh], "area_px": area, "centroid": [round(float(cents[i][0]), 1), round(float(cents[i][1]), 1)],
+                    "novelty": round(novelty, 3), "kind": "new_object" if novelty >= cfg.novel_colour_frac else "altered"})
+    return out
