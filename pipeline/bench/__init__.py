@@ -1,0 +1,1 @@
+"""Benchmark: task format helpers, synthetic scene rendering and task generation, metrics, runner."""
