@@ -1,0 +1,80 @@
+"""Ground a pixel in 3D: robust depth at the marker, back-projection, camera -> world.
+
+The paper reads D(u) at the marker pixel. Real depth has holes (0) and flying pixels at depth
+edges, and a marker on a bin's rim sits exactly on such an edge. So we look at a small window,
+split its valid depths into surfaces (gaps larger than a depth-relative threshold), and take the
+median of the surface under the pixel itself — or, if the pixel has no reading, of the surface
+nearest to it — widening the window when it holds no reading at all.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import Status, StageFailure
+from .geometry import RGBDFrame, back_project, transform_points
+from .localize.click import validate_pixel
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    window_frac: float = 0.008      # half-window as a fraction of the image diagonal (~6 px at 640x480)
+    max_window_frac: float = 0.025  # widen up to this when there is no reading (~20 px)
+    gap_m: float = 0.02             # depth gap that separates two surfaces...
+    gap_rel: float = 0.015          # ...or this fraction of the depth, whichever is larger
+    min_support: int = 3            # readings a surface needs to count
+
+
+@dataclass(frozen=True)
+class Grounding:
+    pixel: tuple[float, float]
+    depth_m: float
+    p_cam: np.ndarray
+    p_init_world: np.ndarray
+    n_readings: int
+    window_px: int
+
+
+def robust_depth(depth_m: np.ndarray, u: float, v: float, cfg: GroundConfig = GroundConfig()) -> tuple[float, int, int]:
+    """(depth, number of readings used, half-window) at pixel (u, v); raises StageFailure(no_depth)."""
+    h, w = depth_m.shape
+    diag = float(np.hypot(w, h))
+    r = max(2, int(round(cfg.window_frac * diag)))
+    r_max = max(r, int(round(cfg.max_window_frac * diag)))
+    ui, vi = int(round(u)), int(round(v))
+    while True:
+        y0, y1, x0, x1 = max(0, vi - r), min(h, vi + r + 1), max(0, ui - r), min(w, ui + r + 1)
+        win = depth_m[y0:y1, x0:x1]
+        valid = np.isfinite(win) & (win > 0)
+        if valid.sum() >= cfg.min_support:
+            break
+        if r >= r_max:
+            raise StageFailure(Status.NO_DEPTH, f"no depth reading within {r_max} px of pixel ({u:.0f}, {v:.0f}); "
+                                                "the marker sits on a hole in the depth image (dark, shiny or too "
+                                                "close/far surface) - pick a point on a textured, matte surface")
+        r = min(r_max, r * 2)
+    yy, xx = np.nonzero(valid)
+    d = win[yy, xx].astype(np.float64)
+    dist2 = (yy + y0 - v) ** 2 + (xx + x0 - u) ** 2
+    order = np.argsort(d)
+    ds = d[order]
+    gaps = np.diff(ds) > np.maximum(cfg.gap_m, cfg.gap_rel * ds[:-1])
+    surface = np.concatenate([[0], np.cumsum(gaps)])  # surface index per sorted reading
+    labels = np.empty_like(surface)
+    labels[order] = surface
+    # the surface under the pixel (nearest reading), if it has enough support; else the largest
+    nearest = labels[np.argmin(dist2)]
+    counts = np.bincount(labels)
+    pick = nearest if counts[nearest] >= cfg.min_support else int(np.argmax(counts))
+    sel = d[labels == pick]
+    return float(np.median(sel)), int(sel.size), r
+
+
+def ground_pixel(scene: RGBDFrame, pixel, cfg: GroundConfig = GroundConfig()) -> Grounding:
+    """Pixel on the scene image -> P_init in the world frame."""
+    u, v = validate_pixel(pixel, scene.width, scene.height)
+    d, n, r = robust_depth(scene.depth_m, u, v, cfg)
+    p_cam = back_project(u, v, d, scene.intrinsics)[0]
+    p_world = transform_points(scene.T_world_cam, p_cam[None])[0]
+    return Grounding(pixel=(u, v), depth_m=d, p_cam=p_cam, p_init_world=p_world, n_readings=n, window_px=r)

@@ -1,0 +1,190 @@
+"""Collision-aware adjustment of the aligned object against the scene height map -> P*.
+
+The object is a prism: its footprint (convex hull of its cloud's x-y projection, grown by
+`footprint_margin_m`) extruded up from its base. At an x-y offset from P_init, the *rest height*
+is the lowest base z at which that prism clears every observed surface in its column; this is
+where "lift along +z until collision-free, then lower to first contact" ends, computed for every
+offset at once as a grey-scale dilation of the height map by the footprint.
+
+Decision, in the order the paper applies it:
+  * at P_init itself: resting there must not lift the object more than `lift_tol_m` above P_init
+    (else something under the footprint - a wall, a rim, a neighbour - is in lateral collision),
+    must be supported (a share of the footprint touching the contact plane: a box balanced on a
+    bin's rim is not), and must not drop it more than `max_drop_m` (else the marker was on a
+    vertical face or floats: `off_surface`);
+  * otherwise search the x-y plane within `search_radius_m` for the nearest offset whose rest is
+    supported and not higher than P_init + lift_tol_m; none -> `no_collision_free_point`.
+P*.z is the median height of the supporting cells (robust to depth noise), not their maximum.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .errors import Status, StageFailure
+from .objects import ObjectGeometry
+from .scene_model import HeightMap
+
+_NEG = np.float32(-1e6)
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    search_radius_m: float = 0.15
+    lift_tol_m: float = 0.015
+    max_drop_m: float = 0.05
+    contact_tol_m: float = 0.012
+    min_support_frac: float = 0.5    # of the observed footprint cells
+    min_known_frac: float = 0.6      # footprint cells seen (or filled, see fill_radius_m)
+    fill_radius_m: float = 0.10
+    max_support_offset: float = 0.4  # touching cells' centroid within this share of the half-footprint
+    footprint_margin_m: float = 0.005
+
+
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    p_star_world: np.ndarray
+    offset_m: np.ndarray        # (3,) P* - P_init
+    support_frac: float
+    known_frac: float
+    searched: bool              # True when the lateral search moved the point
+    n_candidates: int
+    message: str
+    p_object_world: np.ndarray  # the object cloud placed at P*
+
+
+def footprint_kernel(obj: ObjectGeometry, cell_m: float, margin_m: float) -> tuple[np.ndarray, int, int]:
+    """Boolean kernel of the footprint on the grid, and the kernel cell (ax, ay) of the base point."""
+    rel = obj.p_world[:, :2] - obj.base_point_world[:2]
+    hull = cv2.convexHull(rel.astype(np.float32)).reshape(-1, 2)
+    ext = np.abs(rel).max(axis=0) + margin_m + cell_m
+    half = np.ceil(ext / cell_m).astype(int)
+    kw, kh = 2 * half[0] + 1, 2 * half[1] + 1
+    k = np.zeros((kh, kw), np.uint8)
+    # sub-cell accuracy: rasterise at 4x, then any covered sub-cell marks the cell (conservative)
+    ss = 4
+    pts = np.round((hull / cell_m + half + 0.5) * ss).astype(np.int32)
+    big = np.zeros((kh * ss, kw * ss), np.uint8)
+    cv2.fillConvexPoly(big, pts, 1)
+    grow = int(np.ceil(margin_m / cell_m * ss))
+    if grow > 0:
+        big = cv2.dilate(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
+    k = big.reshape(kh, ss, kw, ss).max(axis=(1, 3))
+    if not k.any():
+        k[half[1], half[0]] = 1
+    return k.astype(bool), int(half[0]), int(half[1])
+
+
+def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
+           cfg: RefineConfig = RefineConfig()) -> Refinement:
+    p_init = np.asarray(p_init_world, float)
+    c = hmap.cell_m
+    kernel, ax, ay = footprint_kernel(obj, c, cfg.footprint_margin_m)
+    n = int(np.ceil(cfg.search_radius_m / c))
+    # local crop: candidate offsets [-n, n] around P_init's cell, plus the kernel's reach
+    cx, cy = (int(v) for v in hmap.cell_of(p_init[0], p_init[1]))
+    mx, my = n + kernel.shape[1], n + kernel.shape[0]
+    ny_, nx_ = hmap.shape
+    H = np.full((2 * my + 1, 2 * mx + 1), np.nan, np.float32)
+    sx0, sy0 = cx - mx, cy - my
+    a0, a1 = max(0, sx0), min(nx_, cx + mx + 1)
+    b0, b1 = max(0, sy0), min(ny_, cy + my + 1)
+    if a0 < a1 and b0 < b1:
+        H[b0 - sy0:b1 - sy0, a0 - sx0:a1 - sx0] = hmap.height[b0:b1, a0:a1]
+    known = ~np.isnan(H)
+    Hf = np.where(known, H, _NEG).astype(np.float32)
+    # Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
+    # continue the lower neighbouring surface. For *support* only, fill unseen cells within
+    # fill_radius_m of seen ones with the lowest seen height nearby; collision uses seen cells only,
+    # so no obstacle is ever invented or erased.
+    r_fill = int(round(cfg.fill_radius_m / c))
+    if r_fill > 0:
+        k_fill = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_fill + 1, 2 * r_fill + 1))
+        low = cv2.erode(np.where(known, H, np.float32(1e6)).astype(np.float32), k_fill)
+        Hs = np.where(known, H, np.where(low < 1e5, low, np.nan)).astype(np.float32)
+    else:
+        Hs = H
+    known_s = ~np.isnan(Hs)
+    k8 = kernel.astype(np.uint8)
+    rest = cv2.dilate(Hf, k8, anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT, borderValue=float(_NEG))
+    known_cnt = cv2.filter2D(known_s.astype(np.float32), -1, kernel.astype(np.float32), anchor=(ax, ay),
+                             borderType=cv2.BORDER_CONSTANT)
+    n_fp = float(kernel.sum())
+    # candidate offsets (cells) sorted by distance from P_init
+    oy, ox = np.mgrid[-n:n + 1, -n:n + 1]
+    d2 = ox ** 2 + oy ** 2
+    inside = d2 <= n * n
+    ox, oy, d2 = ox[inside], oy[inside], d2[inside]
+    order = np.argsort(d2, kind="stable")
+    ox, oy = ox[order], oy[order]
+    ri, rj = my + oy, mx + ox               # rows/cols in the crop
+    rest_c = rest[ri, rj].astype(np.float64)
+    known_frac = known_cnt[ri, rj] / n_fp
+    fy, fx = np.nonzero(kernel)
+    fy, fx = fy - ay, fx - ax
+
+    half_ext = max(1.0, float(min(np.abs(fx).max(), np.abs(fy).max())))
+
+    def support(idx: np.ndarray) -> np.ndarray:
+        """Support score per candidate (0 when unstable).
+
+        Supported share of the observed footprint cells, zeroed when the touching cells' centroid is
+        far from the base point: an object resting on one wall or edge tips over."""
+        vals = Hs[ri[idx, None] + fy[None, :], rj[idx, None] + fx[None, :]]   # (m, n_fp)
+        obs = ~np.isnan(vals)
+        touch = obs & (vals >= rest_c[idx, None] - cfg.contact_tol_m)
+        nt = touch.sum(1)
+        frac = nt / np.maximum(1, obs.sum(1))
+        cxm = (touch * fx[None, :]).sum(1) / np.maximum(1, nt)
+        cym = (touch * fy[None, :]).sum(1) / np.maximum(1, nt)
+        return np.where(np.hypot(cxm, cym) <= cfg.max_support_offset * half_ext, frac, 0.0)
+
+    def contact_z(i: int) -> float:
+        """Median height of the seen cells the object touches at candidate i (robust to noise)."""
+        vals = H[ri[i] + fy, rj[i] + fx]
+        t = ~np.isnan(vals) & (vals >= rest_c[i] - cfg.contact_tol_m)
+        return float(np.median(vals[t])) if t.any() else float(rest_c[i])
+
+    z_init = p_init[2]
+    sup0 = support(np.array([0]))
+    rest0, kn0 = rest_c[0], known_frac[0]
+    if kn0 < cfg.min_known_frac or rest0 <= float(_NEG) / 2:
+        seen0 = float(np.mean(~np.isnan(H[my + fy, mx + fx])))
+        raise StageFailure(Status.OFF_SURFACE, f"no observed surface under the object at P_init (only {seen0:.0%} of "
+                                               "its footprint was seen by the scene camera): the point is off the "
+                                               "mapped scene - pick a point on a surface the camera sees")
+    if rest0 < z_init - cfg.max_drop_m:
+        raise StageFailure(Status.OFF_SURFACE, f"nothing supports the object at P_init: the highest surface under it is "
+                                               f"{(z_init - rest0) * 100:.0f} cm lower (the marker is on a vertical face or "
+                                               "floats in the air) - pick a point on a horizontal surface")
+    ok0 = rest0 <= z_init + cfg.lift_tol_m and sup0[0] >= cfg.min_support_frac
+    if ok0:
+        best, frac, searched = 0, sup0[0], False
+    else:
+        cand = np.nonzero((rest_c <= z_init + cfg.lift_tol_m) & (known_frac >= cfg.min_known_frac)
+                          & (rest_c > float(_NEG) / 2))[0]
+        best = None
+        for chunk in np.array_split(cand, max(1, len(cand) // 64)) if len(cand) else []:
+            fr = support(chunk)
+            good = np.nonzero(fr >= cfg.min_support_frac)[0]
+            if len(good):
+                best, frac = int(chunk[good[0]]), fr[good[0]]
+                break
+        if best is None:
+            why = "lifted" if rest0 > z_init + cfg.lift_tol_m else "unsupported"
+            raise StageFailure(Status.NO_COLLISION_FREE_POINT,
+                               f"no collision-free, supported spot for the object within {cfg.search_radius_m * 100:.0f} cm "
+                               f"of the marker (at the marker it would be {why}: resting "
+                               f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0[0]:.0%} supported) - "
+                               "choose another point")
+        searched = True
+    dx, dy = ox[best] * c, oy[best] * c
+    p_star = np.array([p_init[0] + dx, p_init[1] + dy, contact_z(best)])
+    offset = p_star - p_init
+    t = p_star - obj.base_point_world
+    msg = ("placed at the marker" if not searched else
+           f"moved {np.hypot(dx, dy) * 100:.1f} cm sideways to the nearest collision-free, supported spot")
+    return Refinement(p_star_world=p_star, offset_m=offset, support_frac=float(frac), known_frac=float(known_frac[best]),
+                      searched=searched, n_candidates=int(len(rest_c)), message=msg, p_object_world=obj.p_world + t)
