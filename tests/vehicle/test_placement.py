@@ -1,0 +1,31 @@
+"""Full simulated placements: MAVSDK against the simulated PX4 over UDP on 127.0.0.1."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vehicle.demo_plan import simple_placement_plan
+from vehicle.status import VehicleStatus
+
+pytestmark = pytest.mark.timeout(90)
+
+P_STAR = (0.6, 0.3, 0.4)
+
+
+async def test_full_placement_from_hover(sim_factory, executor_factory):
+    sim = sim_factory("--start", "hover")
+    ex = await executor_factory(sim_factory.port)
+    plan = simple_placement_plan(P_STAR)
+    res = await ex.execute(plan)
+    assert res.status == VehicleStatus.DONE, res.message
+    rel = sim.event("released")
+    assert rel is not None, "the sim never saw the gripper open"
+    err = np.asarray(rel["p_gripper_world"]) - plan.release_p_world
+    assert np.hypot(err[0], err[1]) <= 0.03 and abs(err[2]) <= 0.03, err
+    assert res.release_error_m is not None and res.release_error_m <= 0.03
+    assert res.phases[:2] == ["offboard", "transit"] and {"descent", "release", "retract", "hold"} <= set(res.phases)
+    # left holding above the placement, still armed, not in offboard
+    assert ex.flight_mode == "HOLD" and ex.armed
+    assert np.linalg.norm(ex.p_body_world - (plan.p_world[-1] + [0, 0, 0.35])) < 0.1
+    # the object came to rest on the floor under the release point (no scene given)
+    assert rel["rest_p_world"][2] == pytest.approx(0.0)

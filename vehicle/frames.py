@@ -1,0 +1,79 @@
+"""World ENU <-> PX4 local NED, and gripper point <-> vehicle body point. Pure functions.
+
+Frames:
+  world  z-up, right-handed (ENU-like), metres; the planner's frame.
+  home   the vehicle's local origin (where PX4's EKF puts (0,0,0)), axes ENU; T_world_home places it
+         in the world (identity by default: home = world origin).
+  ned    PX4 local NED at home: x north = home y, y east = home x, z down = -home z.
+
+Yaw is held at 0 deg (facing north) for the whole placement, so the body axes stay parallel to
+home's and the gripper offset can be applied as a fixed world vector. This module is the only place
+the ENU/NED swap and the gripper offset are applied.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# ENU -> NED: swap x/y, negate z. It is its own inverse.
+_R_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+# Position of the gripper point in the body frame (FLU): 0.35 m below the body centre.
+DEFAULT_P_BODY_GRIPPER = (0.0, 0.0, -0.35)
+
+
+def _pts(p) -> tuple[np.ndarray, bool]:
+    a = np.asarray(p, dtype=float)
+    return np.atleast_2d(a), a.ndim == 1
+
+
+def world_to_ned(p_world, T_world_home: np.ndarray | None = None) -> np.ndarray:
+    """World points (3,) or (N,3) -> PX4 local NED positions."""
+    p, single = _pts(p_world)
+    if T_world_home is not None:
+        R, t = T_world_home[:3, :3], T_world_home[:3, 3]
+        p = (p - t) @ R  # = R.T @ (p - t): world -> home
+    out = p @ _R_NED_ENU.T
+    return out[0] if single else out
+
+
+def ned_to_world(p_ned, T_world_home: np.ndarray | None = None) -> np.ndarray:
+    p, single = _pts(p_ned)
+    p_home = p @ _R_NED_ENU.T
+    if T_world_home is not None:
+        p_home = p_home @ T_world_home[:3, :3].T + T_world_home[:3, 3]
+    return p_home[0] if single else p_home
+
+
+def vel_world_to_ned(v_world, T_world_home: np.ndarray | None = None) -> np.ndarray:
+    """Velocities rotate but do not translate."""
+    v, single = _pts(v_world)
+    if T_world_home is not None:
+        v = v @ T_world_home[:3, :3]
+    out = v @ _R_NED_ENU.T
+    return out[0] if single else out
+
+
+def vel_ned_to_world(v_ned, T_world_home: np.ndarray | None = None) -> np.ndarray:
+    v, single = _pts(v_ned)
+    v = v @ _R_NED_ENU.T
+    if T_world_home is not None:
+        v = v @ T_world_home[:3, :3].T
+    return v[0] if single else v
+
+
+def gripper_to_body(p_gripper_world, p_body_gripper=DEFAULT_P_BODY_GRIPPER) -> np.ndarray:
+    """Body centre for a wanted gripper point (yaw 0, level: offset is a world vector)."""
+    return np.asarray(p_gripper_world, float) - np.asarray(p_body_gripper, float)
+
+
+def body_to_gripper(p_body_world, p_body_gripper=DEFAULT_P_BODY_GRIPPER) -> np.ndarray:
+    return np.asarray(p_body_world, float) + np.asarray(p_body_gripper, float)
+
+
+def home_pose(xyz=(0.0, 0.0, 0.0), yaw_deg: float = 0.0) -> np.ndarray:
+    """T_world_home for a home at world xyz, its x axis yawed by yaw_deg about world z."""
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = xyz
+    return T

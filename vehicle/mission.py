@@ -1,0 +1,116 @@
+"""The whole flight as one time-parametrized body path in the world frame. Pure; no I/O.
+
+mission = [takeoff at home xy (if landed)] + [straight move to the plan's first sample (if the
+vehicle is farther than a tolerance from it)] + the placement plan (gripper -> body) .
+Everything the vehicle will be told to do is in here, so it can be fence- and speed-checked
+before arming.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.trajectory import Trajectory
+
+from .frames import DEFAULT_P_BODY_GRIPPER, gripper_to_body
+
+PRE_PHASES = ("takeoff", "approach")
+
+
+@dataclass(frozen=True, eq=False)
+class Mission:
+    t_s: np.ndarray        # (N,) from 0
+    p_body_world: np.ndarray  # (N,3)
+    v_world: np.ndarray    # (N,3) feed-forward
+    phase: tuple[str, ...]
+    t_release_s: float     # mission time at which the gripper should open
+    release_p_world: np.ndarray  # planned gripper point at release
+    p_body_gripper: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1])
+
+    @property
+    def p_gripper_world(self) -> np.ndarray:
+        return self.p_body_world + self.p_body_gripper
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, str]:
+        ts = self.t_s
+        t = min(max(float(t), ts[0]), ts[-1])
+        i = min(max(int(np.searchsorted(ts, t, side="right")) - 1, 0), len(ts) - 2)
+        a = (t - ts[i]) / (ts[i + 1] - ts[i])
+        p = (1 - a) * self.p_body_world[i] + a * self.p_body_world[i + 1]
+        v = (1 - a) * self.v_world[i] + a * self.v_world[i + 1]
+        return p, v, self.phase[i if a < 1.0 else i + 1]
+
+
+def straight_move(p0, p1, v_max_m_s: float, a_max_m_s2: float, dt_s: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rest-to-rest straight line with a trapezoidal speed profile. Returns t, p (N,3), v (N,3)."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    d = float(np.linalg.norm(p1 - p0))
+    if d < 1e-6:
+        return np.array([0.0, dt_s]), np.stack([p0, p0]), np.zeros((2, 3))
+    u = (p1 - p0) / d
+    t_acc = v_max_m_s / a_max_m_s2
+    if a_max_m_s2 * t_acc ** 2 >= d:  # triangular: never reaches v_max
+        t_acc = np.sqrt(d / a_max_m_s2)
+        v_peak, t_cruise = a_max_m_s2 * t_acc, 0.0
+    else:
+        v_peak = v_max_m_s
+        t_cruise = (d - a_max_m_s2 * t_acc ** 2) / v_max_m_s
+    T = 2 * t_acc + t_cruise
+    n = max(int(np.ceil(T / dt_s)), 1)
+    t = np.linspace(0.0, T, n + 1)
+    s = np.empty_like(t)
+    sd = np.empty_like(t)
+    for k, tk in enumerate(t):
+        if tk < t_acc:
+            s[k], sd[k] = 0.5 * a_max_m_s2 * tk ** 2, a_max_m_s2 * tk
+        elif tk < t_acc + t_cruise:
+            s[k], sd[k] = 0.5 * a_max_m_s2 * t_acc ** 2 + v_peak * (tk - t_acc), v_peak
+        else:
+            td = T - tk
+            s[k], sd[k] = d - 0.5 * a_max_m_s2 * td ** 2, a_max_m_s2 * td
+    s[-1], sd[-1] = d, 0.0
+    return t, p0 + s[:, None] * u, sd[:, None] * u
+
+
+def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
+                  p_body_gripper=DEFAULT_P_BODY_GRIPPER, start_tolerance_m: float = 0.3,
+                  move_speed_m_s: float = 0.5, move_accel_m_s2: float = 0.5,
+                  dt_s: float = 0.05) -> Mission:
+    """Prepend takeoff (if landed: straight up at the current xy to the first sample's altitude)
+    and a straight move (if the vehicle is more than start_tolerance_m from the first sample)."""
+    off = np.asarray(p_body_gripper, float)
+    p_plan = gripper_to_body(plan.p_world, off)
+    ts, ps, vs, phs = [], [], [], []
+    t_end = 0.0
+    cur = np.asarray(p_body_now_world, float)
+
+    def add(t, p, v, phase):
+        nonlocal t_end, cur
+        skip = 1 if ts else 0  # a later segment's first sample repeats the previous end
+        labels = [phase] * len(t) if isinstance(phase, str) else list(phase)
+        ts.append(t[skip:] + t_end)
+        ps.append(p[skip:])
+        vs.append(v[skip:])
+        phs.extend(labels[skip:])
+        t_end = float(ts[-1][-1])
+        cur = p[-1]
+
+    if landed:
+        top = np.array([cur[0], cur[1], p_plan[0, 2]])
+        add(*straight_move(cur, top, move_speed_m_s, move_accel_m_s2, dt_s), "takeoff")
+    if landed or np.linalg.norm(p_plan[0] - cur) > start_tolerance_m:
+        add(*straight_move(cur, p_plan[0], move_speed_m_s, move_accel_m_s2, dt_s), "approach")
+    t_plan0 = t_end
+    add(plan.t_s - plan.t_s[0], p_plan, plan.v_world, plan.phase)
+    t = np.concatenate(ts)
+    # a zero-length first segment would leave duplicate times; drop them
+    keep = np.concatenate([[True], np.diff(t) > 1e-9])
+    return Mission(t_s=t[keep], p_body_world=np.concatenate(ps)[keep], v_world=np.concatenate(vs)[keep],
+                   phase=tuple(np.array(phs, dtype=object)[keep]),
+                   t_release_s=t_plan0 + float(plan.t_release_s - plan.t_s[0]),
+                   release_p_world=np.asarray(plan.release_p_world, float), p_body_gripper=off)

@@ -1,0 +1,1 @@
+"""Simulated PX4 quadrotor over MAVLink/UDP, for the demo and the tests."""

@@ -1,0 +1,5 @@
+import sys
+
+from .vehicle_sim import main
+
+sys.exit(main())

@@ -1,0 +1,472 @@
+"""A simulated PX4 quadrotor speaking real MAVLink 2 over UDP (pymavlink for the wire).
+
+It sends from its own socket to the ground station's port (like PX4 SITL sends to 14540), so
+MAVSDK connects with `udpin://...:PORT` exactly as to PX4. What it emulates of PX4:
+heartbeat with PX4 custom modes, AUTOPILOT_VERSION / HOME_POSITION on request, COMMAND_ACKs,
+arming, NAV_TAKEOFF / NAV_LAND, DO_SET_MODE with PX4's offboard rule (refused unless setpoints
+already stream; falls back to Hold when they stop for 1 s), DO_GRIPPER, LOCAL_POSITION_NED,
+ATTITUDE, GLOBAL_POSITION_INT, SYS_STATUS (health, pre-arm), EXTENDED_SYS_STATE, BATTERY_STATUS.
+Events (ready, armed, mode, offboard_lost, released + rest position) go out as JSON lines.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from .dynamics import Multirotor, MultirotorParams  # noqa: E402
+from .outcome import GroundModel, drop  # noqa: E402
+
+# PX4 custom mode: main mode in bits 16..23, sub mode in bits 24..31
+MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 3, 4, 6
+SUB_TAKEOFF, SUB_LOITER, SUB_LAND = 2, 3, 6
+MODE_NAMES = {(MAIN_POSCTL, 0): "POSCTL", (MAIN_AUTO, SUB_TAKEOFF): "TAKEOFF", (MAIN_AUTO, SUB_LOITER): "HOLD",
+              (MAIN_AUTO, SUB_LAND): "LAND", (MAIN_OFFBOARD, 0): "OFFBOARD"}
+
+OFFBOARD_LOSS_S = 1.0          # PX4 COM_OF_LOSS_T
+OFFBOARD_STREAM_FRESH_S = 0.5  # setpoints this recent count as "streaming" for the mode switch
+HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0  # PX4 SITL's default home
+_M_PER_DEG_LAT = 111_320.0
+
+
+@dataclass
+class SimConfig:
+    port: int = 14540                 # ground station port to send to
+    host: str = "127.0.0.1"
+    start: str = "landed"             # "landed" | "hover"
+    hover_alt_m: float = 2.35         # body altitude above home when starting in hover
+    p_body_gripper: tuple = (0.0, 0.0, -0.35)
+    home_world: tuple = (0.0, 0.0, 0.0)  # home (local NED origin) in world, axes aligned
+    wind_world: tuple = (0.0, 0.0, 0.0)  # steady wind, m/s
+    gust_world: tuple = (0.0, 0.0, 0.0)  # extra wind while the gripper is below gust_below_z_world
+    gust_below_z_world: float = -math.inf
+    deny_arming: bool = False
+    refuse_offboard: bool = False
+    ignore_commands: tuple = ()       # MAV_CMD ids never answered (to exercise command timeouts)
+    physics_rate_hz: float = 250.0
+    position_rate_hz: float = 50.0
+    events_path: str | None = None
+    params: MultirotorParams = field(default_factory=MultirotorParams)
+
+
+def _i(x: float) -> int:
+    """MAVLink float param -> int; MAVSDK sends NaN for unused params."""
+    return int(x) if math.isfinite(x) else 0
+
+
+class SimVehicle:
+    def __init__(self, cfg: SimConfig, ground: GroundModel | None = None,
+                 on_event: Callable[[dict], None] | None = None):
+        self.cfg = cfg
+        self.ground = ground or GroundModel(floor_z_world=0.0)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((cfg.host, 0))
+        self.sock.setblocking(False)
+        self.gcs_addr = (cfg.host, cfg.port)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.body = Multirotor(cfg.params, ground_down_m=0.0)
+        self.t0 = time.monotonic()
+        self.armed = False
+        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.hold_p_ned = np.zeros(3)
+        self.sp_p_ned = np.zeros(3)
+        self.sp_v_ned = np.zeros(3)
+        self.last_sp_t = -math.inf
+        self.sp_times: list[float] = []
+        self.takeoff_target_down = -2.5
+        self.released = False
+        self._events_file = open(cfg.events_path, "a", buffering=1) if cfg.events_path else None
+        self._on_event = on_event
+        if cfg.start == "hover":
+            self.body.place([0.0, 0.0, -cfg.hover_alt_m], on_ground=False)
+            self.armed = True
+        self.hold_p_ned = self.body.s.p_ned.copy()
+        self.running = True
+
+    # ---------------------------------------------------------------- helpers
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def emit(self, event: str, **kw) -> None:
+        d = {"event": event, "t_s": round(self.now(), 4), **kw}
+        if self._events_file:
+            self._events_file.write(json.dumps(d) + "\n")
+        if self._on_event:
+            self._on_event(d)
+
+    def send(self, msg) -> None:
+        try:
+            self.sock.sendto(msg.pack(self.mav), self.gcs_addr)
+        except OSError:
+            pass  # nobody listening yet (ICMP port unreachable): keep going like a real vehicle
+
+    def ned_to_world(self, p_ned) -> np.ndarray:
+        # the sim's own side of the frame convention (PX4 lives in NED; the scene in world ENU)
+        return np.array([p_ned[1], p_ned[0], -p_ned[2]]) + np.asarray(self.cfg.home_world, float)
+
+    def world_to_ned(self, v_world) -> np.ndarray:
+        return np.array([v_world[1], v_world[0], -v_world[2]])
+
+    def p_gripper_world(self) -> np.ndarray:
+        return self.ned_to_world(self.body.s.p_ned) + np.asarray(self.cfg.p_body_gripper, float)
+
+    def set_mode(self, main: int, sub: int = 0) -> None:
+        if (main, sub) != self.mode:
+            self.mode = (main, sub)
+            self.emit("mode", mode=MODE_NAMES.get(self.mode, f"{main}.{sub}"))
+
+    def hold_here(self) -> None:
+        self.hold_p_ned = self.body.s.p_ned.copy()
+        self.set_mode(MAIN_AUTO, SUB_LOITER)
+
+    @property
+    def landed(self) -> bool:
+        return self.body.s.on_ground
+
+    # ---------------------------------------------------------------- inbound
+    def poll(self, timeout_s: float) -> None:
+        r, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
+        while r:
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except (BlockingIOError, ConnectionRefusedError):
+                break
+            except OSError:
+                break
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except mavlink.MAVError:
+                msgs = []
+            for m in msgs:
+                try:
+                    self.handle(m)
+                except Exception as e:  # noqa: BLE001 - a bad message must not take the vehicle down
+                    print(f"sim-vehicle: error handling {m.get_type()}: {e!r}", file=sys.stderr)
+            r, _, _ = select.select([self.sock], [], [], 0)
+
+    def handle(self, m) -> None:
+        t = m.get_type()
+        if t == "SET_POSITION_TARGET_LOCAL_NED":
+            self.on_setpoint(m)
+        elif t == "COMMAND_LONG":
+            self.on_command(m.command, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7],
+                            m.get_srcSystem(), m.get_srcComponent())
+        elif t == "COMMAND_INT":
+            self.on_command(m.command, [m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z],
+                            m.get_srcSystem(), m.get_srcComponent())
+
+    def on_setpoint(self, m) -> None:
+        if m.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            return
+        mask = m.type_mask
+        if not mask & 0b111:
+            self.sp_p_ned = np.array([m.x, m.y, m.z])
+        self.sp_v_ned = np.zeros(3) if mask & 0b111000 else np.array([m.vx, m.vy, m.vz])
+        now = self.now()
+        self.last_sp_t = now
+        self.sp_times.append(now)
+
+    def ack(self, command: int, result: int, sysid: int, compid: int) -> None:
+        self.send(self.mav.command_ack_encode(command, result, 0, 0, sysid, compid))
+
+    def on_command(self, cmd: int, p: list[float], sysid: int, compid: int) -> None:
+        if cmd in self.cfg.ignore_commands:
+            return
+        p = [x if math.isfinite(x) else math.nan for x in p]
+        ok, denied, unsupported = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
+                                   mavlink.MAV_RESULT_UNSUPPORTED)
+        res = ok
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = _i(p[0])
+            if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self.ack(cmd, ok, sysid, compid)
+                self.send_autopilot_version()
+                return
+            if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+                self.ack(cmd, ok, sysid, compid)
+                self.send_home()
+                return
+            if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+                self.ack(cmd, ok, sysid, compid)
+                self.send_extended_sys_state()
+                return
+            res = unsupported
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self.ack(cmd, ok, sysid, compid)
+            self.send_autopilot_version()
+            return
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            res = ok
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            res = self.cmd_arm(p[0] >= 0.5, force=_i(p[1]) == 21196)
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            res = self.cmd_set_mode(_i(p[1]), _i(p[2]))
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            if not self.armed:
+                res = denied
+            else:
+                rel = 2.5 if not math.isfinite(p[6]) else p[6] - HOME_ALT_M
+                self.takeoff_target_down = -max(rel, 1.0)
+                self.set_mode(MAIN_AUTO, SUB_TAKEOFF)
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            self.set_mode(MAIN_AUTO, SUB_LAND)
+        elif cmd == mavlink.MAV_CMD_DO_GRIPPER:
+            res = self.cmd_gripper(_i(p[0]), _i(p[1]))
+        else:
+            res = unsupported
+        self.ack(cmd, res, sysid, compid)
+
+    def cmd_arm(self, arm: bool, force: bool) -> int:
+        if arm:
+            if self.cfg.deny_arming and not force:
+                self.send_statustext("Arming denied: pre-arm checks failed (simulated)", mavlink.MAV_SEVERITY_CRITICAL)
+                return mavlink.MAV_RESULT_DENIED
+            if not self.armed:
+                self.armed = True
+                self.hold_p_ned = self.body.s.p_ned.copy()
+                self.emit("armed", armed=True)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if not self.landed and not force:
+            return mavlink.MAV_RESULT_DENIED  # PX4 refuses to disarm in the air
+        if self.armed:
+            self.armed = False
+            self.emit("armed", armed=False)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def cmd_set_mode(self, main: int, sub: int) -> int:
+        if main == MAIN_OFFBOARD:
+            fresh = self.now() - self.last_sp_t < OFFBOARD_STREAM_FRESH_S
+            if self.cfg.refuse_offboard or not fresh:
+                why = "refused (simulated)" if self.cfg.refuse_offboard else "no setpoints streaming"
+                self.send_statustext(f"Switching to Offboard is currently not available: {why}",
+                                     mavlink.MAV_SEVERITY_CRITICAL)
+                return mavlink.MAV_RESULT_DENIED
+            self.set_mode(MAIN_OFFBOARD, 0)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if main == MAIN_AUTO and sub == SUB_LOITER or main == MAIN_POSCTL:
+            self.hold_here()
+            return mavlink.MAV_RESULT_ACCEPTED
+        if main == MAIN_AUTO and sub == SUB_LAND:
+            self.set_mode(MAIN_AUTO, SUB_LAND)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if main == MAIN_AUTO and sub == SUB_TAKEOFF:
+            if not self.armed:
+                return mavlink.MAV_RESULT_DENIED
+            self.set_mode(MAIN_AUTO, SUB_TAKEOFF)
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def cmd_gripper(self, instance: int, action: int) -> int:
+        if action == mavlink.GRIPPER_ACTION_RELEASE:
+            p = self.p_gripper_world()
+            rest = drop(self.ground, p)
+            if not self.released:
+                self.released = True
+                self.emit("released", instance=instance, p_gripper_world=[round(float(x), 5) for x in p],
+                          v_world=[round(float(x), 4) for x in self.ned_to_world(self.body.s.v_ned) - self.ned_to_world(np.zeros(3))],
+                          rest_p_world=[round(float(x), 5) for x in rest])
+            self.send_statustext(f"Gripper {instance} released at {p[0]:.3f} {p[1]:.3f} {p[2]:.3f}")
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # ---------------------------------------------------------------- outbound
+    def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
+
+    def send_heartbeat(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        main, sub = self.mode
+        state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
+                                            (main << 16) | (sub << 24), state))
+
+    def send_autopilot_version(self) -> None:
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+        sw = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "1.15.0 release"
+        self.send(self.mav.autopilot_version_encode(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11, 0x5131A,
+                                                    [0] * 18))
+
+    def send_home(self) -> None:
+        self.send(self.mav.home_position_encode(int(HOME_LAT_DEG * 1e7), int(HOME_LON_DEG * 1e7), int(HOME_ALT_M * 1000),
+                                                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0))
+
+    def send_extended_sys_state(self) -> None:
+        if self.landed:
+            ls = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif self.mode == (MAIN_AUTO, SUB_TAKEOFF):
+            ls = mavlink.MAV_LANDED_STATE_TAKEOFF
+        elif self.mode == (MAIN_AUTO, SUB_LAND):
+            ls = mavlink.MAV_LANDED_STATE_LANDING
+        else:
+            ls = mavlink.MAV_LANDED_STATE_IN_AIR
+        self.send(self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, ls))
+
+    def send_sys_status(self) -> None:
+        sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                   | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+        health = sensors if not self.cfg.deny_arming else sensors & ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        self.send(self.mav.sys_status_encode(sensors, sensors, health, 300, 16000, 5000, 85, 0, 0, 0, 0, 0, 0))
+
+    def send_state(self) -> None:
+        s = self.body.s
+        tb = int(self.now() * 1000)
+        self.send(self.mav.local_position_ned_encode(tb, *s.p_ned, *s.v_ned))
+        roll, pitch, yaw = self.body.euler_rad()
+        self.send(self.mav.attitude_encode(tb, roll, pitch, yaw, 0.0, 0.0, 0.0))
+
+    def send_global(self) -> None:
+        s = self.body.s
+        lat = HOME_LAT_DEG + s.p_ned[0] / _M_PER_DEG_LAT
+        lon = HOME_LON_DEG + s.p_ned[1] / (_M_PER_DEG_LAT * math.cos(math.radians(HOME_LAT_DEG)))
+        tb = int(self.now() * 1000)
+        self.send(self.mav.global_position_int_encode(tb, int(lat * 1e7), int(lon * 1e7), int((HOME_ALT_M - s.p_ned[2]) * 1000),
+                                                      int(-s.p_ned[2] * 1000), int(s.v_ned[0] * 100), int(s.v_ned[1] * 100),
+                                                      int(s.v_ned[2] * 100), 0))
+
+    def send_gps_battery(self) -> None:
+        tb = int(self.now() * 1e6)
+        self.send(self.mav.gps_raw_int_encode(tb, mavlink.GPS_FIX_TYPE_3D_FIX, int(HOME_LAT_DEG * 1e7), int(HOME_LON_DEG * 1e7),
+                                              int(HOME_ALT_M * 1000), 80, 100, 0, 0, 12))
+        self.send(self.mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
+                                                 [4000, 4000, 4000, 4000] + [65535] * 6, 500, -1, -1, 85))
+
+    # ---------------------------------------------------------------- control
+    def target(self) -> tuple[np.ndarray, np.ndarray]:
+        main, sub = self.mode
+        s = self.body.s
+        if main == MAIN_OFFBOARD:
+            if self.now() - self.last_sp_t > OFFBOARD_LOSS_S:  # PX4's offboard-loss failsafe -> Hold
+                self.hold_here()
+                self.send_statustext("Offboard signal lost, switching to Hold", mavlink.MAV_SEVERITY_WARNING)
+                self.emit("offboard_lost")
+                return self.hold_p_ned, np.zeros(3)
+            return self.sp_p_ned, self.sp_v_ned
+        if self.mode == (MAIN_AUTO, SUB_TAKEOFF):
+            p = self.hold_p_ned.copy()
+            p[2] = max(self.takeoff_target_down, s.p_ned[2] - 1.0)  # climb at ~1 m/s
+            if abs(s.p_ned[2] - self.takeoff_target_down) < 0.1:
+                self.hold_p_ned = np.array([self.hold_p_ned[0], self.hold_p_ned[1], self.takeoff_target_down])
+                self.set_mode(MAIN_AUTO, SUB_LOITER)
+            return p, np.zeros(3)
+        if self.mode == (MAIN_AUTO, SUB_LAND):
+            p = s.p_ned.copy()
+            p[2] += 0.7
+            if self.landed and self.armed:
+                self.armed = False
+                self.emit("armed", armed=False)
+                self.hold_here()
+            return p, np.array([0.0, 0.0, 0.7])
+        return self.hold_p_ned, np.zeros(3)
+
+    def wind_ned(self) -> np.ndarray:
+        w = np.asarray(self.cfg.wind_world, float)
+        if self.p_gripper_world()[2] < self.cfg.gust_below_z_world and self.mode[0] == MAIN_OFFBOARD:
+            w = w + np.asarray(self.cfg.gust_world, float)
+        return self.world_to_ned(w)
+
+    def run(self, duration_s: float = math.inf) -> None:
+        dt = 1.0 / self.cfg.physics_rate_hz
+        periods = {"hb": 0.5, "sys": 0.5, "ext": 0.5, "state": 1.0 / self.cfg.position_rate_hz,
+                   "global": 0.1, "gps": 1.0, "home": 2.0}
+        due = {k: 0.0 for k in periods}
+        t_phys = self.now()
+        self.emit("ready", port=self.cfg.port, start=self.cfg.start)
+        try:
+            while self.running and self.now() < duration_s:
+                now = self.now()
+                steps = 0
+                while t_phys + dt <= now and steps < 50:  # fixed-step physics, catching up on wall time
+                    p_sp, v_sp = self.target()
+                    self.body.step(dt, p_sp, v_sp, self.armed, self.wind_ned())
+                    t_phys += dt
+                    steps += 1
+                if t_phys + dt <= now:  # fell far behind (machine stalled): drop the backlog
+                    t_phys = now
+                for k, per in periods.items():
+                    if now >= due[k]:
+                        due[k] = now + per
+                        {"hb": self.send_heartbeat, "sys": self.send_sys_status, "ext": self.send_extended_sys_state,
+                         "state": self.send_state, "global": self.send_global, "gps": self.send_gps_battery,
+                         "home": self.send_home}[k]()
+                self.poll(min(t_phys + dt, min(due.values())) - self.now())
+        finally:
+            self.emit("stopped", **self.setpoint_stats())
+
+    def setpoint_stats(self) -> dict:
+        t = np.asarray(self.sp_times)
+        if len(t) < 2:
+            return {"setpoints": int(len(t))}
+        d = np.diff(t)
+        return {"setpoints": int(len(t)), "rate_hz": round(float((len(t) - 1) / (t[-1] - t[0])), 2),
+                "interval_p99_ms": round(float(np.percentile(d, 99) * 1000), 2),
+                "max_gap_ms": round(float(d.max() * 1000), 2)}
+
+    def close(self) -> None:
+        self.running = False
+        self.sock.close()
+        if self._events_file:
+            self._events_file.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(prog="sim-vehicle", description="Simulated PX4 quadrotor over MAVLink/UDP")
+    add_arguments(ap)
+    return run_from_args(ap.parse_args(argv))
+
+
+def add_arguments(ap) -> None:
+    ap.add_argument("--port", type=int, default=14540, help="ground-station UDP port to send to (MAVSDK listens there)")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--scene", default=None, help="task directory: drop the released object onto its scene depth")
+    ap.add_argument("--start", choices=["landed", "hover"], default="landed")
+    ap.add_argument("--hover-alt", type=float, default=2.35, help="body altitude (m) when starting in hover")
+    ap.add_argument("--wind", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"), help="steady wind in world, m/s")
+    ap.add_argument("--gust", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
+    ap.add_argument("--gust-below-z", type=float, default=-math.inf, help="gust acts while the gripper is below this world z")
+    ap.add_argument("--deny-arming", action="store_true")
+    ap.add_argument("--refuse-offboard", action="store_true")
+    ap.add_argument("--ignore-command", type=int, action="append", default=[], help="MAV_CMD id never acknowledged")
+    ap.add_argument("--events", default=None, help="append JSON-line events to this file (default: stdout)")
+    ap.add_argument("--duration", type=float, default=math.inf, help="stop after this many seconds")
+
+
+def run_from_args(args) -> int:
+    import signal
+    ground = None
+    if args.scene:
+        from pipeline.task import load_task
+        try:
+            ground = GroundModel.from_frame(load_task(args.scene).scene)
+        except Exception as e:  # noqa: BLE001 - report any load problem to the operator and stop
+            print(f"sim-vehicle: cannot load scene {args.scene}: {e}", file=sys.stderr)
+            return 2
+    cfg = SimConfig(port=args.port, host=args.host, start=args.start, hover_alt_m=args.hover_alt,
+                    wind_world=tuple(args.wind), gust_world=tuple(args.gust), gust_below_z_world=args.gust_below_z,
+                    deny_arming=args.deny_arming, refuse_offboard=args.refuse_offboard,
+                    ignore_commands=tuple(args.ignore_command), events_path=args.events)
+    on_event = None if args.events else (lambda d: print(json.dumps(d), flush=True))
+    sim = SimVehicle(cfg, ground, on_event=on_event)
+    signal.signal(signal.SIGTERM, lambda *_: setattr(sim, "running", False))
+    try:
+        sim.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sim.close()
+    return 0
