@@ -64,6 +64,29 @@ class Localizer(Protocol):
 # name -> "module:attr" (lazy) or a factory. Backends in other modules add themselves here.
 _REGISTRY: dict[str, str | Callable[..., Localizer]] = {
     "click": "pipeline.localize.click:ClickLocalizer",
+    # image-edit backends (pipeline/localize/editors)
+    "gemini": "pipeline.localize.editors.gemini:GeminiEditLocalizer",
+    "openai": "pipeline.localize.editors.openai:OpenAIEditLocalizer",
+    "fal": "pipeline.localize.editors.fal:FalEditLocalizer",
+    "replicate": "pipeline.localize.editors.replicate:ReplicateEditLocalizer",
+    "http": "pipeline.localize.editors.http:HttpEditLocalizer",
+    "replay": "pipeline.localize.editors.replay:ReplayLocalizer",
+    # pointing backends (pipeline/localize/pointers)
+    "gemini-er": "pipeline.localize.pointers.gemini_er:GeminiERPointLocalizer",
+    "molmo": "pipeline.localize.pointers.molmo:MolmoPointLocalizer",
+    "robopoint": "pipeline.localize.pointers.robopoint:RoboPointLocalizer",
+    # N samples of any backend, clustered
+    "consensus": "pipeline.localize.consensus:ConsensusLocalizer",
+    # aliases: a backend with its model preset
+    "nano-banana-pro": "pipeline.localize.editors.gemini:nano_banana_pro",
+    "nano-banana": "pipeline.localize.editors.gemini:nano_banana",
+    "gpt-image": "pipeline.localize.editors.openai:OpenAIEditLocalizer",
+    "qwen-image-edit": "pipeline.localize.editors.fal:qwen_image_edit",
+    "qwen-image-edit-plus": "pipeline.localize.editors.fal:qwen_image_edit_plus",
+    "flux-kontext": "pipeline.localize.editors.fal:flux_kontext",
+    "kling": "pipeline.localize.editors.fal:kling",
+    "replicate-flux-kontext": "pipeline.localize.editors.replicate:flux_kontext_pro",
+    "replicate-qwen-image-edit": "pipeline.localize.editors.replicate:qwen_image_edit_plus",
 }
 
 

@@ -1,0 +1,314 @@
+"""Shared machinery of the image-edit backends.
+
+EditLocalizer.localize: validate -> structured prompt -> provider call (subclass `_edit`, under a
+deadline and the backend's concurrency limit) -> safe decode (byte and pixel caps) -> undo any
+padding/cropping we applied -> detect_marker(original, edited) -> LocalizationResult.
+
+CPU work (PNG encode/decode, marker detection) runs in a worker thread so that many concurrent
+localize() calls on one event loop overlap their network waits.
+"""
+from __future__ import annotations
+
+import asyncio
+import base64
+import binascii
+import io
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import cv2
+import numpy as np
+
+from ...errors import InputError, Status
+from ...prompt import edit_prompt
+from ..base import LocalizationResult
+from ..calling import ProviderClient, ProviderError, Redactor, limiter, truncate
+from ..marker import MarkerConfig, detect_marker
+from ..settings import BackendSettings, make_settings
+
+log = logging.getLogger("aermani.localize")
+
+
+# ----------------------------------------------------------------------------- images
+def check_input_image(image_rgb: Any, field_name: str = "image_rgb") -> np.ndarray:
+    if not isinstance(image_rgb, np.ndarray) or image_rgb.ndim != 3 or image_rgb.shape[2] not in (3, 4):
+        raise InputError(field_name, f"must be an HxWx3 uint8 RGB array, got shape {getattr(image_rgb, 'shape', None)}")
+    if image_rgb.dtype != np.uint8:
+        raise InputError(field_name, f"must be uint8, got {image_rgb.dtype}")
+    if min(image_rgb.shape[:2]) < 16:
+        raise InputError(field_name, f"is too small ({image_rgb.shape[1]}x{image_rgb.shape[0]})")
+    return np.ascontiguousarray(image_rgb[..., :3])
+
+
+def encode_image(rgb: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
+    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if fmt in ("jpg", "jpeg") else []
+    ok, buf = cv2.imencode("." + ("jpg" if fmt == "jpeg" else fmt), bgr, params)
+    if not ok:
+        raise InputError("image_rgb", f"could not be encoded as {fmt}")
+    return buf.tobytes()
+
+
+async def encode_async(rgb: np.ndarray, fmt: str = "png") -> bytes:
+    return await asyncio.to_thread(encode_image, rgb, fmt)
+
+
+def data_uri(data: bytes, mime: str = "image/png") -> str:
+    return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+def b64decode_strict(text: Any, what: str = "image data") -> bytes:
+    """Base64 (optionally a data: URI) -> bytes; truncated or non-base64 text is editor_malformed."""
+    if not isinstance(text, str) or not text:
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is empty or not a string")
+    if text.startswith("data:"):
+        text = text.partition(",")[2]
+    text = "".join(text.split())
+    try:
+        return base64.b64decode(text + "=" * (-len(text) % 4), validate=True)
+    except (binascii.Error, ValueError) as e:
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is not valid base64 ({e})") from None
+
+
+def decode_image(data: bytes, *, max_pixels: int, what: str = "edited image") -> np.ndarray:
+    """Bytes -> HxWx3 uint8 RGB, refusing truncated files and decompression bombs.
+
+    The pixel count is read from the header and checked *before* any pixel data is decoded."""
+    from PIL import Image, UnidentifiedImageError  # pillow is a core dependency; import kept local
+
+    if not data:
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is empty (0 bytes)")
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            w, h = im.size
+            if w * h > max_pixels:
+                raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is {w}x{h} = {w * h / 1e6:.0f} MP, over the "
+                                    f"{max_pixels / 1e6:.0f} MP cap (max_image_megapixels); refusing to decode it")
+            if min(w, h) < 16:
+                raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is only {w}x{h} pixels")
+            im.load()
+            if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+                arr = np.asarray(im, dtype=np.float64)
+                arr = np.clip(arr / max(1.0, float(arr.max())) * 255.0, 0, 255).astype(np.uint8)
+                rgb = np.repeat(arr[..., None], 3, axis=2)
+            else:
+                if im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info):
+                    im = im.convert("RGBA")
+                    bg = Image.new("RGBA", im.size, (0, 0, 0, 255))
+                    im = Image.alpha_composite(bg, im)
+                rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except ProviderError:
+        raise
+    except (UnidentifiedImageError, Image.DecompressionBombError) as e:
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is not a readable image ({truncate(e, 160)})") from None
+    except (OSError, ValueError, SyntaxError, EOFError, MemoryError) as e:  # truncated / corrupt streams
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is corrupt or truncated ({truncate(e, 160)})") from None
+    return np.ascontiguousarray(rgb)
+
+
+# ----------------------------------------------------------------------------- framing
+@dataclass(frozen=True)
+class Framing:
+    """How the sent image relates to the input: input pixel (x, y) is canvas pixel
+    (x + pad_x, y + pad_y) of a canvas canvas_w x canvas_h (input pixels, negative pad = crop),
+    then resized to send_w x send_h (0 = sent at canvas size)."""
+
+    in_w: int
+    in_h: int
+    canvas_w: int
+    canvas_h: int
+    pad_x: int = 0
+    pad_y: int = 0
+    send_w: int = 0
+    send_h: int = 0
+
+    @property
+    def identity(self) -> bool:
+        return (self.canvas_w, self.canvas_h, self.pad_x, self.pad_y) == (self.in_w, self.in_h, 0, 0) and not self.send_w
+
+    def to_json(self) -> dict[str, int]:
+        return {k: getattr(self, k) for k in ("in_w", "in_h", "canvas_w", "canvas_h", "pad_x", "pad_y", "send_w", "send_h")}
+
+
+PAD_GREY = (127, 127, 127)
+
+
+def frame_to_aspect(image: np.ndarray, aspect: float, mode: str = "pad",
+                    send_size: tuple[int, int] | None = None) -> tuple[np.ndarray, Framing]:
+    """Pad (or centre-crop) the image to width/height = aspect, optionally resize to send_size."""
+    h, w = image.shape[:2]
+    if mode == "pad":
+        if w / h < aspect:
+            cw, ch = int(round(h * aspect)), h
+        else:
+            cw, ch = w, int(round(w / aspect))
+    else:
+        if w / h > aspect:
+            cw, ch = int(round(h * aspect)), h
+        else:
+            cw, ch = w, int(round(w / aspect))
+    px, py = (cw - w) // 2, (ch - h) // 2
+    if mode == "pad":
+        canvas = np.empty((ch, cw, 3), np.uint8)
+        canvas[:] = PAD_GREY
+        canvas[py:py + h, px:px + w] = image
+    else:
+        canvas = image[-py:-py + ch, -px:-px + cw].copy()
+    sw, sh = send_size if send_size else (0, 0)
+    if send_size and (sw, sh) != (cw, ch):
+        canvas = cv2.resize(canvas, (sw, sh), interpolation=cv2.INTER_AREA if sw * sh < cw * ch else cv2.INTER_LINEAR)
+    return canvas, Framing(w, h, cw, ch, px, py, sw, sh)
+
+
+def unframe(edited: np.ndarray, fr: Framing, original: np.ndarray) -> np.ndarray:
+    """Undo frame_to_aspect: the edited image in the input's framing (at the edited image's scale
+    for padding; crops are pasted back into the original so the rest of the scene is unchanged)."""
+    if fr.identity:
+        return edited
+    eh, ew = edited.shape[:2]
+    sx, sy = ew / fr.canvas_w, eh / fr.canvas_h     # edited pixels per canvas (input) pixel, per axis
+    if fr.pad_x >= 0 and fr.pad_y >= 0:
+        x0, y0 = int(round(fr.pad_x * sx)), int(round(fr.pad_y * sy))
+        x1, y1 = int(round((fr.pad_x + fr.in_w) * sx)), int(round((fr.pad_y + fr.in_h) * sy))
+        return np.ascontiguousarray(edited[y0:y1, x0:x1])
+    # crop: bring the edit back to canvas scale and paste it into the original
+    out = original.copy()
+    patch = cv2.resize(edited, (fr.canvas_w, fr.canvas_h), interpolation=cv2.INTER_AREA if sx > 1 else cv2.INTER_LINEAR)
+    ox, oy = -fr.pad_x, -fr.pad_y
+    out[oy:oy + fr.canvas_h, ox:ox + fr.canvas_w] = patch
+    return out
+
+
+def nearest_aspect(w: int, h: int, choices: dict[str, float]) -> tuple[str, float]:
+    """The supported ratio closest to w/h in log space."""
+    a = np.log(w / h)
+    return min(choices.items(), key=lambda kv: abs(np.log(kv[1]) - a))
+
+
+# ----------------------------------------------------------------------------- the base class
+@dataclass
+class EditOutput:
+    """What a provider call returns: encoded image bytes (or a decoded array) and metadata."""
+
+    image_bytes: bytes | None = None
+    image_rgb: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+class EditLocalizer:
+    """Base of every image-edit backend. Subclasses set name/settings_cls and implement `_edit`."""
+
+    name: ClassVar[str] = "edit"
+    settings_cls: ClassVar[type[BackendSettings]] = BackendSettings
+
+    def __init__(self, settings: BackendSettings | None = None, *, transport: Any = None,
+                 marker_config: MarkerConfig | None = None, **overrides: Any):
+        self.settings = make_settings(self.settings_cls, settings, overrides)
+        self.transport = transport          # tests may inject an httpx transport
+        self.marker_config = marker_config or MarkerConfig()
+        self.redact = Redactor(self.settings.key())
+
+    @property
+    def model_id(self) -> str:
+        return self.settings.model
+
+    def _client(self) -> ProviderClient:
+        s = self.settings
+        return ProviderClient(backend=self.name, deadline=time.monotonic() + s.timeout_s, redact=self.redact,
+                              key_env=" or ".join(s.key_env_names), max_retries=s.max_retries,
+                              backoff_base_s=s.backoff_base_s, backoff_max_s=s.backoff_max_s,
+                              max_retry_after_s=s.max_retry_after_s,
+                              max_response_bytes=int(s.max_response_mb * (1 << 20)), transport=self.transport)
+
+    async def _edit(self, image_rgb: np.ndarray, prompt: str, pc: ProviderClient,
+                    context: dict[str, Any]) -> EditOutput:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _framing(self, image_rgb: np.ndarray) -> tuple[np.ndarray, Framing] | None:
+        """Override to pad/crop the input to a provider-native size; None = send as is."""
+        return None
+
+    def _fail(self, status: Status, message: str, t0: float, **evidence: Any) -> LocalizationResult:
+        message = self.redact(message)
+        log.warning("%s (%s): %s", self.name, status, message)
+        return LocalizationResult(pixel=None, status=status, backend=self.name, model_id=self.model_id,
+                                  message=message, timings_ms={"total": (time.perf_counter() - t0) * 1e3},
+                                  evidence={k: v for k, v in evidence.items() if v is not None})
+
+    async def localize(self, image_rgb: np.ndarray, instruction: str, **context: Any) -> LocalizationResult:
+        t0 = time.perf_counter()
+        image = check_input_image(image_rgb)
+        prompt = edit_prompt(instruction)
+        s = self.settings
+        timings: dict[str, float] = {}
+        meta: dict[str, Any] = {}
+        try:
+            framed = self._framing(image)
+            pc = self._client()
+            sem = limiter(f"{self.name}|{s.base_url}", s.max_concurrency)
+            async with sem:
+                t_call = time.perf_counter()
+                timings["queue_wait"] = (t_call - t0) * 1e3
+                # Safety net only: ProviderClient enforces the deadline itself, with a better message.
+                async with asyncio.timeout(s.timeout_s + 5.0):
+                    async with pc:
+                        out = await self._edit(framed[0] if framed else image, prompt, pc, context)
+                timings["provider"] = (time.perf_counter() - t_call) * 1e3
+            meta = self._redact_meta(dict(out.meta))
+            meta["attempts"] = pc.attempts
+            if pc.retries_log:
+                meta["retries"] = [{**r, "error": self.redact(r["error"])} for r in pc.retries_log]
+            t_dec = time.perf_counter()
+            if out.image_rgb is not None:
+                raw = check_input_image(out.image_rgb, "provider image")
+            else:
+                max_px = int(s.max_image_megapixels * 1e6)
+                raw = await asyncio.to_thread(decode_image, out.image_bytes or b"", max_pixels=max_px)
+            meta["output_size"] = [int(raw.shape[1]), int(raw.shape[0])]
+            edited = unframe(raw, framed[1], image) if framed else raw
+            if framed:
+                meta["framing"] = framed[1].to_json()
+            det = await asyncio.to_thread(detect_marker, image, edited, self.marker_config)
+            timings["decode"] = (time.perf_counter() - t_dec) * 1e3 - det.timings_ms.get("total", 0.0)
+            timings["detect"] = det.timings_ms.get("total", 0.0)
+        except ProviderError as e:
+            return self._fail(e.status, e.message, t0, provider_meta=meta or None)
+        except TimeoutError:
+            return self._fail(Status.EDITOR_TIMEOUT, f"{self.name}: no answer within timeout_s={s.timeout_s:g} s", t0)
+        except InputError as e:
+            # our own validation of what the provider sent (e.g. an odd array); the caller's input passed above
+            return self._fail(Status.EDITOR_MALFORMED, f"{self.name}: provider output rejected: {e}", t0)
+        except Exception as e:  # never let a provider's misbehaviour escape as an exception
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug("%s: unexpected failure: %s", self.name, self.redact(repr(e)))
+            return self._fail(Status.EDITOR_ERROR, f"{self.name}: unexpected {type(e).__name__}: {truncate(e, 200)}", t0)
+        timings["total"] = (time.perf_counter() - t0) * 1e3
+        return LocalizationResult(pixel=det.pixel, status=det.status, backend=self.name, model_id=self.model_id,
+                                  message=det.message, timings_ms=timings,
+                                  evidence={"edited_image": edited, "detection": det.summary(),
+                                            "provider_meta": meta, "prompt": prompt})
+
+    def _redact_meta(self, meta: dict[str, Any]) -> dict[str, Any]:
+        def walk(v: Any) -> Any:
+            if isinstance(v, str):
+                return self.redact(v)
+            if isinstance(v, dict):
+                return {k: walk(x) for k, x in v.items()}
+            if isinstance(v, (list, tuple)):
+                return [walk(x) for x in v]
+            return v
+        return walk(meta)
+
+
+async def fetch_image_url(pc: ProviderClient, url: Any, what: str = "result image") -> bytes:
+    """Download a result image (http(s) or data: URI). No auth header: result hosts are CDNs and
+    must never see the provider key."""
+    if not isinstance(url, str) or not url:
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{pc.backend}: {what} URL is missing")
+    if url.startswith("data:"):
+        return b64decode_strict(url, what)
+    if not url.startswith(("http://", "https://")):
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{pc.backend}: {what} URL {truncate(url, 80)!r} is not http(s)")
+    return (await pc.request("GET", url, what=f"download of the {what}")).content
