@@ -67,19 +67,29 @@ class HeightMap:
         return float(self.max_within(radius_m, np.array([x]), np.array([y]))[0])
 
     def max_within(self, radius_m: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Highest z within radius_m of each (x, y) (NaN where nothing observed). Cached per radius."""
+        """Highest z within radius_m of each (x, y) (NaN where nothing observed). Cached per radius.
+
+        Large radii work on a max-pooled copy (cells up to ~radius/6), dilated by one pooled cell
+        more than needed: conservative, and far cheaper than a wide kernel at full resolution."""
         key = round(radius_m / self.cell_m)
         if key not in self._dilated:
+            pool = max(1, key // 6)
             filled = np.where(np.isnan(self.height), -1e6, self.height).astype(np.float32)
-            if key > 0:
-                k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * key + 1, 2 * key + 1))
+            if pool > 1:
+                ny, nx = filled.shape
+                py, px = -ny % pool, -nx % pool
+                filled = np.pad(filled, ((0, py), (0, px)), constant_values=-1e6)
+                filled = filled.reshape(filled.shape[0] // pool, pool, filled.shape[1] // pool, pool).max(axis=(1, 3))
+            r = int(np.ceil(key / pool)) + (1 if pool > 1 else 0)
+            if r > 0:
+                k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
                 filled = cv2.dilate(filled, k, borderType=cv2.BORDER_CONSTANT, borderValue=-1e6)
-            self._dilated[key] = filled
-        d = self._dilated[key]
+            self._dilated[key] = (pool, filled)
+        pool, d = self._dilated[key]
         ix, iy = self.cell_of(x, y)
         ins = self.inside(ix, iy)
         out = np.full(np.shape(x), np.nan)
-        v = d[iy[ins], ix[ins]]
+        v = d[iy[ins] // pool, ix[ins] // pool]
         out[ins] = np.where(v < -1e5, np.nan, v)
         return out
 

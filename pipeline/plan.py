@@ -1,0 +1,207 @@
+"""Top-down placement trajectory for the gripper point.
+
+Geometry: transit from the vehicle's current position to the approach pose h_offset above the
+release point, avoiding the scene; vertical descent; release at z_P* + grasp offset + delta;
+vertical retract. Collision model for transit: a vertical column around the gripper that covers
+the hanging object (grasp offset below the gripper) and the vehicle body (body offset above it),
+of radius body_radius + clearance, against the scene height map (see scene_model.py for why 2.5-D).
+
+Path: the straight segment when it is free (the common case, and what any planner returns after
+simplification); otherwise OMPL's RRTConnect plus path simplification. Timing: ruckig, jerk-limited
+and time-optimal, rest to rest per straight segment with phase synchronisation (so each segment
+stays a straight line, which is what makes the descent vertical).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig, Synchronization
+from ruckig import Trajectory as RuckigTrajectory
+
+from .errors import Status, StageFailure
+from .scene_model import HeightMap
+from .trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    start_p_world: tuple[float, float, float] = (0.0, 0.0, 2.0)   # gripper at t=0 (hover at 2 m)
+    h_offset_m: float = 0.5
+    release_delta_m: float = 0.02
+    release_dwell_s: float = 0.6
+    grasp_offset_m: float | None = None   # gripper point above the object's base; None = object height (top grasp)
+    body_offset_m: float = 0.35           # vehicle body above the gripper point
+    body_radius_m: float = 0.25           # rotor disk radius
+    clearance_m: float = 0.10             # transit clearance to the scene
+    descent_clearance_m: float = 0.05     # body clearance at the release height
+    v_max: float = 1.0                    # m/s
+    a_max: float = 1.0                    # m/s^2
+    j_max: float = 3.0                    # m/s^3
+    v_descent: float = 0.25
+    a_descent: float = 0.5
+    sample_dt_s: float = 0.05
+    planner_time_s: float = 0.5
+    check_step_m: float = 0.02
+    max_altitude_m: float = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    trajectory: Trajectory
+    waypoints_world: np.ndarray     # (K, 3) geometric path: start, [via...], approach, release, retract
+    approach_p_world: np.ndarray
+    release_p_world: np.ndarray
+    grasp_offset_m: float
+    planner: str                    # "direct" or "ompl-rrtconnect"
+
+
+class _Checker:
+    def __init__(self, hmap: HeightMap, cfg: PlanConfig, grasp_offset_m: float):
+        self.hmap, self.cfg = hmap, cfg
+        self.r = cfg.body_radius_m + cfg.clearance_m
+        self.below = grasp_offset_m + cfg.clearance_m
+
+    def valid(self, p: np.ndarray) -> np.ndarray:
+        """Column free at each point (K, 3)? Unobserved cells count as free."""
+        p = np.atleast_2d(p)
+        h = self.hmap.max_within(self.r, p[:, 0], p[:, 1])
+        return np.isnan(h) | (p[:, 2] - self.below > h)
+
+    def segment_valid(self, a: np.ndarray, b: np.ndarray) -> bool:
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / self.cfg.check_step_m)) + 1)
+        return bool(self.valid(a + (b - a) * np.linspace(0, 1, n)[:, None]).all())
+
+    def min_free_z(self, x: float, y: float) -> float:
+        h = self.hmap.max_within(self.r, np.array([x]), np.array([y]))[0]
+        return -np.inf if np.isnan(h) else float(h + self.below)
+
+
+def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: HeightMap,
+                  cfg: PlanConfig = PlanConfig(), start_p_world=None) -> Plan:
+    p_star = np.asarray(p_star_world, float)
+    start = np.asarray(cfg.start_p_world if start_p_world is None else start_p_world, float)
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise StageFailure(Status.PLAN_FAILED, f"start position must be [x, y, z], got {start_p_world!r}")
+    grasp = float(object_height_m if cfg.grasp_offset_m is None else cfg.grasp_offset_m)
+    chk = _Checker(hmap, cfg, grasp)
+    release = p_star + [0.0, 0.0, grasp + cfg.release_delta_m]
+
+    # the body must clear everything around it at the lowest point of the descent
+    body_z = release[2] + cfg.body_offset_m
+    h_body = hmap.max_within(cfg.body_radius_m, release[:1], release[1:2])[0]
+    if not np.isnan(h_body) and body_z - cfg.descent_clearance_m < h_body:
+        raise StageFailure(Status.PLAN_FAILED,
+                           f"the vehicle body would come within {cfg.descent_clearance_m * 100:.0f} cm of the scene at the "
+                           f"release height (surface at z={h_body:.2f} m within {cfg.body_radius_m:.2f} m, body at "
+                           f"z={body_z:.2f} m): pick a spot farther from tall objects or lengthen the arm")
+    approach = release + [0.0, 0.0, cfg.h_offset_m]
+    approach[2] = max(approach[2], chk.min_free_z(approach[0], approach[1]) + 0.01)
+    if approach[2] > cfg.max_altitude_m:
+        raise StageFailure(Status.PLAN_FAILED, f"the approach pose would be at {approach[2]:.1f} m, above the "
+                                               f"{cfg.max_altitude_m:.0f} m ceiling")
+    if not chk.valid(start)[0]:
+        raise StageFailure(Status.PLAN_FAILED, f"the start position {np.round(start, 2).tolist()} is within "
+                                               f"{cfg.clearance_m:.2f} m of the scene; move the vehicle up first")
+    if chk.segment_valid(start, approach):
+        via, planner = [], "direct"
+    else:
+        via, planner = _ompl_path(start, approach, chk, hmap, cfg), "ompl-rrtconnect"
+    transit = [start, *via, approach]
+    traj = _time_parametrize(transit, approach, release, cfg)
+    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
+                release_p_world=release, grasp_offset_m=grasp, planner=planner)
+
+
+def _ompl_path(start: np.ndarray, goal: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig) -> list[np.ndarray]:
+    """Intermediate waypoints of an OMPL RRTConnect path (simplified), start and goal excluded."""
+    from ompl import base as ob, geometric as og, util as ou  # imported only when needed
+
+    ou.setLogLevel(ou.LogLevel.LOG_NONE) if hasattr(ou, "LogLevel") else None
+    if hasattr(ou, "RNG"):
+        ou.RNG.setSeed(1)
+    x0, y0, x1, y1 = hmap.bounds_xy
+    lo = np.minimum([x0, y0, 0.0], np.minimum(start, goal)) - 1.0
+    hi = np.maximum([x1, y1, cfg.max_altitude_m], np.maximum(start, goal)) + 1.0
+    hi[2] = min(hi[2], cfg.max_altitude_m)
+    lo[2] = max(0.0, lo[2])
+    space = ob.RealVectorStateSpace(3)
+    bounds = ob.RealVectorBounds(3)
+    for i in range(3):
+        bounds.setLow(i, float(lo[i]))
+        bounds.setHigh(i, float(hi[i]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    ss.setStateValidityChecker(lambda s: bool(chk.valid(np.array([s[0], s[1], s[2]]))[0]))
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(float(cfg.check_step_m / np.linalg.norm(hi - lo)))
+    a, b = space.allocState(), space.allocState()
+    for i in range(3):
+        a[i], b[i] = float(start[i]), float(goal[i])
+    ss.setStartAndGoalStates(a, b)
+    ss.setPlanner(og.RRTConnect(si))
+    solved = ss.solve(cfg.planner_time_s)
+    if not ss.haveExactSolutionPath():
+        raise StageFailure(Status.PLAN_FAILED, f"no collision-free path from the vehicle to the approach pose found in "
+                                               f"{cfg.planner_time_s:.1f} s ({solved}); clear the way or raise the start")
+    ss.simplifySolution(cfg.planner_time_s)
+    path = ss.getSolutionPath()
+    pts = [np.array([path.getState(i)[k] for k in range(3)]) for i in range(path.getStateCount())]
+    for p, q in zip(pts[:-1], pts[1:]):  # the simplifier keeps validity; check with our step anyway
+        if not chk.segment_valid(p, q):
+            raise StageFailure(Status.PLAN_FAILED, "the simplified path clips the scene; retry with more clearance")
+    return pts[1:-1]
+
+
+def _segment(otg: Ruckig, a: np.ndarray, b: np.ndarray, v: float, acc: float, jerk: float) -> RuckigTrajectory:
+    inp = InputParameter(3)
+    inp.current_position, inp.target_position = a.tolist(), b.tolist()
+    inp.current_velocity = inp.current_acceleration = [0.0, 0.0, 0.0]
+    inp.target_velocity = inp.target_acceleration = [0.0, 0.0, 0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v] * 3, [acc] * 3, [jerk] * 3
+    inp.synchronization = Synchronization.Phase
+    tr = RuckigTrajectory(3)
+    res = otg.calculate(inp, tr)
+    if res not in (Result.Working, Result.Finished):
+        raise StageFailure(Status.PLAN_FAILED, f"time parametrisation failed ({res})")
+    return tr
+
+
+def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: np.ndarray,
+                      cfg: PlanConfig) -> Trajectory:
+    otg = Ruckig(3)
+    pieces: list[tuple[str, np.ndarray, np.ndarray, float | RuckigTrajectory]] = []
+    for a, b in zip(transit[:-1], transit[1:]):
+        if np.linalg.norm(b - a) > 1e-4:
+            pieces.append(("transit", a, b, _segment(otg, a, b, cfg.v_max, cfg.a_max, cfg.j_max)))
+    pieces.append(("descent", approach, release, _segment(otg, approach, release, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+    pieces.append(("release", release, release, cfg.release_dwell_s))
+    pieces.append(("retract", release, approach, _segment(otg, release, approach, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+
+    ts, ps, vs, phs = [], [], [], []
+    t0, t_release = 0.0, None
+    dt = cfg.sample_dt_s
+    for phase, a, b, seg in pieces:
+        dur = seg if isinstance(seg, float) else seg.duration
+        if phase == "release":
+            t_release = t0
+        n = max(1, int(np.ceil(dur / dt)))
+        for k in range(n):  # the segment's end is the next one's start; the last end is added below
+            t = min(k * dt, dur)
+            if isinstance(seg, float):
+                p, v = a, np.zeros(3)
+            else:
+                p, v, _ = seg.at_time(t)
+            ts.append(t0 + t)
+            ps.append(np.asarray(p, float))
+            vs.append(np.asarray(v, float))
+            phs.append(phase)
+        t0 += dur
+    ts.append(t0)
+    ps.append(approach.copy())
+    vs.append(np.zeros(3))
+    phs.append("retract")
+    return Trajectory(t_s=np.array(ts), p_world=np.array(ps), v_world=np.array(vs), phase=tuple(phs),
+                      t_release_s=float(t_release), release_p_world=release.copy(),
+                      limits={"v_max": cfg.v_max, "a_max": cfg.a_max, "j_max": cfg.j_max,
+                              "v_descent": cfg.v_descent, "a_descent": cfg.a_descent})
