@@ -62,9 +62,10 @@ HELD_OBJECTS = [
 
 @dataclass
 class GenConfig:
-    width: int = 640
-    height: int = 480
-    focal_frac: float = 0.8                  # fx = fy = focal_frac * width (~64 deg horizontal FOV)
+    # ZED 2i at HD720 with the 4 mm lens option (72 deg horizontal field of view)
+    width: int = 1280
+    height: int = 720
+    hfov_deg: float = 72.0
     distance_m: tuple[float, float] = (1.0, 2.5)
     topdown_frac: float = 0.3                # share of near top-down views
     oblique_elev_deg: tuple[float, float] = (45.0, 74.0)
@@ -76,7 +77,7 @@ class GenConfig:
     noise: StereoNoiseModel = field(default_factory=StereoNoiseModel)
 
     def intrinsics(self) -> CameraIntrinsics:
-        f = self.focal_frac * self.width
+        f = (self.width / 2) / np.tan(np.deg2rad(self.hfov_deg) / 2)
         return CameraIntrinsics(fx=f, fy=f, cx=(self.width - 1) / 2, cy=(self.height - 1) / 2,
                                 width=self.width, height=self.height)
 
@@ -655,7 +656,7 @@ def noisy_frame(renderer: SceneRenderer, intr: CameraIntrinsics, T: np.ndarray, 
     r = renderer.render(intr, T)
     spec_ids = [i for i, p in enumerate(renderer.parts) if p.tags.get("specular")]
     spec = np.isin(r.part_id, spec_ids) if spec_ids else None
-    depth = noise.apply(r.depth_m, rng, color=r.color, specular_mask=spec, normal_world=r.normal_world,
+    depth = noise.apply(r.depth_m, rng, focal_px=intr.fx, color=r.color, specular_mask=spec, normal_world=r.normal_world,
                         view_dir_world=_view_dirs(intr, T) if spec is not None else None, light_dir=renderer.light_dir)
     return RGBDFrame(r.color, depth, intr, T, name=name), r
 

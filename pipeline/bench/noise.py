@@ -14,9 +14,9 @@ image's), then adds what stereo matching does at the image level:
 * range limits (too near / too far -> no reading).
 
 All parameters are explicit fields of `StereoNoiseModel`. The defaults are stated assumptions
-for a ZED 2i, not measurements: 120 mm baseline (spec), an assumed matching focal length of
-1060 px (HD1080), 0.08 px white + 0.04 px correlated disparity noise, which gives
-sigma_z ~ 0.7 mm at 1 m and ~ 4.4 mm at 2.5 m (the spec's "< 1 % up to 3 m" is an upper bound).
+for a ZED 2i, not measurements: 120 mm baseline (spec), matching at the rendered resolution
+(HD720, 4 mm lens: fx ~ 881 px), 0.08 px white + 0.04 px correlated disparity noise, which gives
+sigma_z ~ 0.85 mm at 1 m and ~ 5.3 mm at 2.5 m (the spec's "< 1 % up to 3 m" is an upper bound).
 `StereoNoiseModel.none()` disables every effect.
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 @dataclass(frozen=True)
 class StereoNoiseModel:
     baseline_m: float = 0.12             # ZED 2i stereo baseline (spec: 12 cm)
-    focal_px: float = 1060.0             # physical focal length in px at the matching resolution
+    focal_px: float | None = None        # matching focal length in px; None = the rendered image's fx
     disparity_sigma_px: float = 0.08     # white sub-pixel matching noise (1 sigma)
     correlated_sigma_px: float = 0.04    # spatially correlated disparity error (1 sigma)
     correlated_cell_px: int = 24         # its correlation length on the rendered image
@@ -54,19 +54,25 @@ class StereoNoiseModel:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def sigma_z_m(self, z_m: float | np.ndarray) -> float | np.ndarray:
+    def sigma_z_m(self, z_m: float | np.ndarray, focal_px: float | None = None) -> float | np.ndarray:
         """1-sigma depth error from disparity noise (white + correlated) at depth z."""
         sd = np.hypot(self.disparity_sigma_px, self.correlated_sigma_px)
-        return np.asarray(z_m, float) ** 2 * sd / (self.focal_px * self.baseline_m)
+        f = self.focal_px or focal_px
+        if f is None:
+            raise ValueError("focal_px is needed (the model has none)")
+        return np.asarray(z_m, float) ** 2 * sd / (f * self.baseline_m)
 
-    def apply(self, depth_m: np.ndarray, rng: np.random.Generator, color: np.ndarray | None = None,
+    def apply(self, depth_m: np.ndarray, rng: np.random.Generator, focal_px: float | None = None, color: np.ndarray | None = None,
               specular_mask: np.ndarray | None = None, normal_world: np.ndarray | None = None,
               view_dir_world: np.ndarray | None = None, light_dir: np.ndarray | None = None) -> np.ndarray:
         """Noisy copy of a clean z-depth image (0 = no hit). Returns float32, 0 = no reading."""
         z = depth_m.astype(np.float64)
         h, w = z.shape
         valid = z > 0
-        fb = self.focal_px * self.baseline_m
+        f = self.focal_px or focal_px
+        if f is None:
+            raise ValueError("focal_px is needed: pass the image's fx or set StereoNoiseModel.focal_px")
+        fb = f * self.baseline_m
         disp = np.where(valid, fb / np.where(valid, z, 1.0), 0.0)
         if self.disparity_sigma_px > 0:
             disp = disp + rng.normal(0.0, self.disparity_sigma_px, z.shape)
