@@ -206,6 +206,7 @@ class ProviderClient:
 
     backend: str
     deadline: float                      # time.monotonic() by which everything must be done
+    timeout_s: float
     redact: Redactor
     key_env: str = ""
     max_retries: int = 3
@@ -215,6 +216,7 @@ class ProviderClient:
     max_response_bytes: int = 64 << 20
     transport: httpx.AsyncBaseTransport | None = None
     last_error: str = ""
+    progress: str = ""                   # what the job was doing (queue state), for timeout messages
     attempts: int = 0
     retries_log: list[dict[str, Any]] = field(default_factory=list)
     _client: httpx.AsyncClient | None = None
@@ -233,8 +235,9 @@ class ProviderClient:
         return self.deadline - time.monotonic()
 
     def timeout_error(self, doing: str) -> ProviderError:
-        last = f" (last problem: {self.last_error})" if self.last_error else ""
-        return ProviderError(Status.EDITOR_TIMEOUT, f"{self.backend}: timed out while {doing}{last}; "
+        last = f"; last problem: {self.last_error}" if self.last_error else ""
+        state = f" ({self.progress}{last})" if self.progress else (f" ({last[2:]})" if last else "")
+        return ProviderError(Status.EDITOR_TIMEOUT, f"{self.backend}: timed out after {self.timeout_s:g} s while {doing}{state}; "
                              "raise timeout_s or retry later")
 
     async def request(self, method: str, url: str, *, retry: bool = True, ok_codes: tuple[int, ...] = (),
@@ -265,9 +268,9 @@ class ProviderClient:
                     return reply
                 err = self._http_error(reply, what, host)
             self.last_error = err.message
+            if err.status == Status.EDITOR_TIMEOUT and self.remaining_s() <= 0.05:
+                raise self.timeout_error(what)      # our deadline, not the provider's
             if not (retry and err.retryable and attempt <= self.max_retries):
-                if err.status == Status.EDITOR_TIMEOUT and self.remaining_s() <= 0:
-                    raise self.timeout_error(what)
                 raise err
             delay = min(self.backoff_max_s, self.backoff_base_s * (2 ** (attempt - 1))) * random.uniform(0.5, 1.0)
             if err.retry_after_s is not None:
@@ -276,6 +279,8 @@ class ProviderClient:
                                         http_status=err.http_status)
                 delay = err.retry_after_s
             if delay >= self.remaining_s():
+                if err.status == Status.EDITOR_TIMEOUT:
+                    raise self.timeout_error(what)
                 raise ProviderError(err.status, err.message + f" (no time left for another try within timeout_s)",
                                     http_status=err.http_status)
             self.retries_log.append({"attempt": attempt, "error": err.message, "sleep_s": round(delay, 3)})

@@ -29,9 +29,7 @@ class MarkerConfig:
     min_saturation: int = 90
     min_value: int = 80
     min_green_gain: int = 45      # (G - max(R, B)) must grow by this much vs the original
-    faint_saturation: int = 45
-    faint_value: int = 50
-    faint_green_gain: int = 18
+    faint_green_gain: int = 30
     min_dot_area_frac: float = 8e-6     # of the image area (~2.5 px at 640x480, ~7 px at 1280x720)
     max_dot_area_frac: float = 0.012    # a "small dot" larger than this is no dot
     min_fill: float = 0.35              # area / bbox area; a disk is 0.785
@@ -208,8 +206,13 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     h0, h1 = cfg.hue_range
     strong = cv2.inRange(hsv, (h0, cfg.min_saturation, cfg.min_value), (h1, 255, 255))
     strong = cv2.bitwise_and(strong, cv2.inRange(gain_u8, cfg.min_green_gain, 255))
-    faint = cv2.inRange(hsv, (h0, cfg.faint_saturation, cfg.faint_value), (h1, 255, 255))
-    faint = cv2.bitwise_and(faint, cv2.inRange(gain_u8, cfg.faint_green_gain, 255))
+    # Faint: a dot blended into its background need not look green (neon at 30 % over red is
+    # orange), but the change points towards green: G rose, and more than R and B did.
+    delta = registered.astype(np.int16) - original.astype(np.int16)
+    dg = delta[..., 1]
+    faint = ((gain >= cfg.faint_green_gain) & (dg >= cfg.faint_green_gain) & (dg > delta[..., 0])
+             & (dg > delta[..., 2])).astype(np.uint8) * 255
+    faint = cv2.bitwise_or(faint, strong)
     k3 = np.ones((3, 3), np.uint8)
     strong = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, k3) > 0
     faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0

@@ -216,7 +216,7 @@ class EditLocalizer:
 
     def _client(self) -> ProviderClient:
         s = self.settings
-        return ProviderClient(backend=self.name, deadline=time.monotonic() + s.timeout_s, redact=self.redact,
+        return ProviderClient(backend=self.name, deadline=time.monotonic() + s.timeout_s, timeout_s=s.timeout_s, redact=self.redact,
                               key_env=" or ".join(s.key_env_names), max_retries=s.max_retries,
                               backoff_base_s=s.backoff_base_s, backoff_max_s=s.backoff_max_s,
                               max_retry_after_s=s.max_retry_after_s,

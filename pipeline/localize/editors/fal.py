@@ -118,6 +118,7 @@ class FalEditLocalizer(EditLocalizer):
             state = str(st.get("status", "")).upper() if isinstance(st, dict) else ""
             if not meta["states"] or meta["states"][-1] != state:
                 meta["states"].append(state)
+            pc.progress = f"queue state {state}"
             if state == "COMPLETED":
                 if isinstance(st, dict) and st.get("error"):
                     raise ProviderError(Status.EDITOR_ERROR, f"{self.name}: the job failed: {truncate(st['error'], 300)}")
@@ -126,7 +127,7 @@ class FalEditLocalizer(EditLocalizer):
                 raise ProviderError(Status.EDITOR_MALFORMED if not state else Status.EDITOR_ERROR,
                                     f"{self.name}: unexpected queue status {state or '(none)'!r}")
             if pc.remaining_s() <= s.poll_interval_s:
-                raise pc.timeout_error(f"waiting in the queue (last state {state})")
+                raise pc.timeout_error("waiting in the queue")
             await asyncio.sleep(s.poll_interval_s)
 
     async def _cancel(self, pc: ProviderClient, cancel_url: str, meta: dict[str, Any]) -> None:

@@ -83,6 +83,7 @@ class ReplicateEditLocalizer(EditLocalizer):
             meta["cancel_url"] = urls.get("cancel") or meta.get("cancel_url")
             if not meta["states"] or meta["states"][-1] != state:
                 meta["states"].append(state)
+            pc.progress = f"prediction status {state}"
             if state == "succeeded":
                 return pred
             if state in ("failed", "canceled", "aborted"):
@@ -95,7 +96,7 @@ class ReplicateEditLocalizer(EditLocalizer):
             if not get_url:
                 raise ProviderError(Status.EDITOR_MALFORMED, f"{self.name}: unfinished prediction without urls.get or id")
             if pc.remaining_s() <= s.poll_interval_s:
-                raise pc.timeout_error(f"waiting for the prediction (last status {state})")
+                raise pc.timeout_error("waiting for the prediction")
             await asyncio.sleep(s.poll_interval_s)
             pred = (await pc.request("GET", get_url, headers=self._auth(), what="get prediction")).json("prediction")
 
