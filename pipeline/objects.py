@@ -30,6 +30,7 @@ class ObjectConfig:
     voxel_m: float = 0.004
     outlier_neighbors: int = 16
     outlier_std: float = 2.0
+    cluster_eps_m: float = 0.012
     base_percentile: float = 1.0
     base_band_m: float = 0.008
     max_points: int = 6000
@@ -66,6 +67,12 @@ def object_geometry(obs: ObjectObservation, cfg: ObjectConfig = ObjectConfig()) 
     if len(pc.points) > 3 * cfg.outlier_neighbors:
         pc, _ = pc.remove_statistical_outlier(nb_neighbors=cfg.outlier_neighbors, std_ratio=cfg.outlier_std)
     p = np.asarray(pc.points)
+    # Mask bleed and flying pixels can form a second, sparse copy behind the object: keep the
+    # largest spatially connected cluster (the object itself).
+    if len(p) >= 20:
+        labels = np.asarray(pc.cluster_dbscan(eps=cfg.cluster_eps_m, min_points=4))
+        if labels.max() >= 0:
+            p = p[labels == np.bincount(labels[labels >= 0]).argmax()]
     if len(p) > cfg.max_points:
         p = p[np.random.default_rng(0).choice(len(p), cfg.max_points, replace=False)]
     if len(p) < 4:

@@ -1,0 +1,127 @@
+"""Collision-aware refinement, checked against python-fcl on the scene's true meshes."""
+import fcl
+import numpy as np
+import pytest
+
+from pipeline.bench.sample import sample_scene_parts
+from pipeline.errors import Status, StageFailure
+from pipeline.ground import ground_pixel
+from pipeline.objects import object_geometry
+from pipeline.refine import RefineConfig, refine
+from pipeline.scene_model import build_scene_model
+
+from .helpers import gt_pixel
+
+BATTERY = (0.05, 0.08, 0.035)
+BIN = dict(x0=1.40, x1=1.70, y0=0.15, y1=0.41, wall=0.012, floor=0.762, rim=0.87)
+
+
+@pytest.fixture(scope="module")
+def setup(sample_task):
+    return object_geometry(sample_task.object), build_scene_model(sample_task.scene)
+
+
+@pytest.fixture(scope="module")
+def scene_fcl():
+    objs = []
+    for p in sample_scene_parts():
+        v = np.asarray(p.mesh.vertices, float)
+        f = np.asarray(p.mesh.triangles, np.int32)
+        m = fcl.BVHModel()
+        m.beginModel(len(v), len(f))
+        m.addSubModel(v, f)
+        m.endModel()
+        objs.append(fcl.CollisionObject(m, fcl.Transform()))
+    return objs
+
+
+def _battery_box(p_star, shrink=0.002):
+    sx, sy, sz = (s - 2 * shrink for s in BATTERY)
+    c = np.array(p_star, float) + [0, 0, BATTERY[2] / 2 + shrink]
+    return fcl.CollisionObject(fcl.Box(sx, sy, sz), fcl.Transform(c))
+
+
+def _collides(scene_fcl, p_star):
+    box = _battery_box(p_star)
+    return any(fcl.collide(box, o, fcl.CollisionRequest(), fcl.CollisionResult()) for o in scene_fcl)
+
+
+def _gap_below(scene_fcl, p_star):
+    """Distance from the object's bottom to the scene (contact -> ~0)."""
+    box = _battery_box(p_star, shrink=0.0)
+    return min(fcl.distance(box, o, fcl.DistanceRequest(), fcl.DistanceResult()) for o in scene_fcl)
+
+
+def _p_init(sample_task, p_world):
+    return ground_pixel(sample_task.scene, gt_pixel(sample_task, p_world)).p_init_world
+
+
+def test_marker_inside_the_bin_stays_there_resting_on_its_floor(sample_task, setup, scene_fcl):
+    og, hm = setup
+    p_init = _p_init(sample_task, [1.55, 0.28, BIN["floor"]])
+    r = refine(og, p_init, hm)
+    assert not r.searched
+    assert np.hypot(*(r.p_star_world[:2] - p_init[:2])) < 0.005
+    assert r.p_star_world[2] == pytest.approx(BIN["floor"], abs=0.005)
+    assert not _collides(scene_fcl, r.p_star_world)
+    assert _gap_below(scene_fcl, r.p_star_world) < 0.006
+
+
+@pytest.mark.parametrize("rim_xy", [(1.55, BIN["y0"] + 0.006), (BIN["x1"] - 0.006, 0.28), (BIN["x0"] + 0.009, 0.30)])
+def test_marker_on_the_bins_rim_is_moved_off_the_rim_to_a_resting_spot(sample_task, setup, scene_fcl, rim_xy):
+    og, hm = setup
+    p_init = _p_init(sample_task, [*rim_xy, BIN["rim"]])
+    assert p_init[2] == pytest.approx(BIN["rim"], abs=0.01)   # the marker really is on the rim
+    r = refine(og, p_init, hm)
+    assert r.searched, "an object balanced on a 12 mm rim is not a placement"
+    assert r.p_star_world[2] < BIN["rim"] - 0.05               # inside the bin or beside it, not on top
+    assert np.hypot(*r.offset_m[:2]) <= 0.07                   # and near the marker
+    assert not _collides(scene_fcl, r.p_star_world)
+    assert _gap_below(scene_fcl, r.p_star_world) < 0.006
+
+
+def test_marker_on_the_rims_inner_edge_goes_into_the_bin(sample_task, setup, scene_fcl):
+    og, hm = setup
+    p_init = _p_init(sample_task, [BIN["x1"] - 0.006, 0.28, BIN["rim"]])
+    r = refine(og, p_init, hm)
+    assert BIN["x0"] + BIN["wall"] < r.p_star_world[0] < BIN["x1"] - BIN["wall"]
+    assert r.p_star_world[2] == pytest.approx(BIN["floor"], abs=0.006)
+
+
+def test_lateral_collision_is_resolved_to_the_nearest_free_point(sample_task, setup, scene_fcl):
+    og, hm = setup
+    # on the table, 2 cm from the bin's outer wall: the 8 cm-long battery would overlap the wall
+    p_init = _p_init(sample_task, [1.55, BIN["y0"] - 0.02, 0.75])
+    from pipeline.refine import Refinement  # noqa: F401
+    assert _collides(scene_fcl, p_init)
+    r = refine(og, p_init, hm)
+    assert r.searched
+    assert not _collides(scene_fcl, r.p_star_world)
+    assert r.p_star_world[2] == pytest.approx(0.75, abs=0.005)
+    moved = np.hypot(*r.offset_m[:2])
+    # the nearest free spot is ~2 cm + margin away along -y; nothing much farther
+    assert 0.015 <= moved <= 0.045
+    assert r.offset_m[1] < 0
+
+
+def test_no_free_point_within_the_bound_is_reported(sample_task, setup):
+    og, hm = setup
+    p_init = _p_init(sample_task, [1.55, BIN["y0"] + 0.006, BIN["rim"]])
+    with pytest.raises(StageFailure) as e:
+        refine(og, p_init, hm, RefineConfig(search_radius_m=0.02))
+    assert e.value.status == Status.NO_COLLISION_FREE_POINT
+    assert "2 cm" in e.value.message
+
+
+def test_marker_on_a_vertical_face_with_nothing_below_is_off_surface(setup):
+    og, hm = setup
+    with pytest.raises(StageFailure) as e:
+        refine(og, np.array([1.05, 0.0, 0.6]), hm)   # in the air beside the table's edge
+    assert e.value.status == Status.OFF_SURFACE
+
+
+def test_point_outside_the_mapped_scene_is_off_surface(setup):
+    og, hm = setup
+    with pytest.raises(StageFailure) as e:
+        refine(og, np.array([30.0, 0.0, 0.7]), hm)
+    assert e.value.status == Status.OFF_SURFACE
