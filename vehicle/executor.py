@@ -33,6 +33,7 @@ from .events import (ArmedEvent, BatteryEvent, Event, EventBus, FlightModeEvent,
 from .mission import Mission, build_mission, straight_move
 from .safety import Geofence, VehicleError, check_fence, check_speed
 from .status import VehicleStatus
+from .streamer import SetpointStreamer
 
 DEFAULT_URL = "udpin://0.0.0.0:14540"
 
@@ -52,7 +53,7 @@ class ExecutorConfig:
     move_speed_m_s: float = 0.5         # takeoff / approach / abort-climb speed
     move_accel_m_s2: float = 0.5
     stale_telemetry_s: float = 0.8      # no position for this long = link lost (reported < 1 s)
-    tracking_error_max_m: float = 0.15  # during descent and release
+    tracking_error_max_m: float = 0.25  # during descent and release (sim lags ~0.13 m after a 0.6 m/s transit)
     release_tolerance_m: float = 0.01   # gripper within this of the release point before opening
     release_max_speed_m_s: float = 0.05
     release_wait_s: float = 4.0         # give up (abort + climb) if it never settles there
@@ -61,6 +62,7 @@ class ExecutorConfig:
     safe_z_world: float = 2.0           # gripper altitude an abort climbs to (never lower than now)
     end_action: str = "hold"            # "hold" | "land"
     telemetry_event_rate_hz: float = 10.0
+    realtime_stream: bool = True        # ask for SCHED_FIFO for the setpoint thread (falls back quietly)
 
     def __post_init__(self) -> None:
         if self.abort_action not in ("hold", "climb"):
@@ -115,6 +117,8 @@ class _Stop(Exception):
 class Executor:
     def __init__(self, config: ExecutorConfig | None = None):
         self.cfg = config or ExecutorConfig()
+        self._streamer: SetpointStreamer | None = None
+        self._sends: list[float] = []
         self.bus = EventBus()
         self._mavsdk = None
         self._system = None
@@ -253,6 +257,7 @@ class Executor:
         """Fly the plan. Returns the outcome; never raises for a vehicle-side failure."""
         t0 = time.monotonic()
         self._abort_reason = None
+        self._streamer: SetpointStreamer | None = None
         self._sends: list[float] = []
         self._phases: list[str] = []
         self._release_p: np.ndarray | None = None
@@ -334,9 +339,12 @@ class Executor:
             await self._wait_healthy()
 
         self._offboard = OffboardAsync(self._system)
+        # PX4 rule: setpoints must already stream before offboard starts; the streamer sends the
+        # first one synchronously in start() and keeps sending it while arm/offboard are in flight.
+        self._streamer = SetpointStreamer(self._send_sync, self.cfg.setpoint_rate_hz, mission.sample(0.0)[0],
+                                          realtime=self.cfg.realtime_stream).start()
+        self._sends = self._streamer.send_times
         self._stream_sp = (mission.sample(0.0)[0], np.zeros(3))
-        await self._send(*self._stream_sp)  # PX4 rule: setpoints must stream before offboard starts
-        stream = asyncio.create_task(self._hold_stream())
         try:
             if not self.armed:
                 self._phase("arm")
@@ -351,14 +359,10 @@ class Executor:
                 await self._cmd(self._offboard.start(), "offboard start")
             except OffboardError as e:
                 st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.OFFBOARD_REFUSED
-                raise _Stop(st, f"the vehicle refused offboard mode ({e.result.name})") from None
+                raise _Stop(st, f"the vehicle refused offboard mode ({e.result.name}); it stays as it was") from None
         except _Stop as e:
-            stream.cancel()
-            await asyncio.gather(stream, return_exceptions=True)
             await self._leave_holding(on_ground=True)
             raise e
-        stream.cancel()
-        await asyncio.gather(stream, return_exceptions=True)
         try:
             status, msg = await self._run_mission(mission)
         except _Stop as e:
@@ -376,26 +380,21 @@ class Executor:
         await self._leave_holding(on_ground=False)
         return status, msg
 
-    async def _hold_stream(self) -> None:
-        """Keep the first setpoint flowing while arm/offboard commands are in flight."""
-        period = 1.0 / self.cfg.setpoint_rate_hz
-        t_next = time.monotonic()
-        while True:
-            t_next += period
-            await asyncio.sleep(max(0.0, t_next - time.monotonic()))
-            await self._send(*self._stream_sp)
-
-    async def _send(self, p_body_world: np.ndarray, v_world: np.ndarray) -> None:
+    def _send_sync(self, p_body_world: np.ndarray, v_world: np.ndarray) -> None:
+        """Runs on the streamer thread: world body setpoint -> PX4 local NED -> MAVSDK."""
         from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
-        if self._offboard is None:
+        off = self._offboard
+        if off is None:
             return
         n, e, d = (float(x) for x in frames.world_to_ned(p_body_world, self.cfg.T_world_home))
         vn, ve, vd = (float(x) for x in frames.vel_world_to_ned(v_world, self.cfg.T_world_home))
-        self._sends.append(time.monotonic())
-        await self._offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, 0.0), VelocityNedYaw(vn, ve, vd, 0.0))
+        # the synchronous plugin under the async wrapper: same MAVSDK instance that start() checks
+        off._plugin.set_position_velocity_ned(PositionNedYaw(n, e, d, 0.0), VelocityNedYaw(vn, ve, vd, 0.0))
 
     def _teardown_stream(self) -> None:
         """Stop MAVSDK's own setpoint resending too, so nothing flows if the link comes back."""
+        if self._streamer is not None:
+            self._streamer.stop()
         if self._offboard is not None:
             self._offboard.destroy()
             self._offboard = None
@@ -412,6 +411,9 @@ class Executor:
                 await asyncio.wait_for(self._offboard.stop(), self.cfg.command_timeout_s)
             elif self.flight_mode != "HOLD" and not on_ground:
                 await asyncio.wait_for(self._action.hold(), self.cfg.command_timeout_s)
+            t_end = time.monotonic() + 2.0
+            while self.flight_mode == "OFFBOARD" and time.monotonic() < t_end:
+                await asyncio.sleep(0.05)  # the mode shows in the next heartbeat
         except Exception:  # noqa: BLE001 - best effort; PX4's own failsafe takes over when offboard stops
             pass
         finally:
@@ -445,10 +447,10 @@ class Executor:
             self._stream_sp = (p, v)
             if on_tick is not None:
                 on_tick(t, p)
-            if not self._stall_stream:
-                await self._send(p, v)
-            elif self._offboard is not None:
-                self._teardown_stream()  # test hook: the stream really stops (MAVSDK's resend too)
+            if self._stall_stream and self._offboard is not None:
+                self._teardown_stream()  # test hook: the stream really stops (MAVSDK's own resend too)
+            elif self._streamer is not None:
+                self._streamer.set_target(p, v)
             if now - last_rate_pub >= 1.0 and len(self._sends) > 2:
                 last_rate_pub = now
                 recent = [s for s in self._sends if s >= now - 1.0]

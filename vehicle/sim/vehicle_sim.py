@@ -319,8 +319,9 @@ class SimVehicle:
         sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                    | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
-        health = sensors if not self.cfg.deny_arming else sensors & ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        self.send(self.mav.sys_status_encode(sensors, sensors, health, 300, 16000, 5000, 85, 0, 0, 0, 0, 0, 0))
+        # --deny-arming leaves the pre-arm bit healthy: the refusal comes at the arm command, like a
+        # late PX4 check (e.g. "Arming denied: geofence"), so the executor's arm path is exercised.
+        self.send(self.mav.sys_status_encode(sensors, sensors, sensors, 300, 16000, 5000, 85, 0, 0, 0, 0, 0, 0))
 
     def send_state(self) -> None:
         s = self.body.s

@@ -1,0 +1,101 @@
+"""The setpoint stream: a dedicated thread sending offboard setpoints on absolute monotonic deadlines.
+
+Why a thread and not an asyncio task: on a loaded 2-core machine the event loop (telemetry
+callbacks, event fan-out, command awaits) adds tens of ms of wake-up jitter; a thread that only
+sleeps to its next deadline and calls MAVSDK's synchronous setter keeps the interval tight. It
+asks for SCHED_FIFO (falling back to a lower nice value) so other processes cannot starve it.
+
+The control loop (asyncio) sets the target (position + velocity, world frame, body point) at
+its own pace; the thread extrapolates it along the velocity to the send instant, so a target
+that is one control tick old is still sent where the plan is *now*.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+
+def _raise_priority() -> str:
+    tid = threading.get_native_id()
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(10))
+        return "SCHED_FIFO"
+    except (AttributeError, PermissionError, OSError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, -10)
+        return "nice -10"
+    except (AttributeError, PermissionError, OSError):
+        return "default"
+
+
+class SetpointStreamer:
+    def __init__(self, send: Callable[[np.ndarray, np.ndarray], None], rate_hz: float,
+                 p_world, v_world=(0.0, 0.0, 0.0), realtime: bool = True, max_extrapolation_s: float = 0.2):
+        self._send = send            # send(p_body_world, v_world): converts to NED and calls MAVSDK
+        self.period_s = 1.0 / rate_hz
+        self._lock = threading.Lock()
+        self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
+        self._stop = threading.Event()
+        self._paused = False
+        self._realtime = realtime
+        self._max_extrap_s = max_extrapolation_s
+        self.send_times: list[float] = []
+        self.errors: list[str] = []
+        self.priority = "not started"
+        self._thread = threading.Thread(target=self._run, name="setpoint-stream", daemon=True)
+
+    def start(self) -> "SetpointStreamer":
+        self._send_now()  # the first setpoint goes out before anyone asks for offboard
+        self._thread.start()
+        return self
+
+    def set_target(self, p_world, v_world) -> None:
+        with self._lock:
+            self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
+
+    def target_now(self) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            p, v, t = self._target
+        dt = min(max(time.monotonic() - t, 0.0), self._max_extrap_s)
+        return p + v * dt, v
+
+    def pause(self) -> None:
+        """Stop sending (test hook for 'the setpoint stream stops'); the thread keeps its schedule."""
+        self._paused = True
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(2.0)
+
+    def _send_now(self) -> None:
+        p, v = self.target_now()
+        t = time.monotonic()
+        try:
+            self._send(p, v)
+        except Exception as e:  # noqa: BLE001 - keep the schedule; the control loop sees the errors
+            self.errors.append(repr(e))
+            return
+        self.send_times.append(t)
+
+    def _run(self) -> None:
+        if self._realtime:
+            self.priority = _raise_priority()
+        t0 = time.monotonic()
+        k = 0
+        while not self._stop.is_set():
+            k += 1
+            t_next = t0 + k * self.period_s
+            now = time.monotonic()
+            if t_next < now:  # overran (descheduled): resume on the next future tick, never burst
+                k = int((now - t0) / self.period_s) + 1
+                t_next = t0 + k * self.period_s
+            if self._stop.wait(t_next - now):
+                break
+            if not self._paused:
+                self._send_now()
