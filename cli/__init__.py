@@ -12,6 +12,8 @@ import sys
 
 COMMAND_MODULES = [
     "cli.place",      # place, sample-task
+    "cli.vehicle",    # sim-vehicle, execute
+    "cli.bench",
 ]
 
 

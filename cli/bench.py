@@ -1,0 +1,125 @@
+"""`aermani-place bench generate|run|report|editsim`: the placement benchmark."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="benchmark: generate tasks, run localizers, report")
+    bs = p.add_subparsers(dest="bench_command", metavar="SUBCOMMAND")
+    bs.required = True
+
+    g = bs.add_parser("generate", help="write a procedural task set (4 categories) to OUT_DIR")
+    g.add_argument("out_dir")
+    g.add_argument("--n", type=int, default=100)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--width", type=int, default=1280)
+    g.add_argument("--height", type=int, default=720)
+    g.add_argument("--workers", type=int, default=2)
+    g.add_argument("--no-noise", action="store_true", help="clean depth (no stereo noise model)")
+    g.set_defaults(func=_generate)
+
+    r = bs.add_parser("run", help="run localizer(s) over TASKS_DIR and write a report to --out")
+    r.add_argument("tasks_dir")
+    r.add_argument("--localizer", "-l", action="append", required=True,
+                   help="gt, click, replay or any registered backend; repeat for several")
+    r.add_argument("--out", required=True, help="report directory (runs there are combined)")
+    r.add_argument("--label", action="append", help="method name in the report, one per --localizer")
+    r.add_argument("--sigma-px", type=float, default=3.0, help="click: operator noise sigma in px")
+    r.add_argument("--seed", type=int, default=0, help="click: noise seed")
+    r.add_argument("--replay-dir", help="replay: folder of <task_id>.png edited images")
+    r.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="backend keyword argument")
+    r.add_argument("--workers", type=int, default=None, help="placement processes (default min(2, cores))")
+    r.add_argument("--concurrency", type=int, default=8, help="model calls in flight (I/O-bound backends)")
+    r.add_argument("--limit", type=int, default=None)
+    r.add_argument("--no-progress", action="store_true")
+    r.set_defaults(func=_run)
+
+    rp = bs.add_parser("report", help="combine report directories into one report")
+    rp.add_argument("report_dirs", nargs="+")
+    rp.add_argument("--out", required=True)
+    rp.set_defaults(func=_report)
+
+    e = bs.add_parser("editsim", help="simulate editor outputs with labelled artifacts (a detector test instrument)")
+    e.add_argument("tasks_dir")
+    e.add_argument("--out", required=True, help="writes <out>/<artifact>/<task_id>.png and labels.json")
+    e.add_argument("--artifacts", default=None, help="comma-separated subset (default: all)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--limit", type=int, default=None)
+    e.add_argument("--evaluate", action="store_true", help="run the marker detector + placement, write editsim_report.*")
+    e.add_argument("--click-report", default=None, help="report dir with a click run to compare PE with")
+    e.add_argument("--workers", type=int, default=None)
+    e.set_defaults(func=_editsim)
+
+
+def _parse_config(items: list[str]) -> dict:
+    out = {}
+    for it in items:
+        if "=" not in it:
+            raise SystemExit(f"--config expects KEY=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        out[k.strip()] = v
+    return out
+
+
+def _generate(args) -> int:
+    from pipeline.bench.generate import GenConfig, generate_tasks
+    from pipeline.bench.noise import StereoNoiseModel
+    cfg = GenConfig(width=args.width, height=args.height)
+    if args.no_noise:
+        cfg.noise = StereoNoiseModel.none()
+    idx = generate_tasks(args.out_dir, n=args.n, seed=args.seed, cfg=cfg, workers=args.workers, progress=True)
+    print(f"wrote {idx['n']} tasks to {args.out_dir} ({idx['categories']}) in {idx['build_s']:.1f} s")
+    return 0
+
+
+def _run(args) -> int:
+    from pipeline.bench.report import save_run, write_report
+    from pipeline.bench.runner import RunSpec, run_benchmark
+    from pipeline.bench.metrics import summarize
+    labels = args.label or []
+    if labels and len(labels) != len(args.localizer):
+        raise SystemExit("give one --label per --localizer")
+    base_cfg = _parse_config(args.config)
+    for i, name in enumerate(args.localizer):
+        cfg = dict(base_cfg)
+        if name == "replay":
+            if not args.replay_dir and "folder" not in cfg:
+                raise SystemExit("replay needs --replay-dir DIR (a folder of <task_id>.png)")
+            cfg.setdefault("folder", args.replay_dir)
+        spec = RunSpec(localizer=name, label=labels[i] if labels else None, config=cfg,
+                       sigma_px=args.sigma_px, seed=args.seed)
+        rows, meta = run_benchmark(args.tasks_dir, spec, out_dir=args.out, workers=args.workers,
+                                   concurrency=args.concurrency, progress=not args.no_progress, limit=args.limit)
+        save_run(args.out, rows, meta)
+        s = summarize(rows)
+        print(f"{spec.name}: n={s['n']} MPS={s['mps']:.1f}% PE mean={s['pe_mean_cm']} cm median={s['pe_median_cm']} cm "
+              f"PS={s['ps']:.1f}% latency p50={s['latency_ms_p50']} ms wall={meta['wall_s']:.1f} s", file=sys.stderr)
+    write_report(args.out)
+    print(f"report: {args.out}/report.md, {args.out}/summary.json")
+    return 0
+
+
+def _report(args) -> int:
+    from pipeline.bench.report import load_runs, save_run, write_report
+    runs = load_runs(*args.report_dirs)
+    for doc in runs.values():
+        save_run(args.out, doc["rows"], doc["meta"])
+    write_report(args.out)
+    print(f"report: {args.out}/report.md ({len(runs)} methods)")
+    return 0
+
+
+def _editsim(args) -> int:
+    from pipeline.bench.editsim import ARTIFACTS, evaluate_editsim, write_edits
+    arts = args.artifacts.split(",") if args.artifacts else list(ARTIFACTS)
+    unknown = [a for a in arts if a not in ARTIFACTS]
+    if unknown:
+        raise SystemExit(f"unknown artifact(s) {unknown}; known: {', '.join(ARTIFACTS)}")
+    labels = write_edits(args.tasks_dir, args.out, arts, seed=args.seed, limit=args.limit, workers=args.workers)
+    print(f"wrote {len(labels)} edited images to {args.out}")
+    if args.evaluate:
+        rep = evaluate_editsim(args.tasks_dir, args.out, click_report=args.click_report, workers=args.workers)
+        print(rep["markdown"])
+    return 0
