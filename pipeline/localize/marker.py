@@ -145,6 +145,9 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
     """Plausible dots and too-large green regions among the mask's components."""
     n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     dots, big = [], []
+    if n <= 1:
+        return dots, big
+    gain_sum = np.bincount(labels.ravel(), weights=gain.ravel().astype(np.float64), minlength=n)
     min_area = max(3, cfg.min_dot_area_frac * area_total)
     max_area = cfg.max_dot_area_frac * area_total
     for i in range(1, n):
@@ -160,7 +163,7 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
         elong = max(bw, bh) / max(1, min(bw, bh))
         if fill < cfg.min_fill or elong > cfg.max_elongation:
             continue
-        blob["score"] = float(area * max(1.0, gain[labels == i].mean()))
+        blob["score"] = float(area * max(1.0, gain_sum[i] / area))
         dots.append(blob)
     return dots, big
 
