@@ -11,6 +11,7 @@ KEY = "test-key-0123456789abcdef"
 # Short everything: the suite must not sleep its way through retries.
 FAST = dict(api_key=KEY, timeout_s=10.0, max_retries=3, backoff_base_s=0.01, backoff_max_s=0.05,
             poll_interval_s=0.02)
+FAST_NOKEY = {k: v for k, v in FAST.items() if k != "api_key"}
 
 
 @pytest.fixture(scope="session")
