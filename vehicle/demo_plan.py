@@ -30,6 +30,7 @@ def simple_placement_plan(p_star_world, start_world=(0.0, 0.0, 2.0), h_offset_m:
         skip = 1 if ts else 0
         if name == "release":
             t_release = t_end
+            phs[-1] = "release"  # the sample at the release instant belongs to the release phase
         ts.append(t[skip:] + t_end)
         ps.append(p[skip:])
         vs.append(v[skip:])

@@ -1,0 +1,122 @@
+"""`aermani-place sim-vehicle` and `aermani-place execute PLAN.json`."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(sub) -> None:
+    from vehicle.sim.vehicle_sim import add_arguments  # light: argparse only, no MAVSDK
+
+    p = sub.add_parser("sim-vehicle", help="run the simulated PX4 quadrotor (MAVLink over UDP)",
+                       description="Simulated PX4 quadrotor: sends MAVLink to 127.0.0.1:PORT, where MAVSDK listens "
+                                   "(connect with udpin://0.0.0.0:PORT). Prints JSON-line events (release, rest position).")
+    add_arguments(p)
+    p.set_defaults(func=_sim_vehicle)
+
+    e = sub.add_parser("execute", help="fly a PLAN.json (from `place --json`) on a PX4 vehicle through MAVSDK",
+                       description="Fly the placement plan: takeoff if landed, path, descent, release, retract, hold. "
+                                   "Asks for confirmation unless --yes. Prints one JSON object with --json.")
+    e.add_argument("plan", help="PLAN.json: the JSON `aermani-place place TASK --json` prints ('-' for stdin)")
+    e.add_argument("--connect", default="udpin://0.0.0.0:14540", help="MAVLink URL (default udpin://0.0.0.0:14540)")
+    e.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+    e.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    e.add_argument("--rate-hz", type=float, default=20.0, help="offboard setpoint rate (default 20)")
+    e.add_argument("--connect-timeout", type=float, default=10.0, help="seconds to wait for the autopilot")
+    e.add_argument("--abort-action", choices=["hold", "climb"], default="hold", help="what Ctrl-C / abort does")
+    e.add_argument("--end-action", choices=["hold", "land"], default="hold", help="after the retract")
+    e.add_argument("--safe-z", type=float, default=2.0, help="gripper altitude (world z) an abort climb goes to")
+    e.add_argument("--fence", type=float, nargs=6, metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
+                   default=None, help="geofence box in world metres (default -10 -10 -0.1 10 10 6)")
+    e.add_argument("--max-speed", type=float, default=2.0, help="m/s; the whole plan is checked before arming")
+    e.add_argument("--gripper-offset", type=float, default=0.35, help="gripper point this far below the body (m)")
+    e.add_argument("--gripper-instance", type=int, default=1)
+    e.add_argument("--home", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                   help="vehicle home (local NED origin) in world metres")
+    e.set_defaults(func=_execute)
+
+
+def _sim_vehicle(args) -> int:
+    from vehicle.sim.vehicle_sim import run_from_args
+    return run_from_args(args)
+
+
+def _fail(args, status: str, message: str, code: int) -> int:
+    if args.json:
+        print(json.dumps({"status": status, "message": message, "release_p_world": None, "release_error_m": None,
+                          "setpoint_rate_hz": 0.0, "setpoint_interval_p99_ms": 0.0, "max_gap_ms": 0.0, "duration_s": 0.0}))
+    print(f"execute: {message}", file=sys.stderr)
+    return code
+
+
+def _execute(args) -> int:
+    import asyncio
+    import signal
+
+    from pipeline.errors import InputError
+    from pipeline.trajectory import Trajectory
+    from vehicle import frames
+    from vehicle.executor import Executor, ExecutorConfig
+    from vehicle.safety import Geofence, VehicleError
+    from vehicle.status import VehicleStatus
+
+    try:
+        text = sys.stdin.read() if args.plan == "-" else open(args.plan, encoding="utf-8").read()
+        doc = json.loads(text)
+    except (OSError, ValueError) as e:
+        return _fail(args, str(VehicleStatus.INVALID_PLAN), f"cannot read {args.plan}: {e}", 2)
+    if not isinstance(doc, dict) or doc.get("status") != "ok":
+        st = doc.get("status") if isinstance(doc, dict) else None
+        return _fail(args, str(VehicleStatus.INVALID_PLAN),
+                     f"the plan's status is {st!r}, not 'ok': nothing to fly (re-run `place` and fix the failure first)", 2)
+    try:
+        plan = Trajectory.from_plan_json(doc)
+    except InputError as e:
+        return _fail(args, str(VehicleStatus.INVALID_PLAN), f"invalid plan: {e}", 2)
+    try:
+        cfg = ExecutorConfig(connection_url=args.connect, connect_timeout_s=args.connect_timeout,
+                             setpoint_rate_hz=args.rate_hz, abort_action=args.abort_action, end_action=args.end_action,
+                             safe_z_world=args.safe_z, max_speed_m_s=args.max_speed,
+                             p_body_gripper=(0.0, 0.0, -abs(args.gripper_offset)), gripper_instance=args.gripper_instance,
+                             T_world_home=frames.home_pose(args.home),
+                             geofence=Geofence(tuple(args.fence[:3]), tuple(args.fence[3:])) if args.fence else Geofence())
+    except ValueError as e:
+        return _fail(args, str(VehicleStatus.INVALID_PLAN), str(e), 2)
+    ex = Executor(cfg)
+    try:
+        ex.check_plan(plan)  # refuse a bad plan before connecting or asking anyone
+    except VehicleError as e:
+        return _fail(args, str(e.vehicle_status), e.message, 1)
+    if not args.yes:
+        rp = [round(float(x), 3) for x in plan.release_p_world]
+        print(f"About to fly a {plan.duration_s:.1f} s placement on {args.connect}, releasing at {rp}.", file=sys.stderr)
+        print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
+        answer = sys.stdin.readline().strip().lower() if args.plan != "-" else ""
+        if answer not in ("y", "yes"):
+            return _fail(args, "not_confirmed", "not confirmed: nothing was armed or moved", 1)
+
+    async def run() -> dict:
+        loop = asyncio.get_running_loop()
+        try:
+            loop.add_signal_handler(signal.SIGINT, ex.abort, "operator interrupt (Ctrl-C)")
+        except (NotImplementedError, RuntimeError):
+            pass
+        async with ex:
+            try:
+                await ex.connect()
+            except VehicleError as e:
+                return {"status": str(e.vehicle_status), "message": e.message}
+            return (await ex.execute(plan)).to_json()
+
+    out = asyncio.run(run())
+    if "setpoint_rate_hz" not in out:
+        return _fail(args, out["status"], out["message"], 1)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{out['status']}: {out['message']}")
+        print(f"  release at {out['release_p_world']} (error {out['release_error_m']} m), "
+              f"setpoints {out['setpoint_rate_hz']} Hz, p99 {out['setpoint_interval_p99_ms']} ms, "
+              f"max gap {out['max_gap_ms']} ms, {out['duration_s']} s")
+    return 0 if out["status"] == str(VehicleStatus.DONE) else 1
