@@ -249,7 +249,10 @@ class Executor:
 
     def check_mission(self, m: Mission) -> None:
         check_fence(m.p_body_world, self.cfg.geofence, "the mission (vehicle body, incl. takeoff/approach)", m.t_s)
-        check_fence(m.p_gripper_world, self.cfg.geofence, "the mission (gripper)", m.t_s)
+        # On the ground the nominal gripper point lies below the body's resting height (home is
+        # the body's landed position), so the gripper is fence-checked once airborne.
+        air = np.array([ph != "takeoff" for ph in m.phase])
+        check_fence(m.p_gripper_world[air], self.cfg.geofence, "the mission (gripper)", m.t_s[air])
         check_speed(m.t_s, m.p_body_world, m.v_world, self.cfg.max_speed_m_s, "the mission")
 
     # ------------------------------------------------------------------ execute

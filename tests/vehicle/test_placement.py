@@ -29,3 +29,28 @@ async def test_full_placement_from_hover(sim_factory, executor_factory):
     assert np.linalg.norm(ex.p_body_world - (plan.p_world[-1] + [0, 0, 0.35])) < 0.1
     # the object came to rest on the floor under the release point (no scene given)
     assert rel["rest_p_world"][2] == pytest.approx(0.0)
+
+
+async def test_full_placement_from_landed_takes_off_first(sim_factory, executor_factory):
+    sim = sim_factory("--start", "landed")
+    ex = await executor_factory(sim_factory.port)
+    plan = simple_placement_plan((0.4, 0.2, 0.3), start_world=(0.0, 0.0, 1.2))
+    res = await ex.execute(plan)
+    assert res.status == VehicleStatus.DONE, res.message
+    assert res.phases[:4] == ["health", "arm", "offboard", "takeoff"]
+    rel = sim.event("released")
+    err = np.asarray(rel["p_gripper_world"]) - plan.release_p_world
+    assert np.hypot(err[0], err[1]) <= 0.03 and abs(err[2]) <= 0.03, err
+    assert ex.flight_mode == "HOLD" and ex.armed
+
+
+async def test_connect_alone_arms_and_moves_nothing(sim_factory, executor_factory):
+    import asyncio
+    sim = sim_factory("--start", "landed")
+    ex = await executor_factory(sim_factory.port)
+    await asyncio.sleep(2.0)
+    assert ex.p_body_world is not None and ex.armed is False  # telemetry flows
+    sim.stop()
+    names = [e["event"] for e in sim.events()]
+    assert "armed" not in names and "mode" not in names
+    assert sim.event("stopped")["setpoints"] == 0
