@@ -1,0 +1,19 @@
+import argparse
+import json
+
+from cli import bench
+
+
+def test_bench_cli_generate_and_run(tmp_path, capsys):
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers(dest="command")
+    bench.register(sub)
+    tasks = tmp_path / "tasks"
+    args = p.parse_args(["bench", "generate", str(tasks), "--n", "4", "--seed", "1", "--width", "320", "--height", "240",
+                         "--workers", "1"])
+    assert args.func(args) == 0
+    out = tmp_path / "rep"
+    args = p.parse_args(["bench", "run", str(tasks), "--localizer", "gt", "--out", str(out), "--workers", "1", "--no-progress"])
+    assert args.func(args) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["gt"]["n"] == 4
