@@ -14,6 +14,7 @@ COMMAND_MODULES = [
     "cli.place",      # place, sample-task
     "cli.vehicle",    # sim-vehicle, execute
     "cli.bench",
+    "cli.models",
 ]
 
 

@@ -189,6 +189,12 @@ class Reply:
     content: bytes
     url: str
 
+    async def json_async(self, what: str = "response") -> Any:
+        """json() off the event loop for big bodies (inline base64 images run to tens of MB)."""
+        if len(self.content) > (256 << 10):
+            return await asyncio.to_thread(self.json, what)
+        return self.json(what)
+
     def json(self, what: str = "response") -> Any:
         try:
             return json.loads(self.content)

@@ -15,6 +15,7 @@ import binascii
 import io
 import logging
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -81,7 +82,10 @@ def decode_image(data: bytes, *, max_pixels: int, what: str = "edited image") ->
     if not data:
         raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is empty (0 bytes)")
     try:
-        with Image.open(io.BytesIO(data)) as im:
+        with warnings.catch_warnings():   # our own cap below is stricter than PIL's warning
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(io.BytesIO(data))
+        with im:
             w, h = im.size
             if w * h > max_pixels:
                 raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is {w}x{h} = {w * h / 1e6:.0f} MP, over the "
@@ -101,7 +105,10 @@ def decode_image(data: bytes, *, max_pixels: int, what: str = "edited image") ->
                 rgb = np.asarray(im.convert("RGB"), dtype=np.uint8)
     except ProviderError:
         raise
-    except (UnidentifiedImageError, Image.DecompressionBombError) as e:
+    except Image.DecompressionBombError:
+        raise ProviderError(Status.EDITOR_MALFORMED, f"{what} claims a gigantic size, over the {max_pixels / 1e6:.0f} MP "
+                            "cap (max_image_megapixels); refusing to decode it") from None
+    except UnidentifiedImageError as e:
         raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is not a readable image ({truncate(e, 160)})") from None
     except (OSError, ValueError, SyntaxError, EOFError, MemoryError) as e:  # truncated / corrupt streams
         raise ProviderError(Status.EDITOR_MALFORMED, f"{what} is corrupt or truncated ({truncate(e, 160)})") from None
@@ -193,6 +200,7 @@ class EditOutput:
     """What a provider call returns: encoded image bytes (or a decoded array) and metadata."""
 
     image_bytes: bytes | None = None
+    image_b64: str | None = None        # decoded in a worker thread with the image (can be tens of MB)
     image_rgb: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -265,7 +273,12 @@ class EditLocalizer:
                 raw = check_input_image(out.image_rgb, "provider image")
             else:
                 max_px = int(s.max_image_megapixels * 1e6)
-                raw = await asyncio.to_thread(decode_image, out.image_bytes or b"", max_pixels=max_px)
+                b64, what = out.image_b64, f"{self.name} image data"
+
+                def decode() -> np.ndarray:
+                    data = b64decode_strict(b64, what) if b64 is not None else (out.image_bytes or b"")
+                    return decode_image(data, max_pixels=max_px)
+                raw = await asyncio.to_thread(decode)
             meta["output_size"] = [int(raw.shape[1]), int(raw.shape[0])]
             edited = unframe(raw, framed[1], image) if framed else raw
             if framed:

@@ -15,7 +15,7 @@ import numpy as np
 from ...errors import Status
 from ..calling import ProviderClient, ProviderError, truncate
 from ..settings import GeminiSettings
-from .base import EditLocalizer, EditOutput, Framing, b64decode_strict, encode_async, frame_to_aspect, nearest_aspect
+from .base import EditLocalizer, EditOutput, Framing, encode_async, frame_to_aspect, nearest_aspect
 
 ASPECT_RATIOS = {"1:1": 1.0, "2:3": 2 / 3, "3:2": 1.5, "3:4": 0.75, "4:3": 4 / 3, "4:5": 0.8, "5:4": 1.25,
                  "9:16": 9 / 16, "16:9": 16 / 9, "21:9": 21 / 9}
@@ -93,7 +93,7 @@ class GeminiEditLocalizer(EditLocalizer):
         body = self.build_body(png, prompt, image)
         reply = await pc.request("POST", gemini_url(s.base_url, s.model), json=body,
                                  headers={"x-goog-api-key": s.require_key(self.name)}, what="generateContent")
-        data = reply.json("generateContent response")
+        data = await reply.json_async("generateContent response")
         cand = first_candidate(data, self.name)
         parts = candidate_parts(cand)
         images = [p for p in parts if not p.get("thought") and isinstance(p.get("inlineData") or p.get("inline_data"), dict)]
@@ -114,7 +114,10 @@ class GeminiEditLocalizer(EditLocalizer):
         inline = images[-1].get("inlineData") or images[-1].get("inline_data")
         mime = inline.get("mimeType") or inline.get("mime_type")
         meta["mime_type"] = mime
-        return EditOutput(image_bytes=b64decode_strict(inline.get("data"), f"{self.name} image part"), meta=meta)
+        data_b64 = inline.get("data")
+        if not isinstance(data_b64, str):
+            raise ProviderError(Status.EDITOR_MALFORMED, f"{self.name}: image part has no base64 data")
+        return EditOutput(image_b64=data_b64, meta=meta)
 
 
 def nano_banana_pro(**config: Any) -> GeminiEditLocalizer:

@@ -43,7 +43,7 @@ class HttpEditLocalizer(EditLocalizer):
                 meta["sizes"] = sizes[:200]
         if ctype.startswith("image/"):
             return EditOutput(image_bytes=reply.content, meta=meta)
-        data = reply.json("edit response")
+        data = await reply.json_async("edit response")
         if isinstance(data, dict) and data.get("image"):
             meta.update({k: v for k, v in data.items() if k != "image" and isinstance(v, (str, int, float, list, dict))})
             return EditOutput(image_bytes=b64decode_strict(data["image"], f"{self.name} image"), meta=meta)

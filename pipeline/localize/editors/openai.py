@@ -13,7 +13,7 @@ import numpy as np
 from ...errors import Status
 from ..calling import ProviderClient, ProviderError
 from ..settings import OpenAISettings
-from .base import EditLocalizer, EditOutput, Framing, b64decode_strict, encode_async, fetch_image_url, frame_to_aspect
+from .base import EditLocalizer, EditOutput, Framing, encode_async, fetch_image_url, frame_to_aspect
 
 SIZES = {(1024, 1024): 1.0, (1536, 1024): 1.5, (1024, 1536): 1024 / 1536}
 
@@ -50,7 +50,7 @@ class OpenAIEditLocalizer(EditLocalizer):
         reply = await pc.request("POST", f"{s.base_url}/v1/images/edits", data=fields,
                                  files={"image": ("scene.png", png, "image/png")},
                                  headers={"Authorization": f"Bearer {s.require_key(self.name)}"}, what="images/edits")
-        data = reply.json("images/edits response")
+        data = await reply.json_async("images/edits response")
         items = data.get("data") if isinstance(data, dict) else None
         if not isinstance(items, list) or not items or not isinstance(items[0], dict):
             raise ProviderError(Status.EDITOR_MALFORMED, f"{self.name}: response has no data[0] "
@@ -58,8 +58,8 @@ class OpenAIEditLocalizer(EditLocalizer):
         item = items[0]
         meta = {"size_requested": fields["size"], "usage": data.get("usage"),
                 "revised_prompt": item.get("revised_prompt")}
-        if item.get("b64_json"):
-            return EditOutput(image_bytes=b64decode_strict(item["b64_json"], f"{self.name} b64_json"), meta=meta)
+        if isinstance(item.get("b64_json"), str) and item["b64_json"]:
+            return EditOutput(image_b64=item["b64_json"], meta=meta)
         if item.get("url"):  # DALL-E style answer; tolerated for compatible gateways
             return EditOutput(image_bytes=await fetch_image_url(pc, item["url"]), meta=meta)
         raise ProviderError(Status.EDITOR_MALFORMED, f"{self.name}: data[0] has neither b64_json nor url")

@@ -39,7 +39,7 @@ class GeminiERPointLocalizer(PointLocalizer):
         s = self.settings
         reply = await pc.request("POST", gemini_url(s.base_url, s.model), json=self.build_body(png, prompt),
                                  headers={"x-goog-api-key": s.require_key(self.name)}, what="generateContent")
-        data = reply.json("generateContent response")
+        data = await reply.json_async("generateContent response")
         cand = first_candidate(data, self.name)
         texts = [str(p["text"]) for p in candidate_parts(cand) if isinstance(p.get("text"), str) and not p.get("thought")]
         finish = cand.get("finishReason")

@@ -151,6 +151,7 @@ class Emulator:
         self.faults: list[Fault] = []
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
+        self._png_cache: dict[Any, bytes] = {}
         self.server: ThreadingHTTPServer | None = None
 
     # where the dot goes in an image of size rw x rh that the client sent
@@ -163,8 +164,16 @@ class Emulator:
         return self.dot[0] * rw / W, self.dot[1] * rh / H
 
     def edited_png(self, received: np.ndarray, out_size: tuple[int, int]) -> bytes:
+        """Memoised: the emulator shares the test's CPU, so repeated identical edits must cost
+        ~nothing or a concurrency measurement would time the emulator instead of the client."""
+        import hashlib
         rh, rw = received.shape[:2]
-        return png_bytes(draw_edit(received, out_size, self.dot_in_received(rw, rh)))
+        dot = self.dot_in_received(rw, rh)
+        key = (hashlib.sha1(received.tobytes()).hexdigest(), tuple(out_size), dot)
+        hit = self._png_cache.get(key)
+        if hit is None:
+            hit = self._png_cache[key] = png_bytes(draw_edit(received, out_size, dot))
+        return hit
 
     def fail_next(self, status: int, body: Any = b"", headers: dict[str, str] | None = None, times: int = 1,
                   path_re: str | None = None, delay_s: float = 0.0) -> None:
@@ -511,3 +520,31 @@ class ReplicateEmulator(Emulator):
             pred.update(status="failed", error=self.fail_with)
         else:
             pred.update(status="succeeded", output=pred["_output"], metrics={"predict_time": 3.1})
+
+
+# ----------------------------------------------------------------------------- out of process
+def _serve_in_child(cls_name: str, kwargs: dict[str, Any], q: Any) -> None:
+    emu = globals()[cls_name](**kwargs).start()
+    q.put(emu.url)
+    threading.Event().wait()
+
+
+class emulator_process:
+    """Run an emulator in its own process, so timing measurements see only the client's cost
+    (an in-process emulator competes with the client for the GIL and the cores)."""
+
+    def __init__(self, cls_name: str = "GeminiEmulator", **kwargs: Any):
+        import multiprocessing
+        ctx = multiprocessing.get_context("spawn")
+        self._q = ctx.Queue()
+        self._p = ctx.Process(target=_serve_in_child, args=(cls_name, kwargs, self._q), daemon=True)
+        self.url = ""
+
+    def __enter__(self) -> "emulator_process":
+        self._p.start()
+        self.url = self._q.get(timeout=60)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._p.terminate()
+        self._p.join(5)
