@@ -53,7 +53,10 @@ class ExecutorConfig:
     move_speed_m_s: float = 0.5         # takeoff / approach / abort-climb speed
     move_accel_m_s2: float = 0.5
     stale_telemetry_s: float = 0.8      # no position for this long = link lost (reported < 1 s)
-    tracking_error_max_m: float = 0.25  # during descent and release (sim lags ~0.13 m after a 0.6 m/s transit)
+    tracking_error_max_m: float = 0.15  # during descent and release
+    approach_tolerance_m: float = 0.05  # settled at the approach pose before descending...
+    approach_max_speed_m_s: float = 0.1
+    settle_wait_s: float = 6.0          # ...or abort + climb after this long
     release_tolerance_m: float = 0.01   # gripper within this of the release point before opening
     release_max_speed_m_s: float = 0.05
     release_wait_s: float = 4.0         # give up (abort + climb) if it never settles there
@@ -474,23 +477,36 @@ class Executor:
         self._offboard_t0 = time.monotonic()
         self._aborting = False
         self._left_ground = True
-        st = {"released_at": None, "frozen_at": None, "gripper": None, "phase": m.phase[0]}
+        # Gates: the mission clock stops at a gate until its condition holds, then runs on shifted
+        # by the wait. At the approach pose: settled before the descent starts (so descent tracking
+        # error measures drift, not transit lag). At the release point: settled, then the gripper opens.
+        gates = [("approach", m.t_descent_s)] if m.t_descent_s is not None and m.t_descent_s < m.t_release_s else []
+        gates.append(("release", m.t_release_s))
+        st = {"gate": 0, "shift": 0.0, "frozen_at": None, "gripper": None, "phase": m.phase[0]}
+        released = lambda: self._release_p is not None  # noqa: E731
 
         def mission_time(t: float) -> float:
-            # The mission clock waits at t_release until the gripper has opened (settling there
-            # is what makes the release accurate); afterwards it runs on, shifted by the wait.
-            if st["released_at"] is None:
-                return min(t, m.t_release_s)
-            return t - max(st["released_at"] - m.t_release_s, 0.0)
+            tm = t - st["shift"]
+            if st["gate"] < len(gates):
+                tm = min(tm, gates[st["gate"]][1])
+            return tm
 
         def profile(t: float):
             tm = mission_time(t)
             p, v, ph = m.sample(tm)
-            frozen = st["released_at"] is None and t >= m.t_release_s
+            frozen = st["gate"] < len(gates) and t - st["shift"] >= gates[st["gate"]][1]
             if frozen and st["frozen_at"] is None:
                 st["frozen_at"] = t
-            st["phase"] = "release" if frozen else ph
-            return p, (np.zeros(3) if frozen else v)
+            if frozen:
+                st["phase"] = "settle" if gates[st["gate"]][0] == "approach" else "release"
+                return p, np.zeros(3)
+            st["phase"] = ph
+            return p, v
+
+        def pass_gate(t: float) -> None:
+            st["shift"] = t - gates[st["gate"]][1]
+            st["gate"] += 1
+            st["frozen_at"] = None
 
         def on_tick(t: float, p_sp: np.ndarray) -> None:
             ph = st["phase"]
@@ -501,25 +517,35 @@ class Executor:
             if ph in ("descent", "release"):
                 self._max_track = max(self._max_track, err)
                 self.bus.publish(TrackingErrorEvent(error_m=round(err, 4), phase=ph))
-                if err > self.cfg.tracking_error_max_m and st["released_at"] is None:
+                if err > self.cfg.tracking_error_max_m and not released():
                     raise _TrackingAbort(err, ph)
-            if st["frozen_at"] is not None and st["released_at"] is None:
-                pg = frames.body_to_gripper(self.p_body_world, self.cfg.p_body_gripper)
-                e_rel = float(np.linalg.norm(pg - m.release_p_world))
-                speed = float(np.linalg.norm(self.v_world))
-                if e_rel <= self.cfg.release_tolerance_m and speed <= self.cfg.release_max_speed_m_s:
-                    st["released_at"] = t
-                    self._release_p = pg
-                    self.bus.publish(ReleaseEvent(p_gripper_world=_tup(pg), error_m=round(e_rel, 4)))
-                    st["gripper"] = asyncio.create_task(
-                        asyncio.wait_for(self._gripper.release(self.cfg.gripper_instance), self.cfg.command_timeout_s))
-                elif t - st["frozen_at"] > self.cfg.release_wait_s:
-                    raise _TrackingAbort(e_rel, "release", f"did not settle within {self.cfg.release_tolerance_m * 100:.0f} cm "
-                                                           f"of the release point in {self.cfg.release_wait_s:.0f} s "
-                                                           f"(off by {e_rel:.3f} m): aborted and climbed")
+            if st["frozen_at"] is None:
+                return
+            speed = float(np.linalg.norm(self.v_world))
+            waited = t - st["frozen_at"]
+            if gates[st["gate"]][0] == "approach":
+                if err <= self.cfg.approach_tolerance_m and speed <= self.cfg.approach_max_speed_m_s:
+                    pass_gate(t)
+                elif waited > self.cfg.settle_wait_s:
+                    raise _TrackingAbort(err, "settle", f"did not settle within {self.cfg.approach_tolerance_m * 100:.0f} cm "
+                                                        f"of the approach pose in {self.cfg.settle_wait_s:.0f} s "
+                                                        f"(off by {err:.3f} m): aborted and climbed")
+                return
+            pg = frames.body_to_gripper(self.p_body_world, self.cfg.p_body_gripper)
+            e_rel = float(np.linalg.norm(pg - m.release_p_world))
+            if e_rel <= self.cfg.release_tolerance_m and speed <= self.cfg.release_max_speed_m_s:
+                self._release_p = pg
+                pass_gate(t)
+                self.bus.publish(ReleaseEvent(p_gripper_world=_tup(pg), error_m=round(e_rel, 4)))
+                st["gripper"] = asyncio.create_task(
+                    asyncio.wait_for(self._gripper.release(self.cfg.gripper_instance), self.cfg.command_timeout_s))
+            elif waited > self.cfg.release_wait_s:
+                raise _TrackingAbort(e_rel, "release", f"did not settle within {self.cfg.release_tolerance_m * 100:.0f} cm "
+                                                       f"of the release point in {self.cfg.release_wait_s:.0f} s "
+                                                       f"(off by {e_rel:.3f} m): aborted and climbed")
 
         def finished(t: float) -> bool:
-            return st["released_at"] is not None and mission_time(t) >= m.duration_s
+            return released() and mission_time(t) >= m.duration_s
 
         try:
             await self._stream(profile, finished, period, on_tick)

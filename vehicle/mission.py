@@ -27,6 +27,7 @@ class Mission:
     t_release_s: float     # mission time at which the gripper should open
     release_p_world: np.ndarray  # planned gripper point at release
     p_body_gripper: np.ndarray
+    t_descent_s: float | None = None  # mission time the vertical descent starts (the approach pose)
 
     @property
     def duration_s(self) -> float:
@@ -107,10 +108,13 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
         add(*straight_move(cur, p_plan[0], move_speed_m_s, move_accel_m_s2, dt_s), "approach")
     t_plan0 = t_end
     add(plan.t_s - plan.t_s[0], p_plan, plan.v_world, plan.phase)
+    i_desc = [i for i, ph in enumerate(plan.phase) if ph == "descent"]
+    t_descent = t_plan0 + float(plan.t_s[max(i_desc[0] - 1, 0)] - plan.t_s[0]) if i_desc else None
     t = np.concatenate(ts)
     # a zero-length first segment would leave duplicate times; drop them
     keep = np.concatenate([[True], np.diff(t) > 1e-9])
     return Mission(t_s=t[keep], p_body_world=np.concatenate(ps)[keep], v_world=np.concatenate(vs)[keep],
                    phase=tuple(np.array(phs, dtype=object)[keep]),
                    t_release_s=t_plan0 + float(plan.t_release_s - plan.t_s[0]),
-                   release_p_world=np.asarray(plan.release_p_world, float), p_body_gripper=off)
+                   release_p_world=np.asarray(plan.release_p_world, float), p_body_gripper=off,
+                   t_descent_s=t_descent)
