@@ -48,7 +48,14 @@ class ConsensusLocalizer:
     def __init__(self, backend: str | Localizer = "gemini", n: int = 5, radius_px: float | None = None,
                  radius_frac: float = 0.03, min_agreement: float = 0.6,
                  accept: tuple[str, ...] = ("ok",), **backend_config: Any):
-        if not isinstance(n, int) or n < 1 or n > 64:
+        try:  # CLI --config passes strings
+            n, radius_frac, min_agreement = int(n), float(radius_frac), float(min_agreement)
+            radius_px = None if radius_px in (None, "", "none") else float(radius_px)
+        except (TypeError, ValueError):
+            raise InputError("consensus", "n must be an integer; radius_px, radius_frac, min_agreement numbers") from None
+        if isinstance(accept, str):
+            accept = tuple(a.strip() for a in accept.split(",") if a.strip())
+        if n < 1 or n > 64:
             raise InputError("consensus.n", f"must be an integer 1..64, got {n!r}")
         if not 0 < min_agreement <= 1:
             raise InputError("consensus.min_agreement", f"must be in (0, 1], got {min_agreement!r}")

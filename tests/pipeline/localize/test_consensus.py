@@ -72,3 +72,9 @@ async def test_consensus_over_the_gemini_emulator(gemini_emu, scene):
     r = await get_localizer("consensus", backend="gemini", n=3, base_url=gemini_emu.url, **FAST).localize(scene, "x")
     assert r.ok and r.evidence["agreement"] == 1.0 and r.backend == "consensus(gemini)"
     assert len(gemini_emu.requests) == 3
+
+
+async def test_cli_style_string_config(scene):
+    inner = Scripted([(50, 50)])
+    r = await ConsensusLocalizer(inner, n="3", min_agreement="0.5", radius_px="8").localize(scene, "x")
+    assert r.ok and r.evidence["n"] == 3 and r.evidence["radius_px"] == 8.0

@@ -125,7 +125,7 @@ async def test_http_backend_token_and_server_errors(served, scene):
     assert bad.status == "editor_error" and "params may only hold" in bad.message
 
 
-@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@pytest.mark.filterwarnings("ignore:Using `httpx` with `starlette.testclient`")
 def test_reference_server_request_handling():
     """The server's validation, with starlette's TestClient (no network, pipeline faked)."""
     from starlette.testclient import TestClient
