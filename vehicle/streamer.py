@@ -45,6 +45,8 @@ class SetpointStreamer:
         self._realtime = realtime
         self._max_extrap_s = max_extrapolation_s
         self.send_times: list[float] = []
+        self.wake_lateness_s: list[float] = []   # diagnostics: scheduling vs time spent in MAVSDK
+        self.send_duration_s: list[float] = []
         self.errors: list[str] = []
         self.priority = "not started"
         self._thread = threading.Thread(target=self._run, name="setpoint-stream", daemon=True)
@@ -97,5 +99,7 @@ class SetpointStreamer:
                 t_next = t0 + k * self.period_s
             if self._stop.wait(t_next - now):
                 break
+            self.wake_lateness_s.append(time.monotonic() - t_next)
             if not self._paused:
                 self._send_now()
+                self.send_duration_s.append(time.monotonic() - self.send_times[-1] if self.send_times else 0.0)

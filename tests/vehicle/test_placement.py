@@ -16,8 +16,23 @@ async def test_full_placement_from_hover(sim_factory, executor_factory):
     sim = sim_factory("--start", "hover")
     ex = await executor_factory(sim_factory.port)
     plan = simple_placement_plan(P_STAR)
+    kinds: list[str] = []
+
+    async def consume():
+        async for ev in ex.events():  # the console's view: an async stream of typed events
+            kinds.append(ev.kind)
+            assert isinstance(ev.to_dict(), dict)
+            if ev.kind == "outcome":
+                return
+
+    import asyncio
+    consumer = asyncio.create_task(consume())
+    await asyncio.sleep(0)
     res = await ex.execute(plan)
+    await asyncio.wait_for(consumer, 2.0)
     assert res.status == VehicleStatus.DONE, res.message
+    assert {"phase", "position", "velocity", "flight_mode", "battery", "setpoint_rate", "tracking_error",
+            "release", "outcome"} <= set(kinds), set(kinds)
     rel = sim.event("released")
     assert rel is not None, "the sim never saw the gripper open"
     err = np.asarray(rel["p_gripper_world"]) - plan.release_p_world
