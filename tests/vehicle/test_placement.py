@@ -69,3 +69,14 @@ async def test_connect_alone_arms_and_moves_nothing(sim_factory, executor_factor
     names = [e["event"] for e in sim.events()]
     assert "armed" not in names and "mode" not in names
     assert sim.event("stopped")["setpoints"] == 0
+
+
+async def test_far_from_plan_start_moves_there_first(sim_factory, executor_factory):
+    sim = sim_factory("--start", "hover")  # hovering with the gripper at (0, 0, 2)
+    ex = await executor_factory(sim_factory.port)
+    plan = simple_placement_plan((0.7, 0.2, 1.0), start_world=(0.7, 0.0, 1.8))
+    res = await ex.execute(plan)
+    assert res.status == VehicleStatus.DONE, res.message
+    assert res.phases[:3] == ["offboard", "approach", "transit"]
+    rel = sim.event("released")
+    assert np.linalg.norm(np.asarray(rel["p_gripper_world"]) - plan.release_p_world) <= 0.03
