@@ -34,10 +34,14 @@ class Grounding:
     p_init_world: np.ndarray
     n_readings: int
     window_px: int
+    noise_m: float = 0.0      # depth noise on the marker's surface (robust plane-fit residual, 1 sigma)
 
 
-def robust_depth(depth_m: np.ndarray, u: float, v: float, cfg: GroundConfig = GroundConfig()) -> tuple[float, int, int]:
-    """(depth, number of readings used, half-window) at pixel (u, v); raises StageFailure(no_depth)."""
+def robust_depth(depth_m: np.ndarray, u: float, v: float, cfg: GroundConfig = GroundConfig(),
+                 return_pixels: bool = False):
+    """(depth, number of readings used, half-window) at pixel (u, v); raises StageFailure(no_depth).
+
+    With return_pixels, also the (u, v, depth) readings of the chosen surface."""
     h, w = depth_m.shape
     diag = float(np.hypot(w, h))
     r = max(2, int(round(cfg.window_frac * diag)))
@@ -67,14 +71,30 @@ def robust_depth(depth_m: np.ndarray, u: float, v: float, cfg: GroundConfig = Gr
     nearest = labels[np.argmin(dist2)]
     counts = np.bincount(labels)
     pick = nearest if counts[nearest] >= cfg.min_support else int(np.argmax(counts))
-    sel = d[labels == pick]
-    return float(np.median(sel)), int(sel.size), r
+    chosen = labels == pick
+    sel = d[chosen]
+    out = (float(np.median(sel)), int(sel.size), r)
+    if return_pixels:
+        return out + ((xx[chosen] + x0).astype(float), (yy[chosen] + y0).astype(float), sel)
+    return out
+
+
+def surface_noise_m(p: np.ndarray) -> float:
+    """Robust 1-sigma residual of points about their best-fit plane (0 with too few points)."""
+    if len(p) < 8:
+        return 0.0
+    c = p - np.median(p, axis=0)
+    normal = np.linalg.svd(c, full_matrices=False)[2][-1]
+    r = c @ normal
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
 def ground_pixel(scene: RGBDFrame, pixel, cfg: GroundConfig = GroundConfig()) -> Grounding:
     """Pixel on the scene image -> P_init in the world frame."""
     u, v = validate_pixel(pixel, scene.width, scene.height)
-    d, n, r = robust_depth(scene.depth_m, u, v, cfg)
+    d, n, r, su, sv, sd = robust_depth(scene.depth_m, u, v, cfg, return_pixels=True)
     p_cam = back_project(u, v, d, scene.intrinsics)[0]
     p_world = transform_points(scene.T_world_cam, p_cam[None])[0]
-    return Grounding(pixel=(u, v), depth_m=d, p_cam=p_cam, p_init_world=p_world, n_readings=n, window_px=r)
+    noise = surface_noise_m(back_project(su, sv, sd, scene.intrinsics))
+    return Grounding(pixel=(u, v), depth_m=d, p_cam=p_cam, p_init_world=p_world, n_readings=n, window_px=r,
+                     noise_m=noise)

@@ -73,6 +73,7 @@ class PlacementResult:
             doc["localization"] = self.localization
         if self.grounding is not None:
             doc["grounding"] = {"depth_m": round(self.grounding.depth_m, 5), "n_readings": self.grounding.n_readings,
+                                "noise_m": round(self.grounding.noise_m, 5),
                                 "window_px": self.grounding.window_px}
         if self.object is not None:
             doc["object"] = {"n_points": int(len(self.object.p_world)), "height_m": round(self.object.height_m, 4),
@@ -153,7 +154,7 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         hm = scene_model if scene_model is not None else build_scene_model(scene, config.scene)
         res.scene_model = hm
         clock.lap("scene")
-        rf = refine(og, g.p_init_world, hm, config.refine)
+        rf = refine(og, g.p_init_world, hm, config.refine, noise_m=g.noise_m)
         res.refinement, res.p_star_world = rf, rf.p_star_world
         clock.lap("refine")
         # 6. plan

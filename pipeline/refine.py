@@ -14,7 +14,13 @@ Decision, in the order the paper applies it:
     vertical face or floats: `off_surface`);
   * otherwise search the x-y plane within `search_radius_m` for the nearest offset whose rest is
     supported and not higher than P_init + lift_tol_m; none -> `no_collision_free_point`.
-P*.z is the median height of the supporting cells (robust to depth noise), not their maximum.
+Depth noise: each cell keeps the *highest* reading (so thin walls are never lost), which noise
+biases upwards by a few sigma; far from the camera (a stereo camera's sigma grows with range
+squared) that alone can exceed a fixed lift tolerance and send a correct point sideways. So the
+lift and contact tolerances widen to `noise_sigmas` times the depth noise measured on the marker's
+surface by the grounding stage. For the same reason P*.z, when the object rests on the marker's
+own surface, is P_init's z (a median of depths) rather than the height map's (a max); otherwise
+it is the median height of the supporting cells.
 """
 from __future__ import annotations
 
@@ -41,6 +47,7 @@ class RefineConfig:
     fill_radius_m: float = 0.10
     max_support_offset: float = 0.4  # touching cells' centroid within this share of the half-footprint
     footprint_margin_m: float = 0.005
+    noise_sigmas: float = 4.0        # tolerances >= this many measured noise sigmas
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,7 +85,8 @@ def footprint_kernel(obj: ObjectGeometry, cell_m: float, margin_m: float) -> tup
 
 
 def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
-           cfg: RefineConfig = RefineConfig()) -> Refinement:
+           cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0) -> Refinement:
+    """noise_m: depth noise (1 sigma, metres) on the marker's surface, from the grounding stage."""
     p_init = np.asarray(p_init_world, float)
     c = hmap.cell_m
     kernel, ax, ay = footprint_kernel(obj, c, cfg.footprint_margin_m)
@@ -94,6 +102,9 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     if a0 < a1 and b0 < b1:
         H[b0 - sy0:b1 - sy0, a0 - sx0:a1 - sx0] = hmap.height[b0:b1, a0:a1]
     known = ~np.isnan(H)
+    sigma = float(noise_m) if np.isfinite(noise_m) else 0.0
+    lift_tol = max(cfg.lift_tol_m, cfg.noise_sigmas * sigma)
+    contact_tol = max(cfg.contact_tol_m, cfg.noise_sigmas * sigma)
     Hf = np.where(known, H, _NEG).astype(np.float32)
     # Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
     # continue the lower neighbouring surface. For *support* only, fill unseen cells within
@@ -134,7 +145,7 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         far from the base point: an object resting on one wall or edge tips over."""
         vals = Hs[ri[idx, None] + fy[None, :], rj[idx, None] + fx[None, :]]   # (m, n_fp)
         obs = ~np.isnan(vals)
-        touch = obs & (vals >= rest_c[idx, None] - cfg.contact_tol_m)
+        touch = obs & (vals >= rest_c[idx, None] - contact_tol)
         nt = touch.sum(1)
         frac = nt / np.maximum(1, obs.sum(1))
         cxm = (touch * fx[None, :]).sum(1) / np.maximum(1, nt)
@@ -144,7 +155,7 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     def contact_z(i: int) -> float:
         """Median height of the seen cells the object touches at candidate i (robust to noise)."""
         vals = H[ri[i] + fy, rj[i] + fx]
-        t = ~np.isnan(vals) & (vals >= rest_c[i] - cfg.contact_tol_m)
+        t = ~np.isnan(vals) & (vals >= rest_c[i] - contact_tol)
         return float(np.median(vals[t])) if t.any() else float(rest_c[i])
 
     z_init = p_init[2]
@@ -159,11 +170,11 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         raise StageFailure(Status.OFF_SURFACE, f"nothing supports the object at P_init: the highest surface under it is "
                                                f"{(z_init - rest0) * 100:.0f} cm lower (the marker is on a vertical face or "
                                                "floats in the air) - pick a point on a horizontal surface")
-    ok0 = rest0 <= z_init + cfg.lift_tol_m and sup0[0] >= cfg.min_support_frac
+    ok0 = rest0 <= z_init + lift_tol and sup0[0] >= cfg.min_support_frac
     if ok0:
         best, frac, searched = 0, sup0[0], False
     else:
-        cand = np.nonzero((rest_c <= z_init + cfg.lift_tol_m) & (known_frac >= cfg.min_known_frac)
+        cand = np.nonzero((rest_c <= z_init + lift_tol) & (known_frac >= cfg.min_known_frac)
                           & (rest_c > float(_NEG) / 2))[0]
         best = None
         for chunk in np.array_split(cand, max(1, len(cand) // 64)) if len(cand) else []:
@@ -173,7 +184,7 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
                 best, frac = int(chunk[good[0]]), fr[good[0]]
                 break
         if best is None:
-            why = "lifted" if rest0 > z_init + cfg.lift_tol_m else "unsupported"
+            why = "lifted" if rest0 > z_init + lift_tol else "unsupported"
             raise StageFailure(Status.NO_COLLISION_FREE_POINT,
                                f"no collision-free, supported spot for the object within {cfg.search_radius_m * 100:.0f} cm "
                                f"of the marker (at the marker it would be {why}: resting "
@@ -181,7 +192,10 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
                                "choose another point")
         searched = True
     dx, dy = ox[best] * c, oy[best] * c
-    p_star = np.array([p_init[0] + dx, p_init[1] + dy, contact_z(best)])
+    z_star = contact_z(best)
+    if not searched and abs(z_star - z_init) <= contact_tol:
+        z_star = z_init  # resting on the marker's own surface: its median depth beats a max of cells
+    p_star = np.array([p_init[0] + dx, p_init[1] + dy, z_star])
     offset = p_star - p_init
     t = p_star - obj.base_point_world
     msg = ("placed at the marker" if not searched else

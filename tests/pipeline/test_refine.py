@@ -125,3 +125,26 @@ def test_point_outside_the_mapped_scene_is_off_surface(setup):
     with pytest.raises(StageFailure) as e:
         refine(og, np.array([30.0, 0.0, 0.7]), hm)
     assert e.value.status == Status.OFF_SURFACE
+
+
+def test_depth_noise_far_from_the_camera_does_not_push_a_good_point_sideways(sample_task):
+    """Stereo noise (sigma ~8 mm) biases the max-height map upwards; tolerances follow the noise
+    measured on the marker's surface, so a correct point stays put."""
+    from pipeline.geometry import RGBDFrame
+    from pipeline.place import place
+    scene = sample_task.scene
+    rng = np.random.default_rng(3)
+    noisy = scene.depth_m + rng.normal(0, 0.008, scene.depth_m.shape).astype(np.float32) * (scene.depth_m > 0)
+    frame = RGBDFrame(scene.color, noisy, scene.intrinsics, scene.T_world_cam)
+    target = [1.55, -0.05, 0.75]                       # open table between bin and tray
+    g = ground_pixel(frame, gt_pixel(sample_task, target))
+    assert 0.003 < g.noise_m < 0.012                   # the grounding stage measures the noise
+    res = place(frame, sample_task.object, pixel=gt_pixel(sample_task, target))
+    assert res.ok, res.message
+    assert not res.refinement.searched
+    assert np.linalg.norm(res.p_star_world - target) < 0.01
+    # control: with fixed tolerances the same point is pushed sideways by the noise alone
+    from pipeline.place import PlaceConfig
+    fixed = place(frame, sample_task.object, pixel=gt_pixel(sample_task, target),
+                  config=PlaceConfig(refine=RefineConfig(noise_sigmas=0.0)))
+    assert not fixed.ok or fixed.refinement.searched
