@@ -66,6 +66,7 @@ class ExecutorConfig:
     end_action: str = "hold"            # "hold" | "land"
     telemetry_event_rate_hz: float = 10.0
     realtime_stream: bool = True        # ask for SCHED_FIFO for the setpoint thread (falls back quietly)
+    stream_spin_s: float = 0.005        # yield-spin this long before each send deadline (VM wake-up latency)
 
     def __post_init__(self) -> None:
         if self.abort_action not in ("hold", "climb"):
@@ -348,7 +349,7 @@ class Executor:
         # PX4 rule: setpoints must already stream before offboard starts; the streamer sends the
         # first one synchronously in start() and keeps sending it while arm/offboard are in flight.
         self._streamer = SetpointStreamer(self._send_sync, self.cfg.setpoint_rate_hz, mission.sample(0.0)[0],
-                                          realtime=self.cfg.realtime_stream).start()
+                                          realtime=self.cfg.realtime_stream, spin_s=self.cfg.stream_spin_s).start()
         self._sends = self._streamer.send_times
         self._stream_sp = (mission.sample(0.0)[0], np.zeros(3))
         try:
