@@ -45,7 +45,10 @@ def register(sub) -> None:
     e.add_argument("tasks_dir")
     e.add_argument("--out", required=True, help="writes <out>/<artifact>/<task_id>.png and labels.json")
     e.add_argument("--artifacts", default=None, help="comma-separated subset (default: all)")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=int, default=0, help="artifact RNG seed; also the click-noise seed of --dot-at click")
+    e.add_argument("--dot-at", choices=("click", "gt"), default="click",
+                   help="dot at the same task's simulated click (default; compare PE with the click run) or at the GT pixel")
+    e.add_argument("--sigma-px", type=float, default=3.0, help="click noise (px) for --dot-at click; match the click run's --sigma-px")
     e.add_argument("--limit", type=int, default=None)
     e.add_argument("--evaluate", action="store_true", help="run the marker detector + placement, write editsim_report.*")
     e.add_argument("--click-report", default=None, help="report dir with a click run to compare PE with")
@@ -117,7 +120,8 @@ def _editsim(args) -> int:
     unknown = [a for a in arts if a not in ARTIFACTS]
     if unknown:
         raise SystemExit(f"unknown artifact(s) {unknown}; known: {', '.join(ARTIFACTS)}")
-    labels = write_edits(args.tasks_dir, args.out, arts, seed=args.seed, limit=args.limit, workers=args.workers)
+    labels = write_edits(args.tasks_dir, args.out, arts, seed=args.seed, limit=args.limit, workers=args.workers,
+                         dot_at=args.dot_at, click_sigma_px=args.sigma_px)
     print(f"wrote {len(labels)} edited images to {args.out}")
     if args.evaluate:
         rep = evaluate_editsim(args.tasks_dir, args.out, click_report=args.click_report, workers=args.workers)

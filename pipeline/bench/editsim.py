@@ -1,11 +1,16 @@
 """Edit simulator: a test instrument for the marker detector (never reported as a model).
 
-For each task it writes what an image-editing model might return: a neon-green dot at the GT
-pixel plus one labelled artifact of the kinds real editors are documented to produce
+For each task it writes what an image-editing model might return: a neon-green dot plus one
+labelled artifact of the kinds real editors are documented to produce
 (shared/docs/editor-apis.md sections 0 and 7): resampling to provider-native sizes/aspects,
 a few-pixel shift/zoom, JPEG/WebP compression, global colour/lighting change, a faint or tiny
 dot, two dots, a hallucinated extra object, a distorted region, a green object already in the
 scene, and no dot at all. Each image's label says which status the detector should report.
+
+Where the dot goes: by default at the simulated User-Click pixel of the same task (the `click`
+localizer's noise, same sigma and seed), so a detected dot's placement error compares per task
+with the click run: any difference is what the edit artifacts and the detector add. `dot_at="gt"`
+puts it at the GT pixel instead (then the comparison is with the `gt` run).
 
 Layout: <out>/<artifact>/<task_id>.png (edited image, possibly at another size) and
 <out>/labels.json. Each artifact folder is a replay folder (`bench run --localizer replay`).
@@ -24,7 +29,7 @@ import cv2
 import numpy as np
 
 from ..task import PlacementTask, load_task
-from .localizers import gt_pixel, task_rng
+from .localizers import SimClickLocalizer, gt_pixel, task_rng
 
 NEON = (57, 255, 20)
 
@@ -155,14 +160,27 @@ def _distort(img: np.ndarray, uv, rng) -> tuple[np.ndarray, dict]:
     return out, {"bbox": [int(x0), int(y0), rw, rh], "amplitude_px": round(amp, 1)}
 
 
-def simulate(task: PlacementTask, artifact: str, seed: int = 0) -> tuple[np.ndarray, dict[str, Any]]:
+DOT_AT = ("click", "gt")
+
+
+def dot_pixel(task: PlacementTask, dot_at: str = "click", click_sigma_px: float = 3.0, seed: int = 0) -> tuple[float, float]:
+    """Where the simulated editor puts the dot: the GT pixel, or the same task's simulated click."""
+    if dot_at == "gt":
+        return gt_pixel(task)
+    if dot_at == "click":
+        return SimClickLocalizer(task, click_sigma_px, seed).localize_sync().pixel
+    raise ValueError(f"dot_at must be one of {DOT_AT}, got {dot_at!r}")
+
+
+def simulate(task: PlacementTask, artifact: str, seed: int = 0, dot_at: str = "click",
+             click_sigma_px: float = 3.0) -> tuple[np.ndarray, dict[str, Any]]:
     """(edited image, label) for one task and artifact."""
     if artifact not in ARTIFACTS:
         raise ValueError(f"unknown artifact {artifact!r}")
     rng = task_rng(seed, f"{task.task_id}/{artifact}")
     img = task.scene.color
     h, w = img.shape[:2]
-    uv = gt_pixel(task)
+    uv = dot_pixel(task, dot_at, click_sigma_px, seed)
     r = 0.0055 * w
     info: dict[str, Any] = {}
     group, expected = ARTIFACTS[artifact]
@@ -209,7 +227,8 @@ def simulate(task: PlacementTask, artifact: str, seed: int = 0) -> tuple[np.ndar
         out = _codec(cv2.resize(out, size, interpolation=cv2.INTER_CUBIC), ".webp", 80)
         info["size"], info["quality"] = list(size), 80
     label = {"task_id": task.task_id, "category": task.category, "artifact": artifact, "group": group,
-             "expected_status": expected, "dot_pixel": None if artifact == "no_dot" else [round(uv[0], 2), round(uv[1], 2)],
+             "expected_status": expected, "dot_at": dot_at,
+             "dot_pixel": None if artifact == "no_dot" else [round(uv[0], 2), round(uv[1], 2)],
              "out_size": [int(out.shape[1]), int(out.shape[0])], **info}
     return out, label
 
@@ -221,13 +240,13 @@ def applicable(task: PlacementTask, artifact: str) -> bool:
 
 
 def _write_one(args) -> list[dict]:
-    task_dir, out, artifacts, seed = args
+    task_dir, out, artifacts, seed, dot_at, sigma = args
     task = load_task(task_dir)
     labels = []
     for a in artifacts:
         if not applicable(task, a):
             continue
-        img, lab = simulate(task, a, seed)
+        img, lab = simulate(task, a, seed, dot_at, sigma)
         d = Path(out) / a
         d.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(d / f"{task.task_id}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
@@ -241,11 +260,13 @@ def _pool(workers):
 
 
 def write_edits(tasks_dir, out_dir, artifacts=None, seed: int = 0, limit: int | None = None,
-                workers: int | None = None) -> list[dict]:
+                workers: int | None = None, dot_at: str = "click", click_sigma_px: float = 3.0) -> list[dict]:
     from .runner import list_tasks
+    if dot_at not in DOT_AT:
+        raise ValueError(f"dot_at must be one of {DOT_AT}, got {dot_at!r}")
     arts = list(artifacts or ARTIFACTS)
     dirs = list_tasks(tasks_dir)[: limit or None]
-    jobs = [(str(d), str(out_dir), arts, seed) for d in dirs]
+    jobs = [(str(d), str(out_dir), arts, seed, dot_at, float(click_sigma_px)) for d in dirs]
     pool = _pool(workers)
     try:
         res = list(pool.map(_write_one, jobs)) if pool else [_write_one(j) for j in jobs]
@@ -254,7 +275,7 @@ def write_edits(tasks_dir, out_dir, artifacts=None, seed: int = 0, limit: int | 
             pool.shutdown()
     labels = [lab for r in res for lab in r]
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    (Path(out_dir) / "labels.json").write_text(json.dumps({"seed": seed, "artifacts": {a: list(ARTIFACTS[a]) for a in arts},
+    (Path(out_dir) / "labels.json").write_text(json.dumps({"seed": seed, "dot_at": dot_at, "click_sigma_px": click_sigma_px, "artifacts": {a: list(ARTIFACTS[a]) for a in arts},
                                                            "labels": labels}, indent=1))
     return labels
 

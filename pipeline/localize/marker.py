@@ -39,7 +39,15 @@ class MarkerConfig:
     change_threshold: int = 40          # per-channel difference beyond the local 3x3 range
     distorted_frac: float = 0.06        # changed pixels outside the dot, fraction of the image
     region_min_frac: float = 0.002      # a changed region this big (of the image) is an alteration
-    novel_colour_frac: float = 0.45     # share of a region's colours absent nearby -> new object
+    region_group_px: int = 6            # changed pixels this close (analysis px) form one region
+    novel_colour_frac: float = 0.2      # share of a region's colours absent nearby -> new object (warps: < 0.07)
+    new_object_share: float = 0.5       # ...when such regions hold this share of all changed regions' area
+    moved_green_frac: float = 0.3       # original green lost next to a candidate (of its area) -> a moved object
+    structure_check: bool = True        # residual optical flow catches warps the intensity test misses
+    structure_min: float = 1.5          # residual flow (analysis px, image <= 640 px wide) counted as a local warp
+    structure_texture: float = 12.0     # ...where the original's grey gradient exceeds this
+    structure_diff_grey: float = 6.0    # ...and where the pixels themselves differ by more than this
+    structure_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST  # MEDIUM: as good on the editsim set, 3x slower
     register: bool = True
     max_register_px: int = 320          # ECC works on a copy at most this wide
 
@@ -110,6 +118,14 @@ def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320)
     return warp
 
 
+def _warp_reach_px(warp: np.ndarray | None, w: int, h: int) -> float:
+    """How far the registration moves the image corners (px): the band it fills from outside."""
+    if warp is None:
+        return 0.0
+    corners = np.array([[0, 0, 1], [w - 1, 0, 1], [0, h - 1, 1], [w - 1, h - 1, 1]], float)
+    return float(np.abs(corners @ warp.T - corners[:, :2]).max())
+
+
 def _fit_colour(original: np.ndarray, edited: np.ndarray, exclude: np.ndarray) -> np.ndarray:
     """Per-channel gain/offset mapping edited -> original (global lighting/colour shift), robust."""
     keep = ~exclude
@@ -136,6 +152,11 @@ def _fit_colour(original: np.ndarray, edited: np.ndarray, exclude: np.ndarray) -
     return cv2.transform(edited, M)  # saturates to uint8
 
 
+def _max_channel(x: np.ndarray) -> np.ndarray:
+    """Per-pixel max over the 3 channels (numpy's .max(axis=2) is ~10x slower on HxWx3)."""
+    return np.maximum(np.maximum(x[..., 0], x[..., 1]), x[..., 2])
+
+
 def _greenness(img: np.ndarray) -> np.ndarray:
     i = img.astype(np.int16)
     return i[..., 1] - np.maximum(i[..., 0], i[..., 2])
@@ -147,7 +168,8 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
     dots, big = [], []
     if n <= 1:
         return dots, big
-    gain_sum = np.bincount(labels.ravel(), weights=gain.ravel().astype(np.float64), minlength=n)
+    fg = labels > 0  # sum over the few labelled pixels, not the whole image
+    gain_sum = np.bincount(labels[fg], weights=gain[fg].astype(np.float64), minlength=n)
     min_area = max(3, cfg.min_dot_area_frac * area_total)
     max_area = cfg.max_dot_area_frac * area_total
     for i in range(1, n):
@@ -166,6 +188,30 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
         blob["score"] = float(area * max(1.0, gain_sum[i] / area))
         dots.append(blob)
     return dots, big
+
+
+def _drop_moved_green(dots: list[dict], original: np.ndarray, registered: np.ndarray, cfg: MarkerConfig) -> list[dict]:
+    """Drop candidates that are a green object of the original moved or reshaped by the edit (a
+    warp): next to them the original's green was lost. A dot adds green and removes none; the
+    change test still sees the moved object."""
+    if not dots:
+        return dots
+    h0, h1 = cfg.hue_range
+    green = lambda im: cv2.inRange(cv2.cvtColor(im, cv2.COLOR_RGB2HSV), (h0, cfg.min_saturation, cfg.min_value),  # noqa: E731
+                                   (h1, 255, 255)) > 0
+    lost = green(original) & ~green(registered)
+    if not lost.any():
+        return dots
+    lost = cv2.morphologyEx(lost.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))  # not edge noise
+    H, W = lost.shape
+    keep = []
+    for b in dots:
+        x, y, bw, bh = b["bbox"]
+        m = max(bw, bh)
+        n_lost = int(np.count_nonzero(lost[max(0, y - m):min(H, y + bh + m), max(0, x - m):min(W, x + bw + m)]))
+        if n_lost < cfg.moved_green_frac * b["area_px"]:
+            keep.append(b)
+    return keep
 
 
 def _merge_close(dots: list[dict], radius_px: float) -> list[dict]:
@@ -221,6 +267,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
 
     dots, big_green = _blobs(strong, gain, cfg, area_total)
+    dots = _drop_moved_green(dots, original, registered, cfg)
     diag = float(np.hypot(w, h))
     dots = _merge_close(dots, cfg.merge_radius_frac * diag)
     t2 = time.perf_counter()
@@ -236,7 +283,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     lo = cv2.erode(o_s, k3).astype(np.int16)
     hi = cv2.dilate(o_s, k3).astype(np.int16)
     e = cv2.GaussianBlur(normalised, (3, 3), 0).astype(np.int16)
-    excess = np.maximum(lo - e, e - hi).max(axis=2)
+    excess = _max_channel(np.maximum(lo - e, e - hi))
     changed = excess > cfg.change_threshold
     # The dots (and a margin for their halo/JPEG ringing) are the intended change.
     dot_zone = np.zeros((ah, aw), np.uint8)
@@ -246,9 +293,16 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     dot_zone = dot_zone > 0
     dot_zone |= faint_s & (cv2.dilate(dot_zone.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0)
     changed &= ~dot_zone
+    # Near the border a shift/zoom brings in content the original never showed: not an edit.
+    border = int(np.ceil(_warp_reach_px(warp, w, h) * s)) + 2 + int(0.01 * max(aw, ah))
+    changed[:border, :] = changed[-border:, :] = False
+    changed[:, :border] = changed[:, -border:] = False
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
+    moved = (_structure_changed(o_s, normalised, dot_zone, border, cfg, cfg.region_min_frac * aw * ah)
+             if cfg.structure_check else np.zeros_like(changed))
+    changed |= moved
     changed_frac = float(changed.mean())
-    regions = _changed_regions(changed, o_s, r_s, cfg, aw * ah)
+    regions = _changed_regions(changed, moved, o_s, r_s, cfg, aw * ah)
     for r in regions:  # report in input pixels
         r["bbox"] = [int(round(v / s)) for v in r["bbox"]]
         r["centroid"] = [round(v / s, 1) for v in r["centroid"]]
@@ -266,7 +320,10 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
         det.status, det.pixel = Status.SCENE_DISTORTED, suggestion
         det.message = (f"the edit changed {changed_frac:.0%} of the scene outside the marker; the model did not "
                        "keep the scene unchanged, so its marker cannot be trusted - retry or click the point")
-    elif any(r["kind"] == "new_object" for r in regions) or big_green:
+    elif big_green or (regions and sum(r["area_px"] for r in regions if r["kind"] == "new_object")
+                       >= cfg.new_object_share * sum(r["area_px"] for r in regions)):
+        # a new object is one dominant blob of new colours; novel colours scattered among many
+        # altered regions are a re-rendered scene (blur and shifts blend colours too)
         det.status, det.pixel = Status.OBJECT_HALLUCINATED, suggestion
         det.message = ("the edit added an object to the scene besides the marker; retry the model or click the point")
     elif regions:
@@ -300,15 +357,55 @@ def _pub(b: dict) -> dict:
             "score": round(float(b.get("score", 0.0)), 1)}
 
 
-def _changed_regions(changed: np.ndarray, original: np.ndarray, edited: np.ndarray, cfg: MarkerConfig,
-                     area_total: int) -> list[dict]:
+def _structure_changed(original: np.ndarray, edited: np.ndarray, dot_zone: np.ndarray, border_px: int,
+                       cfg: MarkerConfig, min_area_px: float) -> np.ndarray:
+    """Where the edit moved scene content locally (a warp), at the analysis size.
+
+    A smooth warp keeps every intensity within the local range of the original (so the intensity
+    test misses it, above all on low-contrast or periodic texture) but shifts edges by pixels; the
+    dense optical flow left after global registration measures that. DIS flow (~7 ms at 640x480;
+    Farneback took 60-100 ms) at the full analysis size: coarser loses fine texture (stripes alias
+    away). Motion counts only where the original has texture (flow is undefined on flat regions,
+    and a warp there changes nothing) and where the pixels did change (on repeated or weak
+    texture flow finds motion where the edit left the pixels as they were)."""
+    h, w = original.shape[:2]
+    none = np.zeros((h, w), bool)
+    blur = lambda im: cv2.GaussianBlur(im, (0, 0), 1.0)  # noqa: E731 - |blur(e) - blur(o)| = |blur(e - o)|, in uint8
+    diff = _max_channel(cv2.absdiff(blur(edited), blur(original)))
+    win = 8  # DIS patch size: flow within a patch or two of the border is extrapolated
+    keep = np.zeros((h, w), np.uint8)
+    m = max(win, border_px)
+    keep[m:h - m, m:w - m] = 1
+    keep[cv2.dilate(dot_zone.astype(np.uint8), np.ones((4 * win + 1, 4 * win + 1), np.uint8)) > 0] = 0
+    differs = cv2.dilate(((diff > cfg.structure_diff_grey) & (keep > 0)).astype(np.uint8), np.ones((5, 5), np.uint8))
+    if int(np.count_nonzero(differs)) < min_area_px:
+        return none  # too little changed for any region to count: skip the flow
+    a, b = cv2.cvtColor(original, cv2.COLOR_RGB2GRAY), cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
+    flow = cv2.DISOpticalFlow_create(cfg.structure_preset).calc(a, b, None)
+    fast = (flow[..., 0] ** 2 + flow[..., 1] ** 2) > cfg.structure_min ** 2
+    af = cv2.GaussianBlur(a, (0, 0), 1.0)
+    grad2 = cv2.Sobel(af, cv2.CV_32F, 1, 0, ksize=3) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1, ksize=3) ** 2
+    textured = cv2.dilate((grad2 > cfg.structure_texture ** 2).astype(np.uint8), np.ones((5, 5), np.uint8))
+    moved = (fast & (textured > 0) & (differs > 0) & (keep > 0)).astype(np.uint8)
+    return cv2.morphologyEx(moved, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0
+
+
+def _changed_regions(changed: np.ndarray, moved: np.ndarray, original: np.ndarray, edited: np.ndarray,
+                     cfg: MarkerConfig, area_total: int) -> list[dict]:
     """Large changed regions, each labelled new_object (colours not present around it) or altered."""
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(changed.astype(np.uint8), connectivity=8)
+    # A warp changes thin bands along every edge it moves: group changed pixels that lie close
+    # together into one region, but judge its size by the changed pixels themselves.
+    g = cfg.region_group_px
+    grouped = cv2.dilate(changed.astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)) if g > 0 else changed.astype(np.uint8)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(grouped, connectivity=8)
+    labels = np.where(changed, labels, 0)
+    counts = np.bincount(labels[changed], minlength=n)
     out = []
     min_area = cfg.region_min_frac * area_total
     h, w = changed.shape
     for i in range(1, n):
-        x, y, bw, bh, area = (int(v) for v in stats[i])
+        x, y, bw, bh, _ = (int(v) for v in stats[i])
+        area = int(counts[i])
         if area < min_area:
             continue
         # Colour novelty: share of the region's edited pixels whose (coarse) colour is rare in the
@@ -328,6 +425,12 @@ def _changed_regions(changed: np.ndarray, original: np.ndarray, edited: np.ndarr
             sm += np.roll(hist3, 1, axis=ax) + np.roll(hist3, -1, axis=ax)
         rare = sm.ravel()[code_e] < 0.002 * code_o.size
         novelty = float(rare.mean()) if rare.size else 0.0
+        # Shape: a new object changes a solid blob; a warp changes bands along the edges it moves.
+        pts = cv2.findNonZero(reg.astype(np.uint8))
+        hull_area = cv2.contourArea(cv2.convexHull(pts)) if pts is not None and len(pts) >= 3 else 0.0
+        solidity = float(reg.sum() / hull_area) if hull_area > 0 else 0.0
+        moved_share = float(moved[y0:y1, x0:x1][reg].mean())
         out.append({"bbox": [x, y, bw, bh], "area_px": area, "centroid": [round(float(cents[i][0]), 1), round(float(cents[i][1]), 1)],
-                    "novelty": round(novelty, 3), "kind": "new_object" if novelty >= cfg.novel_colour_frac else "altered"})
+                    "novelty": round(novelty, 3), "solidity": round(solidity, 3), "moved_share": round(moved_share, 3),
+                    "kind": "new_object" if novelty >= cfg.novel_colour_frac else "altered"})
     return out

@@ -118,3 +118,48 @@ def test_bad_images_raise_typed_errors(scene):
         detect_marker(scene, np.zeros((8, 8, 3), np.uint8))
     with pytest.raises(InputError, match="uint8"):
         detect_marker(scene, scene.astype(np.float32))
+
+
+def _wavy_warp(img, x0, y0, rw, rh, amp_px):
+    """A smooth local displacement (an editor 're-drawing' a patch): every output pixel is an
+    original pixel from a few px away, so intensities stay within the local range."""
+    ry, rx = np.mgrid[0:rh, 0:rw].astype(np.float32)
+    win = np.sin(np.pi * rx / rw) * np.sin(np.pi * ry / rh)
+    mx = rx + x0 + amp_px * win * np.sin(2 * np.pi * ry / (rh / 2.0))
+    my = ry + y0 + amp_px * win * np.cos(2 * np.pi * rx / (rw / 2.0))
+    out = img.copy()
+    out[y0:y0 + rh, x0:x0 + rw] = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return out
+
+
+def _striped(scene):
+    """The scene with a low-contrast striped mat (periodic texture defeats intensity tests)."""
+    out = scene.copy()
+    yy, xx = np.mgrid[0:160, 0:200]
+    stripes = (128 + 22 * np.sin(2 * np.pi * (xx + 0.4 * yy) / 7.0)).astype(np.uint8)
+    out[40:200, 60:260] = np.stack([stripes, (stripes * 0.7).astype(np.uint8), (stripes * 0.45).astype(np.uint8)], -1)
+    return out
+
+
+def test_local_warp_of_texture_is_scene_distorted(scene, target):
+    original = _striped(scene)
+    edited = _wavy_warp(draw_dot(original, *target), 60, 40, 200, 160, 7.0)
+    det = detect_marker(original, edited)
+    assert det.status == Status.SCENE_DISTORTED, det.message
+    r = max(det.regions, key=lambda r: r["area_px"])
+    assert r["kind"] == "altered" and r["moved_share"] > 0.5
+    x, y, bw, bh = r["bbox"]
+    assert 60 - 10 <= x and x + bw <= 260 + 10 and 40 - 10 <= y and y + bh <= 200 + 10   # located on the mat
+    # the same texture, untouched, with compression and a registration shift: not a distortion
+    ok = detect_marker(original, jpeg(shift_zoom(draw_dot(original, *target), 2.0, -1.5, 1.01), 80))
+    assert ok.status == Status.OK, ok.message
+
+
+def test_warped_green_object_is_not_taken_for_a_marker(scene, target):
+    original = scene.copy()
+    cv2.rectangle(original, (60, 80), (110, 180), (70, 225, 60), -1)     # a green box, away from the dot
+    edited = _wavy_warp(draw_dot(original, *target), 40, 50, 140, 160, 14.0)
+    det = detect_marker(original, edited)
+    assert det.status == Status.SCENE_DISTORTED, det.message
+    # the box's new green bulges are not dots: the one candidate is the real dot, as a suggestion
+    assert len(det.blobs) == 1 and _dist(det.pixel, target) < 1.0

@@ -14,7 +14,7 @@ from pipeline.localize.calling import Redactor, parse_retry_after, provider_mess
 from pipeline.localize.settings import FalSettings, GeminiSettings, OpenAISettings, ReplicateSettings
 
 from .conftest import FAST, KEY
-from .emulators import GeminiEmulator, emulator_process
+from .emulators import GeminiEmulator
 
 
 def test_parse_retry_after():
@@ -80,21 +80,18 @@ def test_bad_setting_is_an_actionable_input_error():
         get_localizer("gemini", timeout_s=-1)
 
 
-async def test_ten_concurrent_take_about_the_time_of_one(scene):
-    """No backend blocks the event loop: with a 2 s provider (emulated in its own process), 10
-    concurrent calls take about one call's time. What remains serial is CPU (PNG codec + marker
-    detection, ~0.1 s a call on a 2-core machine, in worker threads); a blocking client: ~10x."""
-    with emulator_process("GeminiEmulator", api_key=KEY, delay_s=2.0) as emu:
+async def test_ten_concurrent_calls_are_all_in_flight_at_once(scene):
+    """No backend blocks the event loop: with a provider that holds every request for 2 s, all 10
+    concurrent calls reach it before the first is answered (a blocking client would send them one
+    after another, 2 s apart). The wall-time figures are scripts/bench_concurrency.py's job."""
+    delay_s = 2.0
+    with GeminiEmulator(api_key=KEY, delay_s=delay_s) as emu:
         loc = get_localizer("gemini", base_url=emu.url, **{**FAST, "max_concurrency": 16})
-        assert (await loc.localize(scene, "x")).ok          # warm-up
-        t0 = time.perf_counter()
-        assert (await loc.localize(scene, "x")).ok
-        one = time.perf_counter() - t0
-        t0 = time.perf_counter()
         rs = await asyncio.gather(*(loc.localize(scene, "x") for _ in range(10)))
-        ten = time.perf_counter() - t0
-    assert all(r.ok for r in rs)
-    assert ten < 1.8 * one, (one, ten)
+        arrivals = sorted(r.t for r in emu.requests)
+    assert all(r.ok for r in rs), [r.message for r in rs if not r.ok]
+    assert len(arrivals) == 10
+    assert arrivals[-1] - arrivals[0] < delay_s, arrivals
 
 
 async def test_concurrency_limit_is_enforced(scene):
