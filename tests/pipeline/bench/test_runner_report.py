@@ -88,3 +88,17 @@ def test_editsim_labels_and_evaluation(tiny_set, tmp_path):
     assert per["clean"]["mps"] >= 75 and per["no_dot"]["correct_pct"] == 100
     assert (tmp_path / "e" / "editsim_report.md").is_file()
     assert set(ARTIFACTS[a][0] for a in ARTIFACTS) == {"visible", "failure", "faint"}
+
+
+def test_editsim_dot_sits_at_the_tasks_simulated_click(tiny_set):
+    """So a detected dot's PE compares per task with the click run (same sigma and seed)."""
+    task = load_task(sorted(tiny_set.glob("*/task.json"))[0].parent)
+    _, lab = simulate(task, "clean", seed=4)
+    click = SimClickLocalizer(task, 3.0, seed=4).localize_sync().pixel
+    assert lab["dot_at"] == "click"
+    assert np.allclose(lab["dot_pixel"], click, atol=0.01)
+    assert not np.allclose(lab["dot_pixel"], gt_pixel(task), atol=0.01)     # the click noise is there
+    _, lab_gt = simulate(task, "clean", seed=4, dot_at="gt")
+    assert np.allclose(lab_gt["dot_pixel"], gt_pixel(task), atol=0.01)
+    with pytest.raises(ValueError, match="dot_at"):
+        simulate(task, "clean", dot_at="elsewhere")
