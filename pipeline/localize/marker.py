@@ -4,8 +4,10 @@ Steps: (1) map the edited image onto the input pixel grid (per-axis resize, then
 registration that absorbs the few-pixel shift/zoom editors introduce); (2) normalise global
 colour/lighting with a per-channel gain/offset fit; (3) a pixel is a marker candidate when it is
 neon green *and* became greener than the original there (so green things already in the scene are
-never taken for the marker); (4) connected components -> plausible dots; (5) what changed outside
-the dots decides scene_distorted / object_hallucinated.
+never taken for the marker); (4) connected components -> plausible dots, minus green objects of
+the original that the edit merely moved; (5) what changed outside the dots - pixels beyond the
+original's local range, and local warps seen as residual optical flow - decides scene_distorted /
+object_hallucinated (a dominant region of colours the scene does not have nearby).
 
 The outcome uses the shared status vocabulary; the evidence (masks, blobs, change map, warp) is
 returned so the console can show why.
