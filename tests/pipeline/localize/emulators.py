@@ -14,6 +14,7 @@ import io
 import itertools
 import json
 import re
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -242,6 +243,11 @@ class Emulator:
             daemon_threads = True
             request_queue_size = 256
             allow_reuse_address = True
+
+            def handle_error(self, request, client_address):  # a client that hung up is not an error
+                if isinstance(sys.exc_info()[1], (ConnectionError, TimeoutError)):
+                    return
+                super().handle_error(request, client_address)
 
         self.server = Server(("127.0.0.1", 0), Handler)
         threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
