@@ -427,12 +427,9 @@ def _changed_regions(changed: np.ndarray, moved: np.ndarray, original: np.ndarra
             sm += np.roll(hist3, 1, axis=ax) + np.roll(hist3, -1, axis=ax)
         rare = sm.ravel()[code_e] < 0.002 * code_o.size
         novelty = float(rare.mean()) if rare.size else 0.0
-        # Shape: a new object changes a solid blob; a warp changes bands along the edges it moves.
-        pts = cv2.findNonZero(reg.astype(np.uint8))
-        hull_area = cv2.contourArea(cv2.convexHull(pts)) if pts is not None and len(pts) >= 3 else 0.0
-        solidity = float(reg.sum() / hull_area) if hull_area > 0 else 0.0
+        # evidence: how much of the region the flow test found (a warp) rather than the intensity test
         moved_share = float(moved[y0:y1, x0:x1][reg].mean())
         out.append({"bbox": [x, y, bw, bh], "area_px": area, "centroid": [round(float(cents[i][0]), 1), round(float(cents[i][1]), 1)],
-                    "novelty": round(novelty, 3), "solidity": round(solidity, 3), "moved_share": round(moved_share, 3),
+                    "novelty": round(novelty, 3), "moved_share": round(moved_share, 3),
                     "kind": "new_object" if novelty >= cfg.novel_colour_frac else "altered"})
     return out
