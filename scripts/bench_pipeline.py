@@ -35,6 +35,26 @@ def depth_mesh_bvh(frame, stride: int):
     return (time.perf_counter() - t0) * 1e3, len(tris)
 
 
+def host_reference_ms() -> float:
+    """A fixed CPU workload (blur, sort, small matmuls), median of 5: the same code reads slower
+    when the host is slow (a shared VM's neighbours), so a figure comes with the speed of the
+    machine at the time it was taken."""
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (720, 1280, 3), np.uint8)
+    v = rng.random(300_000)
+    m = rng.random((200, 200))
+    ts = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(4):
+            cv2.GaussianBlur(img, (0, 0), 2.0)
+        np.sort(v)
+        for _ in range(10):
+            m @ m
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(ts))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=30)
@@ -44,7 +64,7 @@ def main() -> None:
     from pipeline.place import STAGES, place_task
     from pipeline.scene_model import build_scene_model
 
-    print(f"stages 2-6, marker path, {args.runs} runs each (ms)")
+    print(f"stages 2-6, marker path, {args.runs} runs each (ms); host reference workload {host_reference_ms():.1f} ms")
     for w, h in ((640, 480), (1280, 720)):
         task = make_sample_task(w, h)
         uv, _ = project_world(task.p_gt_world, task.scene.intrinsics, task.scene.T_world_cam)
@@ -66,6 +86,7 @@ def main() -> None:
             build_scene_model(task.scene)
         hm_ms = (time.perf_counter() - t0) / 5 * 1e3
         bvh_ms, ntri = depth_mesh_bvh(task.scene, stride=max(1, w // 320))
+        print(f"   host reference workload now {host_reference_ms():.1f} ms")
         print(f"   scene geometry: height map {hm_ms:.1f} ms vs python-fcl BVH of the depth mesh "
               f"({ntri} triangles) {bvh_ms:.1f} ms to build")
 

@@ -192,16 +192,18 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
     return dots, big
 
 
-def _drop_moved_green(dots: list[dict], original: np.ndarray, registered: np.ndarray, cfg: MarkerConfig) -> list[dict]:
+def _drop_moved_green(dots: list[dict], original: np.ndarray, registered_hsv: np.ndarray,
+                      cfg: MarkerConfig) -> list[dict]:
     """Drop candidates that are a green object of the original moved or reshaped by the edit (a
     warp): next to them the original's green was lost. A dot adds green and removes none; the
     change test still sees the moved object."""
     if not dots:
         return dots
-    h0, h1 = cfg.hue_range
-    green = lambda im: cv2.inRange(cv2.cvtColor(im, cv2.COLOR_RGB2HSV), (h0, cfg.min_saturation, cfg.min_value),  # noqa: E731
-                                   (h1, 255, 255)) > 0
-    lost = green(original) & ~green(registered)
+    lo, hi = (cfg.hue_range[0], cfg.min_saturation, cfg.min_value), (cfg.hue_range[1], 255, 255)
+    green_o = cv2.inRange(cv2.cvtColor(original, cv2.COLOR_RGB2HSV), lo, hi) > 0
+    if not green_o.any():
+        return dots  # the usual case: nothing green in the scene to move
+    lost = green_o & ~(cv2.inRange(registered_hsv, lo, hi) > 0)
     if not lost.any():
         return dots
     lost = cv2.morphologyEx(lost.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))  # not edge noise
@@ -269,7 +271,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
 
     dots, big_green = _blobs(strong, gain, cfg, area_total)
-    dots = _drop_moved_green(dots, original, registered, cfg)
+    dots = _drop_moved_green(dots, original, hsv, cfg)
     diag = float(np.hypot(w, h))
     dots = _merge_close(dots, cfg.merge_radius_frac * diag)
     t2 = time.perf_counter()
