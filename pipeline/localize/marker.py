@@ -398,6 +398,9 @@ def _structure_changed(original: np.ndarray, edited: np.ndarray, dot_zone: np.nd
 def _changed_regions(changed: np.ndarray, moved: np.ndarray, original: np.ndarray, edited: np.ndarray,
                      cfg: MarkerConfig, area_total: int) -> list[dict]:
     """Large changed regions, each labelled new_object (colours not present around it) or altered."""
+    min_area = cfg.region_min_frac * area_total
+    if np.count_nonzero(changed) < min_area:
+        return []  # a clean edit: no region can be large enough
     # A warp changes thin bands along every edge it moves: group changed pixels that lie close
     # together into one region, but judge its size by the changed pixels themselves.
     g = cfg.region_group_px
@@ -406,7 +409,6 @@ def _changed_regions(changed: np.ndarray, moved: np.ndarray, original: np.ndarra
     labels = np.where(changed, labels, 0)
     counts = np.bincount(labels[changed], minlength=n)
     out = []
-    min_area = cfg.region_min_frac * area_total
     h, w = changed.shape
     for i in range(1, n):
         x, y, bw, bh, _ = (int(v) for v in stats[i])
