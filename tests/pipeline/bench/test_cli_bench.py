@@ -17,3 +17,16 @@ def test_bench_cli_generate_and_run(tmp_path, capsys):
     assert args.func(args) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["gt"]["n"] == 4
+
+
+def test_bench_cli_editsim_dot_at_and_evaluate(tiny_set, tmp_path, capsys):
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers(dest="command")
+    bench.register(sub)
+    out = tmp_path / "edits"
+    args = p.parse_args(["bench", "editsim", str(tiny_set), "--out", str(out), "--artifacts", "clean,no_dot",
+                         "--dot-at", "gt", "--workers", "1", "--evaluate"])
+    assert args.func(args) == 0
+    labels = json.loads((out / "labels.json").read_text())
+    assert labels["dot_at"] == "gt" and {lab["artifact"] for lab in labels["labels"]} == {"clean", "no_dot"}
+    assert (out / "editsim_report.md").is_file() and "no_dot" in capsys.readouterr().out
