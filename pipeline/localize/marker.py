@@ -193,18 +193,22 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
     return dots, big
 
 
-def _drop_moved_green(dots: list[dict], original: np.ndarray, registered_hsv: np.ndarray,
+def _neon(hsv: np.ndarray, cfg: MarkerConfig) -> np.ndarray:
+    """uint8 mask of the marker's colour (the HSV box of the config)."""
+    return cv2.inRange(hsv, (cfg.hue_range[0], cfg.min_saturation, cfg.min_value), (cfg.hue_range[1], 255, 255))
+
+
+def _drop_moved_green(dots: list[dict], original: np.ndarray, neon_edited: np.ndarray,
                       cfg: MarkerConfig) -> list[dict]:
     """Drop candidates that are a green object of the original moved or reshaped by the edit (a
     warp): next to them the original's green was lost. A dot adds green and removes none; the
     change test still sees the moved object."""
     if not dots:
         return dots
-    lo, hi = (cfg.hue_range[0], cfg.min_saturation, cfg.min_value), (cfg.hue_range[1], 255, 255)
-    green_o = cv2.inRange(cv2.cvtColor(original, cv2.COLOR_RGB2HSV), lo, hi) > 0
+    green_o = _neon(cv2.cvtColor(original, cv2.COLOR_RGB2HSV), cfg) > 0
     if not green_o.any():
         return dots  # the usual case: nothing green in the scene to move
-    lost = green_o & ~(cv2.inRange(registered_hsv, lo, hi) > 0)
+    lost = green_o & ~neon_edited
     if not lost.any():
         return dots
     lost = cv2.morphologyEx(lost.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))  # not edge noise
@@ -257,9 +261,8 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     hsv = cv2.cvtColor(registered, cv2.COLOR_RGB2HSV)
     gain = _greenness(registered) - _greenness(original)   # int16, >0 where it became greener
     gain_u8 = np.clip(gain, 0, 255).astype(np.uint8)
-    h0, h1 = cfg.hue_range
-    strong = cv2.inRange(hsv, (h0, cfg.min_saturation, cfg.min_value), (h1, 255, 255))
-    strong = cv2.bitwise_and(strong, cv2.inRange(gain_u8, cfg.min_green_gain, 255))
+    neon_e = _neon(hsv, cfg)
+    strong = cv2.bitwise_and(neon_e, cv2.inRange(gain_u8, cfg.min_green_gain, 255))
     # Faint: a dot blended into its background need not look green (neon at 30 % over red is
     # orange), but the change points towards green: G rose, and more than R and B did.
     delta = registered.astype(np.int16) - original.astype(np.int16)
@@ -272,7 +275,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
 
     dots, big_green = _blobs(strong, gain, cfg, area_total)
-    dots = _drop_moved_green(dots, original, hsv, cfg)
+    dots = _drop_moved_green(dots, original, neon_e > 0, cfg)
     diag = float(np.hypot(w, h))
     dots = _merge_close(dots, cfg.merge_radius_frac * diag)
     t2 = time.perf_counter()
