@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     "cli.vehicle",    # sim-vehicle, execute
     "cli.bench",
     "cli.models",
+    "cli.serve",      # the operator console + REST API
 ]
 
 

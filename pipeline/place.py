@@ -101,28 +101,33 @@ def _default_object(size_m) -> ObjectGeometry:
 
 
 class _Clock:
-    def __init__(self, timings: dict[str, float]):
+    def __init__(self, timings: dict[str, float], on_stage=None):
         self.t = time.perf_counter()
         self.timings = timings
+        self.on_stage = on_stage
 
     def lap(self, stage: str) -> None:
         now = time.perf_counter()
         self.timings[stage] = self.timings.get(stage, 0.0) + (now - self.t) * 1e3
         self.t = now
+        if self.on_stage is not None:
+            self.on_stage(stage, self.timings[stage])
 
 
 def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: np.ndarray | None = None,
           config: PlaceConfig = PlaceConfig(), scene_model: HeightMap | None = None,
-          start_p_world=None, localization: LocalizationResult | None = None) -> PlacementResult:
+          start_p_world=None, localization: LocalizationResult | None = None,
+          on_stage=None) -> PlacementResult:
     """Stages 2-6. Give exactly one of `pixel` (User-Click path), `edited` (marker path) or
     `localization` (a backend's result). Never raises for a stage failure: the result's status and
-    message say what happened; bad input raises InputError."""
+    message say what happened; bad input raises InputError. `on_stage(stage, ms)` is called as
+    each stage ends (the console's progress), on the calling thread."""
     given = sum(x is not None for x in (pixel, edited, localization))
     if given != 1:
         raise InputError("pixel/edited", "give exactly one of a pixel, an edited image or a localization result")
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
-    clock = _Clock(timings)
+    clock = _Clock(timings, on_stage)
     res = PlacementResult(status=Status.OK, message="", timings_ms=timings)
     try:
         # 2. localize

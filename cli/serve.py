@@ -1,0 +1,82 @@
+"""`aermani-place serve`: the operator console and REST API (FastAPI + uvicorn, viser beside it)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("serve", help="run the operator console and REST API",
+                       description="The web console (open the printed URL) and the REST API under /api/v1 "
+                                   "(OpenAPI at /docs). --demo: a generated scene library, the simulated vehicle, "
+                                   "Click mode and replay; Ctrl-C stops everything it started.")
+    p.add_argument("--host", default=None, help="interface to bind (default 127.0.0.1; anything else needs care: "
+                                                "set a token and a firewall)")
+    p.add_argument("--port", type=int, default=None, help="HTTP port (default 8000)")
+    p.add_argument("--data", type=Path, default=None, help="data folder: database, job artefacts (default build/console)")
+    p.add_argument("--scenes", type=Path, default=None, help="scene library folder (default DATA/scenes)")
+    p.add_argument("--vehicle", default=None, help="MAVLink URL to connect at start, e.g. udpin://0.0.0.0:14540 "
+                                                   "(default: none, plans only)")
+    p.add_argument("--demo", action="store_true", help="demo scene library + the simulated vehicle as a child process")
+    p.add_argument("--no-view3d", action="store_true", help="do not start the viser 3D view")
+    p.add_argument("--view3d-port", type=int, default=None, help="port of the 3D view (default: a free one)")
+    p.add_argument("--abort-action", choices=["hold", "climb"], default=None, help="what Abort does in flight (default hold)")
+    p.add_argument("--log-level", default="warning")
+    p.set_defaults(func=_serve)
+
+
+def _serve(args) -> int:
+    import logging
+
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import ServerSettings
+
+    overrides = {k: v for k, v in {"host": args.host, "port": args.port, "data_dir": args.data, "scenes_dir": args.scenes,
+                                   "vehicle_url": args.vehicle, "view3d_port": args.view3d_port,
+                                   "abort_action": args.abort_action}.items() if v is not None}
+    if args.demo:
+        overrides["demo"] = True
+    if args.no_view3d:
+        overrides["view3d"] = False
+    settings = ServerSettings(**overrides)
+    token_configured = settings.token is not None and bool(settings.token.get_secret_value())
+    token = settings.ensure_token()
+    if settings.host not in LOOPBACK:
+        msg = "binding to a non-loopback interface: anyone who can reach it can read jobs"
+        if not token_configured:
+            msg += " - and the token was generated, not configured (set AERMANI_SERVE_TOKEN)"
+        print(f"WARNING: {msg}", file=sys.stderr)
+    logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.WARNING),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    console = app.state.console
+    shown = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0") else settings.host
+
+    def announce() -> None:
+        frag = f"#token={token}" if not token_configured else ""
+        print(f"AERMANI-PLACE console: http://{shown}:{settings.port}/{frag}", flush=True)
+        if token_configured:
+            print("  token: from AERMANI_SERVE_TOKEN (send it as 'Authorization: Bearer <token>')", flush=True)
+        print(f"  API: http://{shown}:{settings.port}/docs    3D view: {console.view_url() or 'off'}", flush=True)
+        if console.sim is not None:
+            print(f"  simulated vehicle: {console.sim.url} (child process {console.sim.proc.pid})", flush=True)
+        elif settings.vehicle_url:
+            print(f"  vehicle: {settings.vehicle_url} ({'connected' if console.vehicle.connected else 'NOT connected'})", flush=True)
+        else:
+            print("  vehicle: none (plans only; connect one from the page or POST /api/v1/vehicle/connect)", flush=True)
+        print("  Ctrl-C stops the console and everything it started.", flush=True)
+
+    console.announce = announce
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=args.log_level, access_log=False,
+                            lifespan="on", timeout_graceful_shutdown=5)
+    server = uvicorn.Server(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:
+        pass
+    return 0 if server.started else 1

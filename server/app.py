@@ -1,0 +1,313 @@
+"""The console's FastAPI app: factory, lifespan (store, scene library, vehicle link, job engine,
+3D view), error handlers, and the operator page at /."""
+from __future__ import annotations
+
+import asyncio
+import logging
+import sys
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from . import artefacts
+from .errors import ApiError, Problem, responses
+from .hub import EventHub
+from .jobs import JobEngine
+from .scenes import SceneLibrary
+from .schemas import Info
+from .settings import ServerSettings
+from .store import AsyncStore, open_store
+from .vehicle_link import SimChild, VehicleManager
+
+log = logging.getLogger("aermani.console")
+STATIC = Path(__file__).resolve().parents[1] / "static"
+VERSION = "0.2.0"
+
+
+class ViewBridge:
+    """Adapts the engine's moments (a plan, a flight, a position) to the viser view, for the job
+    the page shows. Clicks in the 3D view come back as overrides of that job."""
+
+    def __init__(self, console: "Console", view):
+        self.c, self.view = console, view
+        self.job_id: str | None = None
+
+    def _frame(self, scene_id: str):
+        return self.c.scenes.task(scene_id).scene
+
+    def show_job(self, job: dict[str, Any]) -> None:
+        from .view3d import PlanView
+        self.job_id = job["id"]
+        task = self.c.scenes.task(job["scene_id"])
+        self.view.show_scene(job["scene_id"], task.scene, self.c.scenes.scene_model(job["scene_id"], _scene_cfg()))
+        obj = None
+        if job.get("result") and task.object is not None:
+            from pipeline.objects import object_geometry
+            obj = object_geometry(task.object).p_world
+        pv = PlanView.from_json(job["id"], job["revision"], job["result"], obj) if job.get("result") else None
+        self.view.show_plan(pv)
+
+    def job_planned(self, job: dict[str, Any], result) -> None:
+        if self.job_id not in (None, job["id"]):
+            return
+        from .view3d import PlanView
+        self.job_id = job["id"]
+        try:
+            task = self.c.scenes.task(job["scene_id"])
+            self.view.show_scene(job["scene_id"], task.scene, result.scene_model)
+            self.view.show_plan(PlanView.from_result(job["id"], job["revision"], result))
+        except Exception:  # noqa: BLE001 - the 3D view must never break planning
+            log.exception("3D view update failed")
+
+    def flight_started(self, job_id: str) -> None:
+        if self.job_id == job_id:
+            self.view.clear_flight()
+
+    def vehicle_moved(self, p_body_world, p_gripper_world) -> None:
+        try:
+            self.view.update_vehicle(np.asarray(p_body_world), np.asarray(p_gripper_world))
+        except Exception:  # noqa: BLE001
+            log.exception("3D view vehicle update failed")
+
+    def on_click(self, p_world: np.ndarray) -> None:
+        """Viser thread: a click on the scene in 3D -> pixel -> override of the shown job."""
+        job_id = self.job_id
+        if job_id is None or self.c.loop is None:
+            return
+        from pipeline.geometry import project_world
+
+        async def go():
+            try:
+                job = await self.c.engine.get(job_id)
+                frame = self._frame(job["scene_id"])
+                uv, z = project_world(np.asarray(p_world, float)[None], frame.intrinsics, frame.T_world_cam)
+                if z[0] <= 0:
+                    return
+                await self.c.engine.override(job_id, [float(uv[0, 0]), float(uv[0, 1])])
+            except ApiError as e:
+                await self.c.engine.emit(job_id, "notice", {"message": f"3D click not used: {e.detail}"}, persist=False)
+            except Exception:  # noqa: BLE001
+                log.exception("3D click override failed")
+
+        asyncio.run_coroutine_threadsafe(go(), self.c.loop)
+
+
+def _scene_cfg():
+    from pipeline.place import PlaceConfig
+    return PlaceConfig().scene
+
+
+class Console:
+    """Everything the routes reach through `request.app.state.console`."""
+
+    def __init__(self, settings: ServerSettings):
+        self.settings = settings
+        self.token = settings.ensure_token()
+        self.hub = EventHub()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.sim: SimChild | None = None
+        self.view = None
+        self.bridge: ViewBridge | None = None
+        self.announce = None    # set by `serve`: prints the URL once everything is up
+
+    async def start(self) -> None:
+        s = self.settings
+        self.loop = asyncio.get_running_loop()
+        self.hub.bind(self.loop)
+        s.data_dir.mkdir(parents=True, exist_ok=True)
+        if s.demo:
+            from .demo import ensure_demo_library
+            await asyncio.to_thread(ensure_demo_library, s.scenes_path)
+        self.scenes = SceneLibrary(s.scenes_path, s.max_image_megapixels)
+        self.store = AsyncStore(open_store(s.db_url))
+        self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo)
+        if s.view3d:
+            try:
+                from .view3d import View3D
+                self.view = View3D(host=s.view3d_host or s.host, port=s.view3d_port)
+            except Exception as e:  # noqa: BLE001 - the console works without the 3D view
+                log.warning("3D view disabled: %s", e)
+                self.view = None
+        self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
+                                s.cpu_workers, simulated_drop=s.demo)
+        if self.view is not None:
+            self.bridge = ViewBridge(self, self.view)
+            self.engine.view = self.bridge
+            self.view.on_scene_click(self.bridge.on_click)
+        interrupted = await self.engine.recover()
+        if interrupted:
+            log.warning("interrupted at restart (not resumed): %s", ", ".join(interrupted))
+        url = None
+        if s.demo:
+            self.sim = await asyncio.to_thread(SimChild(s.data_dir, s.demo_vehicle_port).start)
+            url = self.sim.url
+        elif s.vehicle_url:
+            url = s.vehicle_url
+        if url:
+            try:
+                await self.vehicle.connect(url, simulated=s.demo)
+            except ApiError as e:
+                log.warning("vehicle not connected at start: %s", e.detail)
+        if self.announce is not None:
+            self.announce()
+
+    async def stop(self) -> None:
+        self.hub.close_all()
+        await self.engine.shutdown()
+        await self.vehicle.close()
+        if self.sim is not None:
+            await asyncio.to_thread(self.sim.stop)
+        if self.view is not None:
+            try:
+                self.view.stop()
+            except Exception:  # noqa: BLE001
+                pass
+        self.store.close()
+
+    def view_url(self) -> str | None:
+        return None if self.view is None else self.view.url()
+
+    # -- helpers the routes call (CPU, run in threads)
+    def overlay_png(self, job: dict[str, Any], revision: int) -> bytes:
+        import cv2
+        rev = self.store.call_sync("get_revision", job["id"], revision) if revision else None
+        edited = self.engine.jobs_dir / job["id"] / "edited.png"
+        if edited.is_file():
+            from pipeline.task import read_color
+            img = read_color(edited, "edited")
+        else:
+            img = self.scenes.task(job["scene_id"]).scene.color
+        if rev is None and not edited.is_file():
+            raise ApiError(404, "not_found", f"job {job['id']} has no localization yet")
+        pixel = (rev or {}).get("pixel")
+        det = (rev or {}).get("detection") or {}
+        cands = [b.get("pixel") for b in det.get("blobs") or [] if isinstance(b, dict) and b.get("pixel")]
+        h, w = self.scenes.task(job["scene_id"]).scene.color.shape[:2]
+        if img.shape[:2] != (h, w):
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        out = artefacts.marker_overlay(img, pixel, (rev or {}).get("status") or "no plan", cands)
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(out, cv2.COLOR_RGB2BGR))
+        return buf.tobytes()
+
+    def scene_ply(self, scene_id: str) -> bytes:
+        p, col = artefacts.scene_cloud(self.scenes.task(scene_id).scene)
+        return artefacts.ply_bytes(p, col)
+
+    async def segment(self, scene_id: str, body) -> dict[str, Any]:
+        try:
+            from pipeline.segment import SegmentPrompt, get_segmenter
+        except ImportError:
+            raise ApiError(503, "unavailable", "object segmentation is not installed in this build") from None
+        from pipeline.errors import InputError
+        task = await asyncio.to_thread(self.scenes.task, scene_id)
+        if task.object is None:
+            raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to segment: upload object_color "
+                                            "and object_depth with the scene")
+        try:
+            prompt = SegmentPrompt(points=[tuple(p) for p in body.points], box=tuple(body.box) if body.box else None,
+                                   text=body.text)
+            seg = get_segmenter(body.backend)
+            res = await seg.segment(task.object.frame, prompt)
+        except InputError as e:
+            raise ApiError(422, "invalid_input", str(e), field=e.field) from None
+        saved = False
+        if res.ok and body.save:
+            await asyncio.to_thread(self.scenes.save_mask, scene_id, res.mask)
+            saved = True
+        return {"scene_id": scene_id, "status": str(res.status), "message": res.message, "backend": res.backend,
+                "score": res.score, "saved": saved, "mask_pixels": int(res.mask.sum()) if res.mask is not None else 0,
+                "mask_url": f"/api/v1/scenes/{scene_id}/images/object_mask.png" if saved else None,
+                "overlay_url": f"/api/v1/scenes/{scene_id}/images/object_mask_overlay.png" if saved else None,
+                "timings_ms": {k: round(float(v), 2) for k, v in (res.timings_ms or {}).items()}}
+
+
+def create_app(settings: ServerSettings | None = None) -> FastAPI:
+    settings = settings or ServerSettings()
+    console = Console(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        await console.start()
+        try:
+            yield
+        finally:
+            await console.stop()
+
+    app = FastAPI(title="AERMANI-PLACE console API", version=VERSION, lifespan=lifespan,
+                  description="Language-guided placement for aerial manipulators: scenes, placement jobs (localize -> "
+                              "ground -> object -> refine -> plan), operator override and confirm, the vehicle, and SSE "
+                              "event streams. Mutating calls need `Authorization: Bearer <token>`. See docs/api.md.",
+                  generate_unique_id_function=lambda r: f"{r.tags[0]}-{r.name}" if r.tags else r.name)
+    app.state.console = console
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
+                           allow_headers=["Authorization", "Content-Type", "Idempotency-Key", "Last-Event-ID"])
+
+    @app.exception_handler(ApiError)
+    async def _api_error(request: Request, e: ApiError):
+        return JSONResponse(e.problem(), status_code=e.status, headers=e.headers)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, e: StarletteHTTPException):
+        err = ApiError(e.status_code, {404: "not_found", 405: "method_not_allowed"}.get(e.status_code, "http_error"),
+                       str(e.detail))
+        return JSONResponse(err.problem(), status_code=e.status_code, headers=getattr(e, "headers", None))
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, e: RequestValidationError):
+        errs = e.errors()
+        first = errs[0] if errs else {}
+        loc = [str(x) for x in first.get("loc", []) if x not in ("body", "query", "path", "header")]
+        field = ".".join(loc) or None
+        msg = "; ".join(f"{'.'.join(str(x) for x in er.get('loc', [])[1:]) or 'request'}: {er.get('msg')}" for er in errs[:5])
+        return JSONResponse(ApiError(422, "invalid_input", msg, field=field).problem(), status_code=422)
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, e: Exception):
+        log.error("unexpected error on %s %s: %s", request.method, request.url.path, e, exc_info=sys.exc_info())
+        return JSONResponse(ApiError(500, "internal_error", "the console hit an unexpected error; it is logged on the "
+                                                            "server. Nothing was flown.").problem(), status_code=500)
+
+    from .routes import events, jobs, localizers, scenes, vehicle
+    api = APIRouter(prefix="/api/v1")
+    for mod in (scenes, jobs, events, vehicle, localizers):
+        api.include_router(mod.router)
+
+    @api.get("/info", response_model=Info, tags=["info"], summary="Console version, demo mode, 3D view URL")
+    async def info() -> Any:
+        return {"version": VERSION, "demo": settings.demo, "view3d_url": console.view_url(),
+                "sqlite_version": getattr(console.store.store, "sqlite_version", None)}
+
+    from .deps import Auth
+    from .schemas import StrictModel
+
+    class ViewShow(StrictModel):
+        job_id: str
+
+    @api.post("/view", tags=["view"], dependencies=Auth, responses=responses(401, 404, 503), response_model=Info,
+              summary="Make the 3D view follow this job (the page calls it when it shows a job)")
+    async def view_show(body: ViewShow) -> Any:
+        if console.bridge is None:
+            raise ApiError(503, "unavailable", "the 3D view is not running (started with view3d off, or viser failed)")
+        job = await console.engine.get(body.job_id)
+        await asyncio.to_thread(console.bridge.show_job, job)
+        return {"version": VERSION, "demo": settings.demo, "view3d_url": console.view_url()}
+
+    app.include_router(api)
+
+    @app.get("/", include_in_schema=False)
+    async def index():
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    if STATIC.is_dir():
+        app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    _ = Problem
+    return app

@@ -1,0 +1,39 @@
+"""API errors: one JSON shape for every refusal (RFC 9457 problem details plus the field or the
+job state a client needs to act on)."""
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel
+
+
+class Problem(BaseModel):
+    type: str                      # machine-readable code: not_found, invalid_input, conflict, stale_revision, ...
+    title: str
+    status: int
+    detail: str                    # what happened and what to do about it, in words
+    field: str | None = None       # the offending request field, when one is to blame
+    state: str | None = None       # the job's current state, on a refused transition
+    holder_job_id: str | None = None
+
+
+class ApiError(Exception):
+    def __init__(self, status: int, code: str, detail: str, *, field: str | None = None,
+                 state: str | None = None, holder_job_id: str | None = None, headers: dict | None = None):
+        super().__init__(detail)
+        self.status, self.code, self.detail = status, code, detail
+        self.field, self.state, self.holder_job_id, self.headers = field, state, holder_job_id, headers
+
+    def problem(self) -> dict[str, Any]:
+        return Problem(type=self.code, title=TITLES.get(self.status, "Error"), status=self.status, detail=self.detail,
+                       field=self.field, state=self.state, holder_job_id=self.holder_job_id).model_dump(exclude_none=True)
+
+
+TITLES = {400: "Bad request", 401: "Unauthorized", 404: "Not found", 405: "Method not allowed", 409: "Conflict",
+          413: "Payload too large", 415: "Unsupported media type", 422: "Invalid input", 500: "Internal error",
+          503: "Unavailable"}
+
+
+def responses(*codes: int) -> dict[int, dict]:
+    """OpenAPI `responses=` for the error statuses a route can return."""
+    return {c: {"model": Problem, "description": TITLES.get(c, "Error")} for c in codes}

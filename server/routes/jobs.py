@@ -1,0 +1,125 @@
+"""/api/v1/jobs: placement jobs (create, list, get, override, confirm, abort, replay, artefacts)."""
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, Query, Response
+from fastapi.responses import FileResponse, PlainTextResponse
+
+from ..deps import Auth, ConsoleDep
+from ..errors import ApiError, responses
+from ..jobs import JobState
+from ..schemas import Abort, Confirm, Job, JobCreate, JobList, Pixel
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+ARTEFACTS = {
+    "edited.png": "image/png", "overlay.png": "image/png", "trajectory.json": "application/json",
+    "trajectory.csv": "text/csv", "object.ply": "application/octet-stream", "object_x_init.ply": "application/octet-stream",
+    "scene.ply": "application/octet-stream", "height.svg": "image/svg+xml", "flight.json": "application/json",
+}
+
+
+async def _full(c, job: dict) -> dict:
+    out = c.engine.public(job)
+    out["history"] = await c.store.call("transitions", job["id"])
+    out["revisions"] = await c.store.call("list_revisions", job["id"])
+    return out
+
+
+@router.post("", response_model=Job, status_code=202, dependencies=Auth, responses=responses(401, 404, 409, 422),
+             summary="Create a placement job (202: it runs; follow its URL or its events)")
+async def create_job(body: JobCreate, response: Response, c: ConsoleDep,
+                     idempotency_key: Annotated[str | None, Header(max_length=255)] = None) -> Any:
+    req = body.model_dump(mode="json")
+    req["options"] = {k: v for k, v in req["options"].items() if v is not None}
+    job, created = await c.engine.create(req, idempotency_key)
+    response.headers["Location"] = f"/api/v1/jobs/{job['id']}"
+    if not created:
+        response.status_code = 200
+    return await _full(c, job)
+
+
+@router.get("", response_model=JobList, responses=responses(422), summary="List jobs, newest first")
+async def list_jobs(c: ConsoleDep, state: Annotated[list[JobState] | None, Query()] = None,
+                    limit: Annotated[int, Query(ge=1, le=200)] = 50, offset: Annotated[int, Query(ge=0, le=10**9)] = 0) -> Any:
+    jobs, total = await c.store.call("list_jobs", [str(s) for s in state] if state else None, limit, offset)
+    return {"jobs": [c.engine.public(j) for j in jobs], "total": total, "limit": limit, "offset": offset}
+
+
+@router.get("/{job_id}", response_model=Job, responses=responses(404), summary="One job with its history")
+async def get_job(job_id: str, c: ConsoleDep) -> Any:
+    return await _full(c, await c.engine.get(job_id))
+
+
+@router.post("/{job_id}/override", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),
+             summary="Plan again from this pixel (a new plan revision); Click mode's localization")
+async def override(job_id: str, body: Pixel, c: ConsoleDep) -> Any:
+    return await _full(c, await c.engine.override(job_id, list(body.pixel)))
+
+
+@router.post("/{job_id}/confirm", response_model=Job, status_code=202, dependencies=Auth,
+             responses={**responses(401, 404, 409, 422), 200: {"model": Job, "description": "already confirmed: the same execution"}},
+             summary="Fly the plan revision the operator saw (the only way a job reaches the vehicle)")
+async def confirm(job_id: str, body: Confirm, response: Response, c: ConsoleDep) -> Any:
+    job, started = await c.engine.confirm(job_id, body.plan_revision)
+    if not started:
+        response.status_code = 200
+    return await _full(c, job)
+
+
+@router.post("/{job_id}/abort", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),
+             summary="Cancel localization in flight, drop a plan, or abort the flight (hold or climb)")
+async def abort(job_id: str, c: ConsoleDep, body: Abort | None = None) -> Any:
+    return await _full(c, await c.engine.abort(job_id, (body or Abort()).reason))
+
+
+@router.post("/{job_id}/replay", response_model=Job, status_code=201, dependencies=Auth, responses=responses(401, 404, 409, 422),
+             summary="A new job re-running this job's stored localization through today's pipeline")
+async def replay(job_id: str, c: ConsoleDep) -> Any:
+    job, _ = await c.engine.replay(job_id)
+    return await _full(c, job)
+
+
+@router.get("/{job_id}/revisions/{revision}", responses={**responses(404), 200: {"content": {"application/json": {}},
+            "description": "that revision's full placement result"}}, summary="A stored plan revision")
+async def get_revision(job_id: str, revision: int, c: ConsoleDep) -> Any:
+    await c.engine.get(job_id)
+    rev = await c.store.call("get_revision", job_id, revision) if 0 <= revision < 10**9 else None
+    if rev is None:
+        raise ApiError(404, "not_found", f"job {job_id} has no revision {revision}")
+    return rev
+
+
+@router.get("/{job_id}/artefacts/{name}", response_class=Response,
+            responses={**responses(404), 200: {"content": {m: {} for m in set(ARTEFACTS.values())},
+                                                "description": "the artefact"}},
+            summary="edited.png, overlay.png, trajectory.json|csv, object.ply, object_x_init.ply, scene.ply, height.svg, flight.json")
+async def artefact(job_id: str, name: str, c: ConsoleDep, revision: int | None = Query(None, ge=1, le=10**9)) -> Any:
+    job = await c.engine.get(job_id)
+    if name not in ARTEFACTS:
+        raise ApiError(404, "not_found", f"no artefact {name!r}; one of {', '.join(ARTEFACTS)}")
+    rev = revision or job["revision"]
+    jd = c.engine.jobs_dir / job_id
+    media = ARTEFACTS[name]
+    if name == "overlay.png":
+        png = await asyncio.to_thread(c.overlay_png, job, rev)
+        return Response(png, media_type=media)
+    if name == "scene.ply":
+        data = await asyncio.to_thread(c.scene_ply, job["scene_id"])
+        return Response(data, media_type=media, headers={"Content-Disposition": f'attachment; filename="{job["scene_id"]}.ply"'})
+    path = {"edited.png": jd / "edited.png", "trajectory.json": jd / f"rev-{rev}" / "plan.json",
+            "trajectory.csv": jd / f"rev-{rev}" / "trajectory.csv", "object.ply": jd / f"rev-{rev}" / "object_at_p_star.ply",
+            "object_x_init.ply": jd / f"rev-{rev}" / "object_at_x_init.ply", "height.svg": jd / "height.svg",
+            "flight.json": jd / "flight.json"}[name]
+    if not path.is_file():
+        raise ApiError(404, "not_found", f"job {job_id} has no {name}" + ("" if rev else " (no plan yet)"))
+    if name == "trajectory.json":
+        doc = json.loads(await asyncio.to_thread(path.read_text))
+        keep = ("status", "pixel", "p_star_world", "trajectory", "t_release_s", "release_p_world", "limits", "plan")
+        return Response(json.dumps({k: doc.get(k) for k in keep}), media_type=media)
+    if name == "trajectory.csv":
+        return PlainTextResponse(await asyncio.to_thread(path.read_text), media_type="text/csv")
+    return FileResponse(path, media_type=media, headers={"Cache-Control": "no-cache"})

@@ -1,0 +1,228 @@
+"""Request and response models of the REST API (what OpenAPI documents)."""
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from .jobs import JobState
+
+Finite = Field(allow_inf_nan=False)
+
+
+class StrictModel(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ---------------------------------------------------------------------------------------------- scenes
+class SceneInfo(BaseModel):
+    id: str
+    label: str
+    instruction: str
+    category: str | None = None
+    note: str | None = None
+    width: int | None = None
+    height: int | None = None
+    has_edit: bool = Field(description="a stored edit exists (edited.png): the `replay` localizer works offline")
+    has_object: bool
+    has_object_mask: bool
+    has_ground_truth: bool
+
+
+class SceneDetail(SceneInfo):
+    intrinsics: dict[str, float]
+    T_world_cam: list[list[float]]
+    object_intrinsics: dict[str, float] | None = None
+    images: dict[str, str] = Field(description="image name -> URL of its PNG")
+
+
+class SceneList(BaseModel):
+    scenes: list[SceneInfo]
+
+
+class SegmentRequest(StrictModel):
+    points: list[tuple[float, float]] = Field(default_factory=list, max_length=16,
+                                              description="clicks (u, v) on the object image, in pixels")
+    box: tuple[float, float, float, float] | None = Field(None, description="x0, y0, x1, y1 in pixels")
+    text: str | None = Field(None, max_length=200, description="the object's name (backends that understand names)")
+    backend: str = Field("tabletop", max_length=40)
+    save: bool = Field(True, description="store the mask with the scene (used by its jobs)")
+
+    @field_validator("points")
+    @classmethod
+    def _finite_points(cls, v):
+        for p in v:
+            if not all(abs(x) < 1e9 for x in p):
+                raise ValueError("points must be finite pixel coordinates")
+        return v
+
+    @field_validator("box")
+    @classmethod
+    def _finite_box(cls, v):
+        if v is not None and not all(abs(x) < 1e9 for x in v):
+            raise ValueError("box must be finite pixel coordinates")
+        return v
+
+
+class SegmentResponse(BaseModel):
+    scene_id: str
+    status: str
+    message: str
+    backend: str
+    score: float | None = None
+    saved: bool
+    mask_url: str | None = None
+    overlay_url: str | None = None
+    mask_pixels: int = 0
+    timings_ms: dict[str, float] = Field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------- jobs
+class LocalizerSpec(StrictModel):
+    name: str = Field("click", max_length=64, description="a registered localizer: any model backend, `click` or `replay`")
+    config: dict[str, Any] = Field(default_factory=dict, description="backend options (never keys: those come from the "
+                                                                     "server's environment); for `click`, {pixel: [u, v]} "
+                                                                     "to localize at once")
+
+
+class JobOptions(StrictModel):
+    h_offset_m: float | None = Field(None, ge=0.1, le=3.0, allow_inf_nan=False, description="approach height above the release point")
+    release_delta_m: float | None = Field(None, ge=0.0, le=0.2, allow_inf_nan=False, description="release this far above contact (δ)")
+    clearance_m: float | None = Field(None, ge=0.0, le=1.0, allow_inf_nan=False, description="transit clearance to the scene")
+    object_size_m: tuple[float, float, float] | None = Field(None, description="box (x, y, z) used when the scene has no object view")
+
+    @field_validator("object_size_m")
+    @classmethod
+    def _size(cls, v):
+        if v is not None and not all(0.005 <= x <= 1.0 for x in v):
+            raise ValueError("object_size_m: each side must be between 0.005 and 1.0 m")
+        return v
+
+
+class JobCreate(StrictModel):
+    scene_id: str = Field(max_length=80)
+    instruction: str | None = Field(None, max_length=500, description="default: the scene's stored instruction")
+    localizer: LocalizerSpec = Field(default_factory=LocalizerSpec)
+    options: JobOptions = Field(default_factory=JobOptions)
+
+
+class Pixel(StrictModel):
+    pixel: tuple[float, float] = Field(description="(u, v) on the scene image, pixels (u right, v down)")
+
+    @field_validator("pixel")
+    @classmethod
+    def _finite(cls, v):
+        if not all(abs(x) < 1e9 for x in v):
+            raise ValueError("pixel must be finite")
+        return v
+
+
+class Confirm(StrictModel):
+    plan_revision: int = Field(ge=0, le=1_000_000, description="the plan revision the operator saw")
+
+
+class Abort(StrictModel):
+    reason: str = Field("operator abort", max_length=200)
+
+
+class Transition(BaseModel):
+    t: float
+    from_state: str | None
+    to_state: str
+    event: str
+    detail: str
+
+
+class RevisionInfo(BaseModel):
+    revision: int
+    created_at: float
+    source: str
+    pixel: list[float] | None = None
+    status: str | None = None
+    message: str | None = None
+
+
+class Job(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    id: str
+    url: str
+    state: JobState = Field(description="created, localizing, planned, awaiting_confirmation, executing, done, failed, "
+                                        "aborted, interrupted (clients should show unknown states as busy)")
+    terminal: bool = Field(description="true when nothing more can happen to the job (done, aborted)")
+    allowed_actions: list[Literal["override", "confirm", "abort"]]
+    revision: int = Field(description="the current plan revision (0 before the first plan); confirm must name it")
+    scene_id: str
+    instruction: str
+    localizer: dict[str, Any]
+    options: dict[str, Any]
+    status: str | None = Field(None, description="the latest outcome in the shared status vocabulary (ok, no_marker, ...)")
+    message: str | None = None
+    stage: str | None = Field(None, description="the pipeline stage that failed, when one did")
+    stages: dict[str, Any] = Field(default_factory=dict, description="per stage: state and wall time (ms)")
+    pixel: list[float] | None = None
+    p_init_world: list[float] | None = None
+    p_star_world: list[float] | None = None
+    localization: dict[str, Any] | None = None
+    result: dict[str, Any] | None = Field(None, description="the current revision's full placement result (PLAN.json)")
+    execution: dict[str, Any] | None = None
+    replay_of: str | None = None
+    created_at: float
+    updated_at: float
+    history: list[Transition] | None = None
+    revisions: list[RevisionInfo] | None = None
+
+
+class JobList(BaseModel):
+    jobs: list[Job]
+    total: int
+    limit: int
+    offset: int
+
+
+# ---------------------------------------------------------------------------------------------- vehicle, localizers
+class VehicleStatusOut(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    connected: bool
+    url: str | None = None
+    simulated: bool = False
+    link_ok: bool = False
+    telemetry_age_s: float | None = None
+    armed: bool | None = None
+    flight_mode: str | None = None
+    landed_state: str | None = None
+    p_body_world: list[float] | None = None
+    p_gripper_world: list[float] | None = None
+    battery: dict[str, float] | None = None
+    setpoint: dict[str, float] | None = None
+    holder_job_id: str | None = None
+    abort_action: str
+    last_error: str | None = None
+
+
+class VehicleConnect(StrictModel):
+    url: str = Field(max_length=200, pattern=r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial)://[^\s]+$",
+                     description="MAVLink URL, e.g. udpin://0.0.0.0:14540")
+    timeout_s: float = Field(10.0, ge=0.5, le=60.0, allow_inf_nan=False)
+
+
+class LocalizerInfo(BaseModel):
+    name: str
+    description: str
+    kind: Literal["click", "replay", "editor", "pointer", "consensus"]
+    configured: bool = Field(description="usable now (its key is set, or it needs none)")
+    key_env: str | None = Field(None, description="the environment variable(s) its key is read from (never the key)")
+    model: str | None = None
+    needs: str | None = None
+
+
+class LocalizerList(BaseModel):
+    localizers: list[LocalizerInfo]
+
+
+class Info(BaseModel):
+    name: str = "AERMANI-PLACE console"
+    version: str
+    demo: bool
+    view3d_url: str | None = None
+    sqlite_version: str | None = None
+    auth: str = "Bearer token on every mutating call (POST); GETs are open on the bound interface"

@@ -1,0 +1,45 @@
+"""Console settings: pydantic-settings, env prefix AERMANI_SERVE_ (e.g. AERMANI_SERVE_TOKEN).
+`aermani-place serve` flags override them."""
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class ServerSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="AERMANI_SERVE_", extra="ignore", env_ignore_empty=True)
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    data_dir: Path = Path("build/console")           # database, job artefacts
+    scenes_dir: Path | None = None                    # scene library (task directories); default data_dir/scenes
+    database_url: str | None = None                   # default sqlite:///<data_dir>/console.db
+    token: SecretStr | None = None                    # bearer token for mutating calls; generated when unset
+    vehicle_url: str | None = None                    # MAVLink URL to connect at start (None: plans only)
+    demo: bool = False                                # demo scene library + simulated vehicle child process
+    demo_vehicle_port: int = 0                        # 0: a free UDP port
+    cors_origins: list[str] = Field(default_factory=list)   # closed unless configured
+    max_upload_mb: float = 40.0
+    max_image_megapixels: float = 12.0
+    model_concurrency: int = 32                       # model calls in flight at once (async)
+    cpu_workers: int = 2                              # threads for the CPU stages (ground..plan)
+    abort_action: str = "hold"                        # what an abort during a flight does: hold | climb
+    view3d: bool = True                               # the viser 3D view on its own port
+    view3d_port: int = 0                              # 0: a free port
+    view3d_host: str | None = None                    # default: same as host
+
+    @property
+    def scenes_path(self) -> Path:
+        return self.scenes_dir if self.scenes_dir is not None else self.data_dir / "scenes"
+
+    @property
+    def db_url(self) -> str:
+        return self.database_url or f"sqlite:///{self.data_dir / 'console.db'}"
+
+    def ensure_token(self) -> str:
+        if self.token is None or not self.token.get_secret_value():
+            self.token = SecretStr(secrets.token_urlsafe(24))
+        return self.token.get_secret_value()

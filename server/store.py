@@ -1,0 +1,269 @@
+"""Persistence behind one small interface: jobs, their plan revisions, every transition, and the
+job-level events a late or reconnecting client replays.
+
+`JobStore` is the interface the job engine uses; `SQLiteStore` is the default (one file, WAL,
+synchronous=FULL so that "the operator approved revision N" survives a pulled battery, not only a
+crash). A PostgreSQL store would implement the same methods. The store knows no job rules: the
+engine passes the state it expects and the store does a compare-and-set.
+
+All methods are synchronous and are called through `AsyncStore`, which runs them on one dedicated
+thread owning the one connection (no sqlite3 call on the event loop, one writer by construction).
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import sqlite3
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+  id TEXT PRIMARY KEY,
+  seq INTEGER NOT NULL,
+  created_at REAL NOT NULL,
+  updated_at REAL NOT NULL,
+  state TEXT NOT NULL,
+  revision INTEGER NOT NULL DEFAULT 0,
+  scene_id TEXT NOT NULL,
+  idempotency_key TEXT UNIQUE,
+  doc TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state);
+CREATE TABLE IF NOT EXISTS revisions (
+  job_id TEXT NOT NULL REFERENCES jobs(id),
+  revision INTEGER NOT NULL,
+  created_at REAL NOT NULL,
+  source TEXT NOT NULL,
+  doc TEXT NOT NULL,
+  PRIMARY KEY (job_id, revision)
+);
+CREATE TABLE IF NOT EXISTS transitions (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  job_id TEXT NOT NULL REFERENCES jobs(id),
+  t REAL NOT NULL,
+  from_state TEXT,
+  to_state TEXT NOT NULL,
+  event TEXT NOT NULL,
+  detail TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX IF NOT EXISTS transitions_job ON transitions(job_id);
+CREATE TABLE IF NOT EXISTS events (
+  id INTEGER PRIMARY KEY AUTOINCREMENT,
+  job_id TEXT NOT NULL,
+  t REAL NOT NULL,
+  kind TEXT NOT NULL,
+  data TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS events_job ON events(job_id, id);
+"""
+
+
+class StaleState(Exception):
+    """The job was not in the expected state (someone else moved it first)."""
+
+    def __init__(self, current: str | None):
+        super().__init__(current)
+        self.current = current
+
+
+class JobStore(Protocol):
+    def create_job(self, job: dict[str, Any], idempotency_key: str | None) -> dict[str, Any]: ...
+    def get_job(self, job_id: str) -> dict[str, Any] | None: ...
+    def get_job_by_key(self, key: str) -> dict[str, Any] | None: ...
+    def list_jobs(self, states: list[str] | None, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]: ...
+    def transition(self, job_id: str, expect: str, to: str, event: str, detail: str,
+                   updates: dict[str, Any], revision: int | None = None) -> dict[str, Any]: ...
+    def update_doc(self, job_id: str, updates: dict[str, Any]) -> dict[str, Any]: ...
+    def add_revision(self, job_id: str, revision: int, source: str, doc: dict[str, Any]) -> None: ...
+    def get_revision(self, job_id: str, revision: int) -> dict[str, Any] | None: ...
+    def list_revisions(self, job_id: str) -> list[dict[str, Any]]: ...
+    def transitions(self, job_id: str) -> list[dict[str, Any]]: ...
+    def add_event(self, job_id: str, kind: str, data: dict[str, Any]) -> int: ...
+    def events_after(self, job_id: str, after_id: int) -> list[dict[str, Any]]: ...
+    def jobs_in_states(self, states: list[str]) -> list[dict[str, Any]]: ...
+    def close(self) -> None: ...
+
+
+class SQLiteStore:
+    """JobStore on one SQLite file. Not thread-safe by itself: AsyncStore serialises the calls."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(str(self.path), timeout=5.0, isolation_level=None, check_same_thread=False)
+        self.db.row_factory = sqlite3.Row
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute("PRAGMA foreign_keys=ON")
+        self.db.executescript(SCHEMA)
+        self.sqlite_version = sqlite3.sqlite_version
+
+    # -- helpers
+    def _tx(self, fn: Callable[[sqlite3.Connection], Any]) -> Any:
+        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            out = fn(self.db)
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        self.db.execute("COMMIT")
+        return out
+
+    @staticmethod
+    def _row(r: sqlite3.Row | None) -> dict[str, Any] | None:
+        if r is None:
+            return None
+        doc = json.loads(r["doc"])
+        doc.update(id=r["id"], state=r["state"], revision=r["revision"], scene_id=r["scene_id"],
+                   created_at=r["created_at"], updated_at=r["updated_at"])
+        return doc
+
+    # -- jobs
+    def create_job(self, job: dict[str, Any], idempotency_key: str | None) -> dict[str, Any]:
+        now = time.time()
+        core = {k: job[k] for k in ("id", "state", "scene_id")}
+        doc = {k: v for k, v in job.items() if k not in ("id", "state", "revision", "scene_id", "created_at", "updated_at")}
+
+        def fn(db):
+            seq = db.execute("SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs").fetchone()[0]
+            db.execute("INSERT INTO jobs (id, seq, created_at, updated_at, state, revision, scene_id, idempotency_key, doc) "
+                       "VALUES (?, ?, ?, ?, ?, 0, ?, ?, ?)",
+                       (core["id"], seq, now, now, core["state"], core["scene_id"], idempotency_key, json.dumps(doc)))
+            db.execute("INSERT INTO transitions (job_id, t, from_state, to_state, event, detail) VALUES (?, ?, NULL, ?, 'create', '')",
+                       (core["id"], now, core["state"]))
+        self._tx(fn)
+        return self.get_job(core["id"])
+
+    def get_job(self, job_id: str) -> dict[str, Any] | None:
+        return self._row(self.db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
+
+    def get_job_by_key(self, key: str) -> dict[str, Any] | None:
+        return self._row(self.db.execute("SELECT * FROM jobs WHERE idempotency_key = ?", (key,)).fetchone())
+
+    def list_jobs(self, states, limit, offset):
+        where, args = "", []
+        if states:
+            where = f"WHERE state IN ({','.join('?' * len(states))})"
+            args = list(states)
+        total = self.db.execute(f"SELECT COUNT(*) FROM jobs {where}", args).fetchone()[0]
+        rows = self.db.execute(f"SELECT * FROM jobs {where} ORDER BY seq DESC LIMIT ? OFFSET ?", [*args, limit, offset]).fetchall()
+        return [self._row(r) for r in rows], int(total)
+
+    def transition(self, job_id, expect, to, event, detail, updates, revision=None):
+        """Compare-and-set: move job from `expect` to `to` (recording the transition) and merge
+        `updates` into its document, or raise StaleState with the state it really is in."""
+        now = time.time()
+
+        def fn(db):
+            r = db.execute("SELECT state, revision, doc FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            if r is None:
+                raise KeyError(job_id)
+            if r["state"] != expect:
+                raise StaleState(r["state"])
+            doc = json.loads(r["doc"])
+            doc.update(updates)
+            rev = r["revision"] if revision is None else revision
+            db.execute("UPDATE jobs SET state = ?, revision = ?, doc = ?, updated_at = ? WHERE id = ? AND state = ?",
+                       (to, rev, json.dumps(doc), now, job_id, expect))
+            db.execute("INSERT INTO transitions (job_id, t, from_state, to_state, event, detail) VALUES (?, ?, ?, ?, ?, ?)",
+                       (job_id, now, expect, to, event, detail))
+        self._tx(fn)
+        return self.get_job(job_id)
+
+    def update_doc(self, job_id, updates):
+        now = time.time()
+
+        def fn(db):
+            r = db.execute("SELECT doc FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            if r is None:
+                raise KeyError(job_id)
+            doc = json.loads(r["doc"])
+            doc.update(updates)
+            db.execute("UPDATE jobs SET doc = ?, updated_at = ? WHERE id = ?", (json.dumps(doc), now, job_id))
+        self._tx(fn)
+        return self.get_job(job_id)
+
+    def jobs_in_states(self, states):
+        rows = self.db.execute(f"SELECT * FROM jobs WHERE state IN ({','.join('?' * len(states))})", list(states)).fetchall()
+        return [self._row(r) for r in rows]
+
+    # -- revisions
+    def add_revision(self, job_id, revision, source, doc):
+        self._tx(lambda db: db.execute("INSERT INTO revisions (job_id, revision, created_at, source, doc) VALUES (?, ?, ?, ?, ?)",
+                                       (job_id, revision, time.time(), source, json.dumps(doc))))
+
+    def get_revision(self, job_id, revision):
+        r = self.db.execute("SELECT * FROM revisions WHERE job_id = ? AND revision = ?", (job_id, revision)).fetchone()
+        if r is None:
+            return None
+        return {"revision": r["revision"], "created_at": r["created_at"], "source": r["source"], **json.loads(r["doc"])}
+
+    def list_revisions(self, job_id):
+        rows = self.db.execute("SELECT revision, created_at, source, doc FROM revisions WHERE job_id = ? ORDER BY revision",
+                               (job_id,)).fetchall()
+        out = []
+        for r in rows:
+            d = json.loads(r["doc"])
+            out.append({"revision": r["revision"], "created_at": r["created_at"], "source": r["source"],
+                        "pixel": d.get("pixel"), "status": d.get("status"), "message": d.get("message")})
+        return out
+
+    # -- history
+    def transitions(self, job_id):
+        rows = self.db.execute("SELECT t, from_state, to_state, event, detail FROM transitions WHERE job_id = ? ORDER BY id",
+                               (job_id,)).fetchall()
+        return [{"t": r["t"], "from_state": r["from_state"], "to_state": r["to_state"], "event": r["event"],
+                 "detail": r["detail"]} for r in rows]
+
+    def add_event(self, job_id, kind, data):
+        cur = self.db.execute("INSERT INTO events (job_id, t, kind, data) VALUES (?, ?, ?, ?)",
+                              (job_id, time.time(), kind, json.dumps(data)))
+        return int(cur.lastrowid)
+
+    def events_after(self, job_id, after_id):
+        rows = self.db.execute("SELECT id, t, kind, data FROM events WHERE job_id = ? AND id > ? ORDER BY id LIMIT 10000",
+                               (job_id, after_id)).fetchall()
+        return [{"id": r["id"], "t": r["t"], "kind": r["kind"], "data": json.loads(r["data"])} for r in rows]
+
+    def close(self) -> None:
+        try:
+            self.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        finally:
+            self.db.close()
+
+
+class AsyncStore:
+    """Runs every store call on one dedicated thread: the event loop never touches sqlite3, and
+    there is exactly one connection (the WAL-reset bug of SQLite < 3.51.3 needs two)."""
+
+    def __init__(self, store: JobStore):
+        self.store = store
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="store")
+        self._lock = threading.Lock()
+
+    async def call(self, method: str, *args, **kw):
+        fn = getattr(self.store, method)
+        return await asyncio.get_running_loop().run_in_executor(self._pool, lambda: fn(*args, **kw))
+
+    def call_sync(self, method: str, *args, **kw):
+        """For startup/shutdown outside the loop."""
+        return self._pool.submit(getattr(self.store, method), *args, **kw).result()
+
+    def close(self) -> None:
+        self._pool.submit(self.store.close).result()
+        self._pool.shutdown(wait=True)
+
+
+def open_store(url: str) -> JobStore:
+    """'sqlite:///path/to/file.db' (or a bare path). Other schemes name the store to implement."""
+    if url.startswith("sqlite:///"):
+        return SQLiteStore(url[len("sqlite:///"):])
+    if "://" not in url:
+        return SQLiteStore(url)
+    scheme = url.split("://", 1)[0]
+    raise ValueError(f"database URL scheme {scheme!r} is not supported yet: use sqlite:///PATH "
+                     "(a PostgreSQL store would implement server.store.JobStore)")

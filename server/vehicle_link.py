@@ -1,0 +1,240 @@
+"""The one vehicle connection the console owns: the existing MAVSDK `Executor`, which job holds it,
+its telemetry fanned out to every subscriber, and (with --demo) the simulated vehicle as a child
+process that dies with the server."""
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import json
+import logging
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import ApiError
+from .hub import VEHICLE, EventHub
+
+log = logging.getLogger("aermani.console.vehicle")
+
+# executor events worth keeping in a job's history (telemetry is streamed, not stored)
+PERSISTED_KINDS = {"phase", "release", "outcome", "link", "armed", "flight_mode"}
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _die_with_parent() -> None:
+    """preexec_fn: the child gets SIGTERM when the server dies, even by kill -9 (Linux)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class SimChild:
+    """`python -m vehicle.sim` on a free 127.0.0.1 UDP port, hovering, events to a file."""
+
+    def __init__(self, data_dir: Path, port: int = 0, start: str = "hover"):
+        self.port = port or _free_udp_port()
+        self.events_path = Path(data_dir) / "sim-events.jsonl"
+        self.start_mode = start
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout_s: float = 15.0) -> "SimChild":
+        self.events_path.parent.mkdir(parents=True, exist_ok=True)
+        self.events_path.write_text("")
+        root = Path(__file__).resolve().parents[1]
+        env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        self.proc = subprocess.Popen([sys.executable, "-m", "vehicle.sim", "--port", str(self.port), "--start", self.start_mode,
+                                      "--events", str(self.events_path)], cwd=root, env=env,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=_die_with_parent)
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if self.proc.poll() is not None:
+                err = self.proc.stderr.read().decode(errors="replace")[-500:] if self.proc.stderr else ""
+                raise RuntimeError(f"the simulated vehicle exited at start: {err}")
+            if any(e.get("event") == "ready" for e in self.events()):
+                return self
+            time.sleep(0.05)
+        self.stop()
+        raise RuntimeError("the simulated vehicle did not start within 15 s")
+
+    def events(self) -> list[dict]:
+        try:
+            return [json.loads(x) for x in self.events_path.read_text().splitlines() if x.strip()]
+        except (OSError, ValueError):
+            return []
+
+    @property
+    def url(self) -> str:
+        return f"udpin://127.0.0.1:{self.port}"
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+class VehicleManager:
+    def __init__(self, hub: EventHub, abort_action: str = "hold", is_simulated: bool = False):
+        self.hub = hub
+        self.abort_action = abort_action
+        self.executor = None
+        self.url: str | None = None
+        self.holder_job_id: str | None = None
+        self.is_simulated = is_simulated
+        self._forward: asyncio.Task | None = None
+        self._battery: dict[str, float] | None = None
+        self._rate: dict[str, float] | None = None
+        self._listeners: list[Callable[[dict], None]] = []
+        self._lock = asyncio.Lock()
+        self.last_error: str | None = None
+
+    # ------------------------------------------------------------------ connection
+    async def connect(self, url: str, timeout_s: float = 10.0, simulated: bool | None = None) -> None:
+        from vehicle.executor import Executor, ExecutorConfig
+        from vehicle.safety import VehicleError
+
+        async with self._lock:
+            if self.holder_job_id is not None:
+                raise ApiError(409, "vehicle_busy", f"job {self.holder_job_id} is flying: abort it or wait before reconnecting",
+                               holder_job_id=self.holder_job_id)
+            await self._disconnect()
+            try:
+                ex = Executor(ExecutorConfig(connection_url=url, connect_timeout_s=timeout_s, abort_action=self.abort_action))
+            except ValueError as e:
+                raise ApiError(422, "invalid_input", str(e), field="url") from None
+            try:
+                await ex.connect()
+            except VehicleError as e:
+                await ex.close()
+                self.last_error = e.message
+                raise ApiError(409, "not_connected", e.message, field="url") from None
+            except Exception as e:  # noqa: BLE001 - a malformed URL surfaces from MAVSDK as anything
+                await ex.close()
+                self.last_error = str(e)
+                raise ApiError(422, "invalid_input", f"cannot connect to {url!r}: {e}", field="url") from None
+            self.executor, self.url, self.last_error = ex, url, None
+            if simulated is not None:
+                self.is_simulated = simulated
+            self._forward = asyncio.create_task(self._forward_events(ex))
+            self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
+
+    async def disconnect(self) -> None:
+        async with self._lock:
+            if self.holder_job_id is not None:
+                raise ApiError(409, "vehicle_busy", f"job {self.holder_job_id} is flying: abort it before disconnecting",
+                               holder_job_id=self.holder_job_id)
+            await self._disconnect()
+            self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
+
+    async def _disconnect(self) -> None:
+        if self._forward is not None:
+            self._forward.cancel()
+            await asyncio.gather(self._forward, return_exceptions=True)
+            self._forward = None
+        if self.executor is not None:
+            await self.executor.close()
+        self.executor, self.url = None, None
+
+    async def close(self) -> None:
+        if self.executor is not None:
+            self.executor.abort("console shutting down")
+        await self._disconnect()
+
+    # ------------------------------------------------------------------ telemetry
+    def add_listener(self, fn: Callable[[dict], None]) -> None:
+        self._listeners.append(fn)
+
+    async def _forward_events(self, ex) -> None:
+        try:
+            async for ev in ex.events():
+                d = ev.to_dict()
+                if d["kind"] == "battery":
+                    self._battery = {"voltage_v": d["voltage_v"], "remaining_percent": d["remaining_percent"]}
+                elif d["kind"] == "setpoint_rate":
+                    self._rate = {"rate_hz": d["rate_hz"], "max_gap_ms": d["max_gap_ms"]}
+                self.hub.publish(VEHICLE, {"kind": d["kind"], "data": d})
+                for fn in list(self._listeners):
+                    try:
+                        fn(d)
+                    except Exception:  # noqa: BLE001 - a listener must not stop the telemetry
+                        log.exception("vehicle event listener failed")
+        except asyncio.CancelledError:
+            raise
+
+    @property
+    def connected(self) -> bool:
+        ex = self.executor
+        return ex is not None and ex._system is not None
+
+    def gripper_world(self) -> np.ndarray | None:
+        from vehicle import frames
+        ex = self.executor
+        if ex is None or ex.p_body_world is None or not ex._position_fresh():
+            return None
+        return frames.body_to_gripper(ex.p_body_world, ex.cfg.p_body_gripper)
+
+    def status(self) -> dict[str, Any]:
+        ex = self.executor
+        r = lambda a: None if a is None else [round(float(x), 4) for x in a]  # noqa: E731
+        fresh = ex is not None and ex._position_fresh()
+        age = None if ex is None or not math.isfinite(ex.t_position_s) else round(time.monotonic() - ex.t_position_s, 3)
+        pg = self.gripper_world()
+        return {"connected": self.connected, "url": self.url, "simulated": self.is_simulated,
+                "link_ok": bool(ex is not None and ex.link_ok and fresh), "telemetry_age_s": age,
+                "armed": None if ex is None else ex.armed, "flight_mode": None if ex is None else ex.flight_mode,
+                "landed_state": None if ex is None else ex.landed_state,
+                "p_body_world": r(ex.p_body_world) if ex is not None and fresh else None,
+                "p_gripper_world": r(pg), "battery": self._battery, "setpoint": self._rate,
+                "holder_job_id": self.holder_job_id, "abort_action": self.abort_action, "last_error": self.last_error}
+
+    # ------------------------------------------------------------------ flying
+    def reserve(self, job_id: str) -> None:
+        """Called under the engine's confirm lock: one job holds the vehicle at a time."""
+        if self.holder_job_id is not None and self.holder_job_id != job_id:
+            raise ApiError(409, "vehicle_busy", f"the vehicle is flying job {self.holder_job_id}: wait for it or abort it first",
+                           holder_job_id=self.holder_job_id)
+        if not self.connected:
+            raise ApiError(409, "not_connected", "no vehicle is connected: connect one (POST /api/v1/vehicle/connect) "
+                                                 "or start the console with --demo / --vehicle URL")
+        if not self.executor._position_fresh():
+            raise ApiError(409, "not_connected", "the vehicle's telemetry is stale (no position for more than "
+                                                 f"{self.executor.cfg.stale_telemetry_s:.1f} s): check the link before flying")
+        self.holder_job_id = job_id
+        self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
+
+    def release_hold(self, job_id: str) -> None:
+        if self.holder_job_id == job_id:
+            self.holder_job_id = None
+            self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
+
+    def check_plan(self, trajectory) -> None:
+        """Fence + speed before anything is reserved (raises vehicle.safety.VehicleError)."""
+        if self.executor is not None:
+            self.executor.check_plan(trajectory)
+
+    async def execute(self, trajectory):
+        return await self.executor.execute(trajectory)
+
+    def abort(self, reason: str) -> bool:
+        if self.executor is None or self.holder_job_id is None:
+            return False
+        self.executor.abort(reason)
+        return True
