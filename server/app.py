@@ -202,12 +202,12 @@ class Console:
         return artefacts.ply_bytes(p, col)
 
     async def segment(self, scene_id: str, body) -> dict[str, Any]:
+        task = await asyncio.to_thread(self.scenes.task, scene_id)
         try:
             from pipeline.segment import SegmentPrompt, get_segmenter
         except ImportError:
             raise ApiError(503, "unavailable", "object segmentation is not installed in this build") from None
         from pipeline.errors import InputError
-        task = await asyncio.to_thread(self.scenes.task, scene_id)
         if task.object is None:
             raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to segment: upload object_color "
                                             "and object_depth with the scene")
@@ -276,30 +276,10 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         return JSONResponse(ApiError(500, "internal_error", "the console hit an unexpected error; it is logged on the "
                                                             "server. Nothing was flown.").problem(), status_code=500)
 
-    from .routes import events, jobs, localizers, scenes, vehicle
+    from .routes import events, info, jobs, localizers, scenes, vehicle
     api = APIRouter(prefix="/api/v1")
-    for mod in (scenes, jobs, events, vehicle, localizers):
+    for mod in (scenes, jobs, events, vehicle, localizers, info):
         api.include_router(mod.router)
-
-    @api.get("/info", response_model=Info, tags=["info"], summary="Console version, demo mode, 3D view URL")
-    async def info() -> Any:
-        return {"version": VERSION, "demo": settings.demo, "view3d_url": console.view_url(),
-                "sqlite_version": getattr(console.store.store, "sqlite_version", None)}
-
-    from .deps import Auth
-    from .schemas import StrictModel
-
-    class ViewShow(StrictModel):
-        job_id: str
-
-    @api.post("/view", tags=["view"], dependencies=Auth, responses=responses(401, 404, 503), response_model=Info,
-              summary="Make the 3D view follow this job (the page calls it when it shows a job)")
-    async def view_show(body: ViewShow) -> Any:
-        if console.bridge is None:
-            raise ApiError(503, "unavailable", "the 3D view is not running (started with view3d off, or viser failed)")
-        job = await console.engine.get(body.job_id)
-        await asyncio.to_thread(console.bridge.show_job, job)
-        return {"version": VERSION, "demo": settings.demo, "view3d_url": console.view_url()}
 
     app.include_router(api)
 

@@ -202,6 +202,11 @@ class JobEngine:
             if any(w in k.lower() for w in SECRET_WORDS):
                 raise ApiError(422, "invalid_input", f"localizer.config.{k}: keys and tokens come from the server's "
                                                      "environment only, never from a request", field=f"localizer.config.{k}")
+        for k in ("base_url", "url", "endpoint"):
+            if k in config:
+                raise ApiError(422, "invalid_input", f"localizer.config.{k}: a backend's address is set in the server's "
+                                                     f"environment (e.g. AERMANI_{name.upper().replace('-', '_')}_BASE_URL), "
+                                                     "so a request can never send a key elsewhere", field=f"localizer.config.{k}")
         cfg = dict(config)
         if name == "replay":
             if "folder" in cfg:
@@ -214,7 +219,11 @@ class JobEngine:
         if name == "click":
             cfg.pop("pixel", None)  # the pixel travels in the context
         try:
-            return get_localizer(name, **cfg)
+            loc = get_localizer(name, **cfg)
+            self._check_known_options(name, loc, config)
+            return loc
+        except ApiError:
+            raise
         except InputError as e:
             raise ApiError(422, "invalid_input", str(e), field=f"localizer.config.{e.field}") from None
         except TypeError as e:
@@ -222,6 +231,25 @@ class JobEngine:
                            field="localizer.config") from None
         except Exception as e:  # noqa: BLE001 - a backend's settings validation
             raise ApiError(422, "invalid_input", f"localizer {name!r}: {e}", field="localizer.config") from None
+
+    @staticmethod
+    def _check_known_options(name: str, loc, config: dict[str, Any]) -> None:
+        """Backends ignore settings they do not know; an operator's typo must not be ignored."""
+        import inspect
+        known: set[str] = set()
+        st = getattr(loc, "settings", None)
+        if st is not None:
+            known |= set(type(st).model_fields)
+        try:
+            known |= set(inspect.signature(type(loc).__init__).parameters) - {"self", "kwargs", "overrides", "settings"}
+        except (TypeError, ValueError):
+            return
+        if name == "click":
+            known.add("pixel")
+        unknown = sorted(set(config) - known)
+        if unknown and known:
+            raise ApiError(422, "invalid_input", f"localizer {name!r} has no option {', '.join(unknown)}; "
+                                                 f"it takes: {', '.join(sorted(known - {'api_key'}))}", field="localizer.config")
 
     async def create(self, req: dict[str, Any], idempotency_key: str | None = None) -> tuple[dict[str, Any], bool]:
         """Returns (job, created). Validation errors are ApiErrors before anything is stored."""

@@ -226,3 +226,7 @@ class Info(BaseModel):
     view3d_url: str | None = None
     sqlite_version: str | None = None
     auth: str = "Bearer token on every mutating call (POST); GETs are open on the bound interface"
+
+
+class ViewShow(StrictModel):
+    job_id: str = Field(max_length=64, description="the job the 3D view should show")
