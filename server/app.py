@@ -229,6 +229,34 @@ class Console:
                 "timings_ms": {k: round(float(v), 2) for k, v in (res.timings_ms or {}).items()}}
 
 
+def _problem_422_in_openapi(app: FastAPI) -> None:
+    """Every error, validation included, is a Problem (one shape for clients): say so in OpenAPI
+    instead of FastAPI's default HTTPValidationError for 422."""
+    from fastapi.openapi.utils import get_openapi
+
+    def openapi():
+        if app.openapi_schema:
+            return app.openapi_schema
+        doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+        comps = doc.setdefault("components", {}).setdefault("schemas", {})
+        comps.setdefault("Problem", Problem.model_json_schema(ref_template="#/components/schemas/{model}"))
+        ref = {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+        for ops in doc.get("paths", {}).values():
+            for op in ops.values():
+                if not isinstance(op, dict):
+                    continue
+                if "422" in op.get("responses", {}):
+                    op["responses"]["422"] = {"description": "Invalid input (the field is named)", "content": ref}
+                if "requestBody" in op:
+                    op["responses"].setdefault("400", {"description": "The body is not valid JSON / form data", "content": ref})
+        comps.pop("HTTPValidationError", None)
+        comps.pop("ValidationError", None)
+        app.openapi_schema = doc
+        return doc
+
+    app.openapi = openapi
+
+
 def create_app(settings: ServerSettings | None = None) -> FastAPI:
     settings = settings or ServerSettings()
     console = Console(settings)
@@ -257,9 +285,16 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, e: StarletteHTTPException):
+        headers = dict(getattr(e, "headers", None) or {})
+        if e.status_code == 405:   # every method the path has (from OpenAPI), not only the first route's
+            import re
+            for template, ops in app.openapi().get("paths", {}).items():
+                if re.fullmatch(re.sub(r"\{[^/}]+\}", "[^/]+", template), request.url.path):
+                    headers["Allow"] = ", ".join(sorted(m.upper() for m in ops))
+                    break
         err = ApiError(e.status_code, {404: "not_found", 405: "method_not_allowed"}.get(e.status_code, "http_error"),
                        str(e.detail))
-        return JSONResponse(err.problem(), status_code=e.status_code, headers=getattr(e, "headers", None))
+        return JSONResponse(err.problem(), status_code=e.status_code, headers=headers or None)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, e: RequestValidationError):
@@ -282,6 +317,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         api.include_router(mod.router)
 
     app.include_router(api)
+    _problem_422_in_openapi(app)
 
     @app.get("/", include_in_schema=False)
     async def index():

@@ -1,13 +1,14 @@
 """Request and response models of the REST API (what OpenAPI documents)."""
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field
 
 from .jobs import JobState
 
-Finite = Field(allow_inf_nan=False)
+PixelCoord = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
+Side = Annotated[float, Field(ge=0.005, le=1.0, allow_inf_nan=False)]
 
 
 class StrictModel(BaseModel):
@@ -41,27 +42,12 @@ class SceneList(BaseModel):
 
 
 class SegmentRequest(StrictModel):
-    points: list[tuple[float, float]] = Field(default_factory=list, max_length=16,
-                                              description="clicks (u, v) on the object image, in pixels")
-    box: tuple[float, float, float, float] | None = Field(None, description="x0, y0, x1, y1 in pixels")
+    points: list[tuple[PixelCoord, PixelCoord]] = Field(default_factory=list, max_length=16,
+                                                        description="clicks (u, v) on the object image, in pixels")
+    box: tuple[PixelCoord, PixelCoord, PixelCoord, PixelCoord] | None = Field(None, description="x0, y0, x1, y1 in pixels")
     text: str | None = Field(None, max_length=200, description="the object's name (backends that understand names)")
     backend: str = Field("tabletop", max_length=40)
     save: bool = Field(True, description="store the mask with the scene (used by its jobs)")
-
-    @field_validator("points")
-    @classmethod
-    def _finite_points(cls, v):
-        for p in v:
-            if not all(abs(x) < 1e9 for x in p):
-                raise ValueError("points must be finite pixel coordinates")
-        return v
-
-    @field_validator("box")
-    @classmethod
-    def _finite_box(cls, v):
-        if v is not None and not all(abs(x) < 1e9 for x in v):
-            raise ValueError("box must be finite pixel coordinates")
-        return v
 
 
 class SegmentResponse(BaseModel):
@@ -89,14 +75,7 @@ class JobOptions(StrictModel):
     h_offset_m: float | None = Field(None, ge=0.1, le=3.0, allow_inf_nan=False, description="approach height above the release point")
     release_delta_m: float | None = Field(None, ge=0.0, le=0.2, allow_inf_nan=False, description="release this far above contact (δ)")
     clearance_m: float | None = Field(None, ge=0.0, le=1.0, allow_inf_nan=False, description="transit clearance to the scene")
-    object_size_m: tuple[float, float, float] | None = Field(None, description="box (x, y, z) used when the scene has no object view")
-
-    @field_validator("object_size_m")
-    @classmethod
-    def _size(cls, v):
-        if v is not None and not all(0.005 <= x <= 1.0 for x in v):
-            raise ValueError("object_size_m: each side must be between 0.005 and 1.0 m")
-        return v
+    object_size_m: tuple[Side, Side, Side] | None = Field(None, description="box (x, y, z) in metres, used when the scene has no object view")
 
 
 class JobCreate(StrictModel):
@@ -107,14 +86,7 @@ class JobCreate(StrictModel):
 
 
 class Pixel(StrictModel):
-    pixel: tuple[float, float] = Field(description="(u, v) on the scene image, pixels (u right, v down)")
-
-    @field_validator("pixel")
-    @classmethod
-    def _finite(cls, v):
-        if not all(abs(x) < 1e9 for x in v):
-            raise ValueError("pixel must be finite")
-        return v
+    pixel: tuple[PixelCoord, PixelCoord] = Field(description="(u, v) on the scene image, pixels (u right, v down)")
 
 
 class Confirm(StrictModel):

@@ -243,7 +243,7 @@ class AsyncStore:
     def __init__(self, store: JobStore):
         self.store = store
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="store")
-        self._lock = threading.Lock()
+        self._closed = False
 
     async def call(self, method: str, *args, **kw):
         fn = getattr(self.store, method)
@@ -254,6 +254,9 @@ class AsyncStore:
         return self._pool.submit(getattr(self.store, method), *args, **kw).result()
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         self._pool.submit(self.store.close).result()
         self._pool.shutdown(wait=True)
 

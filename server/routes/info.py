@@ -24,11 +24,11 @@ async def info(c: ConsoleDep) -> Any:
     return _info(c)
 
 
-@router.post("/view", response_model=Info, dependencies=Auth, responses=responses(401, 404, 503),
+@router.post("/view", response_model=Info, dependencies=Auth, responses=responses(401, 404, 409),
              summary="Make the 3D view follow this job (the page calls it when it shows a job)")
 async def view_show(body: ViewShow, c: ConsoleDep) -> Any:
     if c.bridge is None:
-        raise ApiError(503, "unavailable", "the 3D view is not running (started with view3d off, or viser failed)")
+        raise ApiError(409, "unavailable", "the 3D view is not running (started with view3d off, or viser failed)")
     job = await c.engine.get(body.job_id)
     await asyncio.to_thread(c.bridge.show_job, job)
     return _info(c)
