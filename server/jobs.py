@@ -92,6 +92,7 @@ ACTIONS = ("override", "confirm", "abort")
 FINAL_STATES = frozenset({S.DONE, S.ABORTED})          # nothing more can happen to the job
 ACTIVE_STATES = frozenset({S.LOCALIZING, S.PLANNED, S.EXECUTING})   # work in flight: interrupted by a restart
 EXECUTION_FINAL = {"done": "finish", "aborted": "abort"}   # executor status -> event (anything else: fail)
+DURABLE_EVENTS = frozenset({"confirm", "finish", "fail", "abort", "interrupt"})   # fsync'd (synchronous=FULL)
 SECRET_WORDS = ("key", "token", "secret", "password", "authorization")
 
 
@@ -163,8 +164,10 @@ class JobEngine:
         to = allowed(job["state"], event)
         if to is None:
             raise ApiError(409, "conflict", f"cannot {event} a job that is {job['state']}", state=job["state"])
+        durable = event in DURABLE_EVENTS
         try:
-            new = await self.store.call("transition", job["id"], job["state"], str(to), event, detail, updates or {}, revision)
+            new = await self.store.call("transition", job["id"], job["state"], str(to), event, detail, updates or {}, revision,
+                                        durable)
         except StaleState as e:
             raise ApiError(409, "conflict", f"the job moved to {e.current} meanwhile; reload it", state=e.current) from None
         await self.emit(job["id"], "state", {"from": job["state"], "to": str(to), "event": event, "detail": detail,

@@ -3,7 +3,10 @@ job-level events a late or reconnecting client replays.
 
 `JobStore` is the interface the job engine uses; `SQLiteStore` is the default (one file, WAL,
 synchronous=FULL so that "the operator approved revision N" survives a pulled battery, not only a
-crash). A PostgreSQL store would implement the same methods. The store knows no job rules: the
+crash, for the transitions that matter (confirm, the flight's outcome, interrupted), NORMAL for
+the rest (a commit then survives a crash or kill -9, and costs ~0.01 ms instead of an fsync's
+~3 ms: twenty jobs writing their progress would otherwise queue every read behind fsyncs).
+A PostgreSQL store would implement the same methods. The store knows no job rules: the
 engine passes the state it expects and the store does a compare-and-set.
 
 All methods are synchronous and are called through `AsyncStore`, which runs them on one dedicated
@@ -76,7 +79,7 @@ class JobStore(Protocol):
     def get_job_by_key(self, key: str) -> dict[str, Any] | None: ...
     def list_jobs(self, states: list[str] | None, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]: ...
     def transition(self, job_id: str, expect: str, to: str, event: str, detail: str,
-                   updates: dict[str, Any], revision: int | None = None) -> dict[str, Any]: ...
+                   updates: dict[str, Any], revision: int | None = None, durable: bool = False) -> dict[str, Any]: ...
     def update_doc(self, job_id: str, updates: dict[str, Any]) -> dict[str, Any]: ...
     def add_revision(self, job_id: str, revision: int, source: str, doc: dict[str, Any]) -> None: ...
     def get_revision(self, job_id: str, revision: int) -> dict[str, Any] | None: ...
@@ -97,20 +100,26 @@ class SQLiteStore:
         self.db = sqlite3.connect(str(self.path), timeout=5.0, isolation_level=None, check_same_thread=False)
         self.db.row_factory = sqlite3.Row
         self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.execute("PRAGMA foreign_keys=ON")
         self.db.executescript(SCHEMA)
         self.sqlite_version = sqlite3.sqlite_version
 
     # -- helpers
-    def _tx(self, fn: Callable[[sqlite3.Connection], Any]) -> Any:
-        self.db.execute("BEGIN IMMEDIATE")
+    def _tx(self, fn: Callable[[sqlite3.Connection], Any], durable: bool = False) -> Any:
+        if durable:
+            self.db.execute("PRAGMA synchronous=FULL")
         try:
-            out = fn(self.db)
-        except BaseException:
-            self.db.execute("ROLLBACK")
-            raise
-        self.db.execute("COMMIT")
+            self.db.execute("BEGIN IMMEDIATE")
+            try:
+                out = fn(self.db)
+            except BaseException:
+                self.db.execute("ROLLBACK")
+                raise
+            self.db.execute("COMMIT")
+        finally:
+            if durable:
+                self.db.execute("PRAGMA synchronous=NORMAL")
         return out
 
     @staticmethod
@@ -153,7 +162,7 @@ class SQLiteStore:
         rows = self.db.execute(f"SELECT * FROM jobs {where} ORDER BY seq DESC LIMIT ? OFFSET ?", [*args, limit, offset]).fetchall()
         return [self._row(r) for r in rows], int(total)
 
-    def transition(self, job_id, expect, to, event, detail, updates, revision=None):
+    def transition(self, job_id, expect, to, event, detail, updates, revision=None, durable=False):
         """Compare-and-set: move job from `expect` to `to` (recording the transition) and merge
         `updates` into its document, or raise StaleState with the state it really is in."""
         now = time.time()
@@ -171,7 +180,7 @@ class SQLiteStore:
                        (to, rev, json.dumps(doc), now, job_id, expect))
             db.execute("INSERT INTO transitions (job_id, t, from_state, to_state, event, detail) VALUES (?, ?, ?, ?, ?, ?)",
                        (job_id, now, expect, to, event, detail))
-        self._tx(fn)
+        self._tx(fn, durable)
         return self.get_job(job_id)
 
     def update_doc(self, job_id, updates):

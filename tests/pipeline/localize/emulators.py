@@ -153,6 +153,7 @@ class Emulator:
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
         self._png_cache: dict[Any, bytes] = {}
+        self._edit_lock = threading.Lock()
         self.server: ThreadingHTTPServer | None = None
 
     # where the dot goes in an image of size rw x rh that the client sent
@@ -171,9 +172,10 @@ class Emulator:
         rh, rw = received.shape[:2]
         dot = self.dot_in_received(rw, rh)
         key = (hashlib.sha1(received.tobytes()).hexdigest(), tuple(out_size), dot)
-        hit = self._png_cache.get(key)
-        if hit is None:
-            hit = self._png_cache[key] = png_bytes(draw_edit(received, out_size, dot))
+        with self._edit_lock:   # concurrent identical requests: one computes, the rest reuse it
+            hit = self._png_cache.get(key)
+            if hit is None:
+                hit = self._png_cache[key] = png_bytes(draw_edit(received, out_size, dot))
         return hit
 
     def fail_next(self, status: int, body: Any = b"", headers: dict[str, str] | None = None, times: int = 1,
