@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup run test bench clean
+.PHONY: setup run run-cli test test-fast bench clean
 
 $(STAMP): pyproject.toml scripts/system-deps.sh
 	bash scripts/system-deps.sh --test
@@ -15,8 +15,13 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 
 setup: $(STAMP)
 
-# The main job on embedded defaults: a generated sample task, placed through the marker path.
+# The main job on embedded defaults: the operator console with the demo scene library, the
+# simulated vehicle, Click mode and replay (plus any model whose key is set). Open the printed URL.
 run: $(STAMP)
+	$(VENV)/bin/aermani-place serve --demo
+
+# The CLI on a generated sample task (what `make run` did before the console).
+run-cli: $(STAMP)
 	$(VENV)/bin/aermani-place sample-task build/sample --edited-example
 	$(VENV)/bin/aermani-place place build/sample --edited build/sample/edited_example.png --out build/sample/plan.json
 

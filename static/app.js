@@ -325,7 +325,7 @@ function renderConfirm(job) {
   else if (v.holder_job_id && v.holder_job_id !== job.id) reason = `The vehicle is flying job ${v.holder_job_id}.`;
   else if (!S.token) reason = "No token: open the URL that `aermani-place serve` printed.";
   if (reason) {
-    btn.disabled = true; what.textContent = reason; btn.querySelector(".label").textContent = "Confirm";
+    btn.disabled = true; what.textContent = reason;
     return;
   }
   const r = job.result;
@@ -334,7 +334,7 @@ function renderConfirm(job) {
     + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`;
   btn.disabled = false;
   btn.dataset.revision = String(job.revision);
-  btn.querySelector(".label").textContent = "Confirm";
+  if (!hold) $("confirm-hint").textContent = "Press and hold for 1.5 s (mouse, Space or Enter) to fly.";
 }
 
 let hold = null;
@@ -351,7 +351,7 @@ function startHold() {
     if (f >= 1) { hold.done = true; endHold(false); sendConfirm(rev); return; }
     hold.raf = requestAnimationFrame(step);
   };
-  btn.querySelector(".label").textContent = "Keep holding…";
+  $("confirm-hint").textContent = "Keep holding…";
   hold.raf = requestAnimationFrame(step);
 }
 function endHold(early = true) {
@@ -361,12 +361,12 @@ function endHold(early = true) {
   const wasDone = hold.done;
   hold = null;
   btn.querySelector(".fill").style.width = "0";
-  if (early && !wasDone) { btn.querySelector(".label").textContent = "Hold to confirm"; }
+  if (early && !wasDone) $("confirm-hint").textContent = "Released too early: press and HOLD for 1.5 s to fly.";
 }
 async function sendConfirm(rev) {
   if (!S.job) return;
   $("confirm").disabled = true;
-  $("confirm").querySelector(".label").textContent = "Confirmed";
+  $("confirm-hint").textContent = "Confirmed: sending the plan to the vehicle…";
   try {
     const job = await post(`/api/v1/jobs/${S.job.id}/confirm`, { plan_revision: rev });
     showAlert(null); renderJob(job);

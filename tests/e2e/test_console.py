@@ -1,0 +1,172 @@
+"""The operator page end to end in headless Chromium against `serve --demo`:
+(a) Click mode to done, (b) replay with the marker circled, (c) override makes a new revision and
+that one flies, (d) a failed localization is rescued by a click, (e) Abort in the descent holds,
+(f) without WebGL the page still completes (a). Screenshots under build/test-artifacts/e2e/."""
+from __future__ import annotations
+
+import re
+
+import httpx
+from playwright.sync_api import expect
+
+from .conftest import TOKEN, click_scene_pixel, gt_pixel, hold_confirm, shot
+
+
+def _state(page):
+    return page.locator("#job-state")
+
+
+def _pick(page, scene: str, localizer: str, instruction: str | None = None):
+    page.get_by_role("combobox", name="Scene", exact=True).select_option(scene)
+    page.get_by_role("combobox", name="Localizer", exact=True).select_option(localizer)
+    if instruction is not None:
+        page.get_by_role("textbox", name="Instruction").fill(instruction)
+
+
+def _click_flow_to_done(page, console, name: str):
+    scene = "demo-direct-surface"
+    _pick(page, scene, "click", "put the spice jar on the cardboard box")
+    page.get_by_role("button", name="Run", exact=True).click()
+    expect(_state(page)).to_have_text("created")
+    expect(page.locator("#status-box")).to_contain_text("Waiting for your click")
+    u, v = gt_pixel(console, scene)
+    click_scene_pixel(page, u, v, 1280, 720)
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    expect(page.get_by_test_id("plan-revision")).to_have_text("1")
+    what = page.locator("#confirm-what")
+    expect(what).to_contain_text("Fly revision 1 on the simulated vehicle")
+    expect(what).to_contain_text("release at")
+    shot(page, f"{name}-1-plan")
+    # a single click never confirms
+    page.get_by_role("button", name="Confirm", exact=True).click()
+    page.wait_for_timeout(400)
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    hold_confirm(page)
+    expect(_state(page)).to_have_text("executing")
+    expect(page.locator("#phases li.now")).to_be_visible(timeout=20_000)
+    expect(page.locator("#flight-facts")).to_contain_text("Gripper at")
+    shot(page, f"{name}-2-flying")
+    expect(_state(page)).to_have_text("done", timeout=90_000)
+    expect(page.get_by_test_id("outcome-status")).to_contain_text("done")
+    err_cm = float(re.search(r"([\d.]+) cm", page.get_by_test_id("release-error").inner_text()).group(1))
+    assert err_cm <= 3.0
+    expect(page.locator("#outcome")).to_contain_text("simulated drop")
+    expect(page.locator("#height-plot svg")).to_be_visible()
+    shot(page, f"{name}-3-done")
+    # state from the server only: a reload shows the same job in the same state
+    page.reload()
+    expect(_state(page)).to_have_text("done")
+    expect(page.get_by_test_id("release-error")).to_be_visible()
+    return page
+
+
+def test_a_click_mode_to_done(page_factory, console):
+    page = page_factory(console.url)
+    _click_flow_to_done(page, console, "a-click")
+    expect(page.locator("#view3d-off")).to_contain_text("3D view off")
+
+
+def test_b_replay_shows_the_edit_with_the_marker_circled(page_factory, console):
+    page = page_factory(console.url)
+    _pick(page, "demo-sample", "replay")
+    page.get_by_role("button", name="Run", exact=True).click()
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    edit = page.get_by_role("img", name="Edited image with the detected marker circled")
+    expect(edit).to_be_visible()
+    src = edit.get_attribute("src")
+    png = httpx.get(console.base + src).content
+    import cv2
+    import numpy as np
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    job = httpx.get(console.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
+    u, v = (int(round(x)) for x in job["pixel"])
+    patch = img[max(0, v - 30):v + 30, max(0, u - 30):u + 30]
+    assert ((patch[..., 2] > 200) & (patch[..., 0] > 200) & (patch[..., 1] < 80)).sum() > 30   # magenta ring at the dot
+    assert job["localization"]["backend"] == "replay" and job["status"] == "ok"
+    expect(page.locator("#plan")).to_contain_text("P*")
+    expect(page.locator("#stages li.done")).to_have_count(6)
+    shot(page, "b-replay")
+
+
+def test_c_override_makes_a_new_revision_and_that_one_flies(page_factory, console):
+    page = page_factory(console.url)
+    scene = "demo-sample"
+    _pick(page, scene, "replay")
+    page.get_by_role("button", name="Run", exact=True).click()
+    expect(page.get_by_test_id("plan-revision")).to_have_text("1")
+    u, v = gt_pixel(console, scene)
+    click_scene_pixel(page, u + 12, v + 6, 640, 480)
+    expect(page.get_by_test_id("plan-revision")).to_have_text("2")
+    expect(page.locator("#confirm-what")).to_contain_text("Fly revision 2")
+    shot(page, "c-override-rev2")
+    hold_confirm(page)
+    expect(_state(page)).to_have_text("done", timeout=90_000)
+    job = httpx.get(console.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
+    assert job["execution"]["revision"] == 2 and job["revision"] == 2
+    assert job["result"]["source"] == "click"
+
+
+def test_d_failed_localization_is_rescued_by_a_click(page_factory, console):
+    page = page_factory(console.url)
+    scene = "demo-no-dot"
+    _pick(page, scene, "replay")
+    page.get_by_role("button", name="Run", exact=True).click()
+    expect(_state(page)).to_have_text("failed")
+    box = page.locator("#status-box")
+    expect(box).to_contain_text("no_marker")
+    expect(box).to_contain_text("click the placement point")      # what the operator can do
+    expect(box).to_have_attribute("role", "alert")
+    expect(page.get_by_role("button", name="Confirm", exact=True)).to_be_disabled()
+    shot(page, "d-failed")
+    u, v = gt_pixel(console, scene)
+    click_scene_pixel(page, u, v, 640, 480)
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    expect(page.get_by_role("button", name="Confirm", exact=True)).to_be_enabled()
+    expect(page.get_by_test_id("plan-revision")).to_have_text("2")
+    shot(page, "d-rescued")
+
+
+def test_e_abort_during_the_descent_holds(page_factory, console):
+    page = page_factory(console.url)
+    scene = "demo-sample"
+    _pick(page, scene, "click")
+    u, v = gt_pixel(console, scene)
+    click_scene_pixel(page, u, v, 640, 480)          # no job open: the click creates a Click-mode job
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    hold_confirm(page)
+    expect(page.locator("#phases li.now", has_text="descent")).to_be_visible(timeout=60_000)
+    page.keyboard.press("Escape")                   # Abort is bound to Escape
+    expect(page.locator("#status-box")).to_contain_text("the vehicle will hold")
+    expect(_state(page)).to_have_text("aborted", timeout=30_000)
+    expect(page.get_by_test_id("outcome-status")).to_contain_text("aborted")
+    shot(page, "e-aborted")
+    v1 = httpx.get(console.base + "/api/v1/vehicle").json()
+    page.wait_for_timeout(1500)
+    v2 = httpx.get(console.base + "/api/v1/vehicle").json()
+    assert v2["flight_mode"] == "HOLD" and v2["holder_job_id"] is None
+    assert max(abs(a - b) for a, b in zip(v1["p_body_world"], v2["p_body_world"])) < 0.05
+    job = httpx.get(console.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
+    assert job["execution"]["result"]["release_p_world"] is None
+
+
+def test_f_without_webgl_the_page_still_completes(page_factory, console3d):
+    page = page_factory(console3d.url, webgl=False)
+    expect(page.locator("#view3d-off")).to_contain_text("no WebGL")
+    expect(page.locator("#view3d")).to_be_hidden()
+    _click_flow_to_done(page, console3d, "f-no-webgl")
+
+
+def test_keyboard_names_and_focus(page_factory, console):
+    page = page_factory(console.url)
+    for role, name in (("textbox", "Instruction"), ("combobox", "Scene"), ("combobox", "Localizer"), ("button", "Run"),
+                       ("button", "Confirm"), ("button", "Abort"), ("img", "Scene image")):
+        expect(page.get_by_role(role, name=name, exact=True)).to_have_count(1)
+    page.get_by_role("combobox", name="Scene", exact=True).focus()
+    outline = page.evaluate("getComputedStyle(document.activeElement).outlineStyle")
+    page.keyboard.press("Tab")
+    assert outline != "none" or page.evaluate("getComputedStyle(document.activeElement).outlineStyle") != "none"
+    # a mutation without the token is refused in words, nothing is created
+    page2 = page_factory(console.base + "/")
+    expect(page2.locator("#alert")).to_contain_text("No token")
+    expect(page2.get_by_role("button", name="Run", exact=True)).to_be_disabled()
+    assert TOKEN
