@@ -25,8 +25,13 @@ run-cli: $(STAMP)
 	$(VENV)/bin/aermani-place sample-task build/sample --edited-example
 	$(VENV)/bin/aermani-place place build/sample --edited build/sample/edited_example.png --out build/sample/plan.json
 
+# All tests: independent groups side by side (scripts/test.sh), one summary line at the end.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	PY=$(PY) bash scripts/test.sh
+
+# A fast subset (no flights, no browser, no PX4): the pipeline and the console API.
+test-fast: $(STAMP)
+	PY=$(PY) bash scripts/test.sh --fast
 
 bench: $(STAMP)
 	$(PY) scripts/bench_pipeline.py

@@ -10,6 +10,19 @@ from typing import Any
 from pipeline.localize.catalog import DESCRIPTIONS, NEEDS_ARGS, describe  # noqa: F401 - re-exported
 
 
+def _parse_sets(pairs: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for p in pairs or []:
+        k, sep, v = p.partition("=")
+        if not sep or not k:
+            raise SystemExit(f"--set expects key=value, got {p!r}")
+        try:
+            out[k] = json.loads(v)
+        except ValueError:
+            out[k] = v
+    return out
+
+
 def demo_scene():
     """A plain synthetic table-top, for a check without an image of one's own."""
     import numpy as np

@@ -31,19 +31,6 @@ DESCRIPTIONS = {
 NEEDS_ARGS = {"replay", "consensus", "click"}
 
 
-def _parse_sets(pairs: list[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for p in pairs or []:
-        k, sep, v = p.partition("=")
-        if not sep or not k:
-            raise SystemExit(f"--set expects key=value, got {p!r}")
-        try:
-            out[k] = json.loads(v)
-        except ValueError:
-            out[k] = v
-    return out
-
-
 def describe(name: str) -> dict[str, Any]:
     from .base import get_localizer
     row: dict[str, Any] = {"name": name, "description": DESCRIPTIONS.get(name, ""), "configured": None,

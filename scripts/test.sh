@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The whole suite as independent groups run side by side (each its own pytest process and log),
+# then one summary. Groups: the pipeline and model backends, the vehicle layer against the
+# simulated vehicle, the console server, the browser tests, and PX4 SITL flights (skipped with a
+# reason when ../shared/tools/px4-sitl is absent).
+#   scripts/test.sh            all groups          scripts/test.sh --fast   no flights/browser/PX4
+#   AERMANI_TEST_JOBS=N        groups at once (default 3)
+set -uo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+OUT=build/test-logs
+mkdir -p "$OUT"
+if [ "${1:-}" = "--fast" ]; then
+  GROUPS_=("pipeline:tests/pipeline" "server-api:tests/server/test_api.py tests/server/test_fuzz.py")
+else
+  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "vehicle:tests/vehicle" "server:tests/server" "e2e:tests/e2e")
+fi
+JOBS=${AERMANI_TEST_JOBS:-3}
+t0=$(date +%s)
+pids=(); names=()
+run_group() {  # name paths...
+  local name=$1; shift
+  local paths=()
+  for p in "$@"; do [ -e "${p%%::*}" ] && paths+=("$p"); done
+  if [ ${#paths[@]} -eq 0 ]; then echo "no tests collected (group $name absent)" > "$OUT/$name.log"; return 0; fi
+  "$PY" -m pytest -q -p no:cacheprovider "${paths[@]}" > "$OUT/$name.log" 2>&1
+}
+for g in "${GROUPS_[@]}"; do
+  name=${g%%:*}; paths=${g#*:}
+  while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do sleep 1; done
+  echo "[test.sh] start $name: $paths"
+  # shellcheck disable=SC2086
+  run_group "$name" $paths &
+  pids+=($!); names+=("$name")
+done
+fail=0
+for i in "${!pids[@]}"; do
+  wait "${pids[$i]}"; rc=$?
+  n=${names[$i]}
+  # pytest exit 5 = no tests collected in that group: not a failure of the suite
+  if [ $rc -ne 0 ] && [ $rc -ne 5 ]; then fail=1; echo "[test.sh] FAILED group $n (exit $rc); its log:"; tail -n 80 "$OUT/$n.log"; fi
+done
+passed=0; failed=0; skipped=0; errors=0
+for n in "${names[@]}"; do
+  line=$(grep -E "^(=+ )?[0-9]+ (passed|failed|skipped|error)" "$OUT/$n.log" | tail -1)
+  echo "[test.sh] $n: ${line:-no summary}"
+  for kind in passed failed skipped error; do
+    v=$(echo "$line" | grep -oE "[0-9]+ $kind" | grep -oE "^[0-9]+" || true)
+    case $kind in passed) passed=$((passed + ${v:-0}));; failed) failed=$((failed + ${v:-0}));;
+                  skipped) skipped=$((skipped + ${v:-0}));; error) errors=$((errors + ${v:-0}));; esac
+  done
+done
+echo "[test.sh] wall $(( $(date +%s) - t0 )) s; logs in $OUT/"
+[ $errors -gt 0 ] && failed=$((failed + errors))
+echo "$passed passed, $failed failed, $skipped skipped"
+[ $fail -eq 0 ] && [ $failed -eq 0 ]
