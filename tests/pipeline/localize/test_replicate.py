@@ -63,7 +63,7 @@ async def test_failed_prediction_other(replicate_emu, scene):
 
 async def test_timeout_cancels(replicate_emu, scene):
     replicate_emu.pending_polls = 10 ** 6
-    r = await loc(replicate_emu, timeout_s=0.4).localize(scene, INSTR)
+    r = await loc(replicate_emu, timeout_s=1.5).localize(scene, INSTR)   # long enough to create the prediction on a loaded host
     assert r.status == "editor_timeout"
     cancels = replicate_emu.matching("/cancel$")
     assert cancels and cancels[0].method == "POST"
