@@ -1,4 +1,4 @@
-"""`aermani-place bench generate|run|report|editsim`: the placement benchmark."""
+"""`aermani-place bench generate|run|report|editsim|segment`: the placement benchmark."""
 from __future__ import annotations
 
 import argparse
@@ -54,6 +54,16 @@ def register(sub) -> None:
     e.add_argument("--click-report", default=None, help="report dir with a click run to compare PE with")
     e.add_argument("--workers", type=int, default=None)
     e.set_defaults(func=_editsim)
+
+    sg = bs.add_parser("segment", help="object masks: a segmenter's IoU on the tasks' object views, and the placement it gives")
+    sg.add_argument("tasks_dir")
+    sg.add_argument("--backend", default="tabletop", help="segmenter (tabletop, sam-http, sam)")
+    sg.add_argument("--mode", action="append", choices=("click", "box"), help="prompt(s) to simulate (default both)")
+    sg.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="segmenter keyword argument")
+    sg.add_argument("--no-placement", action="store_true", help="skip the gt-mask vs segmented-mask placement check")
+    sg.add_argument("--limit", type=int, default=None)
+    sg.add_argument("--out", default=None, help="write segment_report.md and segment_results.json here")
+    sg.set_defaults(func=_segment)
 
 
 def _parse_config(items: list[str]) -> dict:
@@ -126,4 +136,21 @@ def _editsim(args) -> int:
     if args.evaluate:
         rep = evaluate_editsim(args.tasks_dir, args.out, click_report=args.click_report, workers=args.workers)
         print(rep["markdown"])
+    return 0
+
+
+def _segment(args) -> int:
+    import json
+    from pathlib import Path
+    from pipeline.bench.segbench import evaluate_segmenter, markdown
+    doc = evaluate_segmenter(args.tasks_dir, args.backend, modes=tuple(args.mode or ("click", "box")),
+                             config=_parse_config(args.config), limit=args.limit, placement=not args.no_placement,
+                             progress=True)
+    md = markdown(doc)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "segment_report.md").write_text(md)
+        (out / "segment_results.json").write_text(json.dumps(doc, indent=1))
+    print(md)
     return 0

@@ -26,6 +26,11 @@ class Status(str, Enum):
     OFF_SURFACE = "off_surface"
     NO_COLLISION_FREE_POINT = "no_collision_free_point"
     PLAN_FAILED = "plan_failed"
+    # object segmentation (pipeline/segment)
+    NO_OBJECT = "no_object"                # nothing stands out of the support under the prompt
+    AMBIGUOUS_OBJECT = "ambiguous_object"  # the prompt touches several objects equally
+    BAD_PROMPT = "bad_prompt"              # the prompt cannot be used on this frame / by this backend
+    SEGMENTER_ERROR = "segmenter_error"    # a segmentation backend (server, model) failed
     # input
     INVALID_INPUT = "invalid_input"
 
@@ -50,6 +55,10 @@ STAGE_OF_STATUS: dict[Status, str] = {
     Status.OFF_SURFACE: "refinement",
     Status.NO_COLLISION_FREE_POINT: "refinement",
     Status.PLAN_FAILED: "planning",
+    Status.NO_OBJECT: "segmentation",
+    Status.AMBIGUOUS_OBJECT: "segmentation",
+    Status.BAD_PROMPT: "segmentation",
+    Status.SEGMENTER_ERROR: "segmentation",
     Status.INVALID_INPUT: "input",
 }
 
