@@ -53,6 +53,9 @@ class TabletopConfig:
     edge_rel: float = 0.015           # ... + this share of the depth
     min_cluster_px: int = 40
     search_px: int = 6                # a click without depth or between clusters looks this far
+    concave_split: bool = True
+    concave_baseline_m: float = 0.008  # normals and the crease test over about this distance
+    concave_thr: float = 0.6          # (n_i - n_j) . (p_i - p_j) / |p_i - p_j| below minus this = concave crease
     refine: bool = True
     grabcut_iters: int = 3
     grabcut_max_side: int = 150       # the crop is downscaled to this for GrabCut
@@ -182,7 +185,7 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
     else:
         vv, uu = np.nonzero(valid[box[1]:box[3], box[0]:box[2]])
         rv, ru = vv + box[1], uu + box[0]
-    best, best_h, on_plane_of = None, np.inf, None
+    best, best_h, on_plane_of, box_support = None, np.inf, None, None
     for p in planes:
         mh = _min_height(p, cfg)
         h = heights(p, rv, ru)
@@ -195,12 +198,18 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
                 continue
         else:
             above = h[h > mh]
+            if any(p is g for g in global_planes) and np.mean(np.abs(h) <= mh) >= 0.4:
+                # a surface that fills much of the box is the support: nothing lower counts
+                box_support = p if box_support is None else box_support
             if len(above) < max(cfg.min_cluster_px, 0.1 * len(h)):
                 continue
             ref_h = float(np.median(above))
         if ref_h < best_h:
             best, best_h = p, ref_h
-    # a click on a support surface is on the table, even if a lower surface (the floor) is below it
+    if box_support is not None and best is not box_support:
+        return failure(name, Status.NO_OBJECT, "the box holds only the support surface (nothing stands above it "
+                       "inside the box); drag the box around an object",
+                       plane_cam=[*box_support.n.tolist(), box_support.d])
     # a click on a surface is a click on the table, not on an object standing on a lower surface (the
     # floor); a nearby parallel plane within an object's height is noise of the same table
     if refs and on_plane_of is not None and (best is None or best_h > cfg.on_plane_gap_m):
@@ -247,10 +256,15 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
     geo = np.isin(labels, list(sel))
     if box is not None:
         geo &= _box_mask(H, W, box, margin=0)
+    split_off = np.zeros_like(geo)
+    if refs and cfg.concave_split:
+        # objects that touch flush (no depth jump) meet in a concave crease; one object's own
+        # creases are convex. Cut the cluster there and keep the clicked part(s).
+        geo, split_off = _split_concave(z, xr, yr, geo, refs, intr.fx, cfg)
     t3 = time.perf_counter()
 
     # -- image-level refinement
-    others = (labels > 0) & ~geo & (areas[labels] >= cfg.min_cluster_px)
+    others = ((labels > 0) & ~geo & (areas[labels] >= cfg.min_cluster_px)) | split_off
     below = valid & (h_img < -3 * min_h)
     mask = _refine(frame.color, geo, valid, others, below, box, cfg) if cfg.refine else _fill(geo)
     if box is not None:
@@ -348,6 +362,60 @@ def _clusters(z: np.ndarray, above: np.ndarray, cfg: TabletopConfig):
     keep = above & ~far
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(keep.astype(np.uint8), connectivity=4)
     return labels, n_lab, stats[:, cv2.CC_STAT_AREA].astype(np.int64)
+
+
+def _split_concave(z, xr, yr, geo, refs, fx: float, cfg: TabletopConfig):
+    """LCCP's convexity criterion on the organised cloud, inside the cluster's bounding box."""
+    H, W = geo.shape
+    vv, uu = np.nonzero(geo)
+    zc = float(np.median(z[vv, uu]))
+    k = int(np.clip(round(cfg.concave_baseline_m * fx / max(zc, 1e-3) / 2), 2, 12))
+    y0, y1 = max(0, vv.min() - k), min(H, vv.max() + k + 1)
+    x0, x1 = max(0, uu.min() - k), min(W, uu.max() + k + 1)
+    g = geo[y0:y1, x0:x1]
+    zz = cv2.blur(np.where(g, z[y0:y1, x0:x1], 0).astype(np.float32), (3, 3))
+    wt = cv2.blur(g.astype(np.float32), (3, 3))
+    zz = np.where(g & (wt > 0), zz / np.maximum(wt, 1e-6), 0)
+    P = np.stack([xr[:, x0:x1] * zz, yr[y0:y1, :] * zz, zz], axis=-1)
+    gx = np.zeros_like(P)
+    gy = np.zeros_like(P)
+    gx[:, k:-k] = P[:, 2 * k:] - P[:, :-2 * k]
+    gy[k:-k] = P[2 * k:] - P[:-2 * k]
+    n = np.cross(gx, gy)
+    nn = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.where(nn > 0, n / np.maximum(nn, 1e-12), 0)
+    flip = (n * P).sum(-1) > 0                       # towards the camera
+    n[flip] *= -1
+    ok = g & (nn[..., 0] > 0)
+    concave = np.zeros_like(g)
+    for dv, du in ((0, k), (k, 0), (k, k), (k, -k)):
+        a = (slice(0, g.shape[0] - dv), slice(max(0, -du), g.shape[1] - max(0, du)))
+        b = (slice(dv, g.shape[0]), slice(max(0, du), g.shape[1] - max(0, -du) if du < 0 else g.shape[1]))
+        dp = P[a] - P[b]
+        dn = n[a] - n[b]
+        c = (dn * dp).sum(-1) / np.maximum(np.linalg.norm(dp, axis=-1), 1e-9)
+        cc = (c < -cfg.concave_thr) & ok[a] & ok[b]
+        concave[a] |= cc
+        concave[b] |= cc
+    parts_n, parts, st, _ = cv2.connectedComponentsWithStats((g & ~concave).astype(np.uint8), connectivity=4)
+    area = st[:, cv2.CC_STAT_AREA]
+    big = [i for i in range(1, parts_n) if area[i] >= max(cfg.min_cluster_px, 0.12 * g.sum())]
+    clicked = set()
+    for (u, v) in refs:
+        if y0 <= v < y1 and x0 <= u < x1:
+            lab = int(parts[v - y0, u - x0])
+            if lab == 0:   # on the crease itself: the nearest part
+                win = parts[max(0, v - y0 - k):v - y0 + k + 1, max(0, u - x0 - k):u - x0 + k + 1]
+                cnt = np.bincount(win.ravel(), minlength=parts_n)
+                cnt[0] = 0
+                lab = int(cnt.argmax()) if cnt.max() > 0 else 0
+            clicked.add(lab)
+    drop = [i for i in big if i not in clicked]
+    if not drop or not (clicked & set(big)):
+        return geo, np.zeros_like(geo)
+    off = np.zeros_like(geo)
+    off[y0:y1, x0:x1] = np.isin(parts, drop)
+    return geo & ~off, off
 
 
 def _label_at(labels: np.ndarray, areas: np.ndarray, u: int, v: int, cfg: TabletopConfig):
