@@ -12,6 +12,7 @@ import sys
 
 COMMAND_MODULES = [
     "cli.place",      # place, sample-task
+    "cli.segment",    # segment
     "cli.vehicle",    # sim-vehicle, execute
     "cli.bench",
     "cli.models",

@@ -5,11 +5,19 @@ A task directory holds `task.json` plus PNG files (paths relative to the directo
     {"instruction": "...", "category": "...",          # category optional
      "scene":  {"color": "scene_color.png", "depth": "scene_depth.png", "depth_scale": 1000.0,
                 "intrinsics": {"fx","fy","cx","cy","width","height"}, "T_world_cam": [[4x4]]},
-     "object": {"color", "depth", "mask", "depth_scale", "intrinsics", "T_world_cam"},
+     "object": {"color", "depth", "mask", "depth_scale", "intrinsics", "T_world_cam",
+                "prompt": {"points": [[u, v]], "box": [x0, y0, x1, y1], "text": "..."},   # optional
+                "segmenter": "tabletop"},                                              # optional
      "ground_truth": {"p_world": [x, y, z], ...}}      # optional; extra keys are kept
 
 Depth PNGs are 16-bit, metres = value / depth_scale, 0 = missing. Masks are 8-bit, non-zero = object.
 Loading validates everything and names the offending field in its InputError.
+
+An object view without a mask is segmented on load (pipeline/segment): with `object.prompt` when
+the task stores one, else by the object's name read off the instruction; by `object.segmenter`,
+else the `segmenter` argument, else $AERMANI_SEGMENTER, else `tabletop`. When no usable prompt can
+be derived (tabletop cannot read names) or segmentation fails, loading raises InputError on
+`object.mask` saying what to add.
 """
 from __future__ import annotations
 
@@ -29,10 +37,12 @@ TASK_FILE = "task.json"
 
 @dataclass(frozen=True, eq=False)
 class ObjectObservation:
-    """The held object's own RGB-D view and its binary mask."""
+    """The held object's own RGB-D view and its binary mask. mask_source says where the mask came
+    from: None = the task's mask file; else {"segmenter", "prompt", "status", "score", ...}."""
 
     frame: RGBDFrame
     mask: np.ndarray
+    mask_source: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         m = self.mask
@@ -140,8 +150,10 @@ def _load_frame(root: Path, d: Any, where: str) -> tuple[RGBDFrame, dict]:
     return frame, d
 
 
-def load_task(task_dir: str | Path) -> PlacementTask:
-    """Read and validate a task directory. Raises InputError naming the bad field."""
+def load_task(task_dir: str | Path, segmenter: str | None = None) -> PlacementTask:
+    """Read and validate a task directory. Raises InputError naming the bad field.
+
+    segmenter: the backend for an object view without a mask (see the module docstring)."""
     root = Path(task_dir)
     path = root / TASK_FILE
     if not path.is_file():
@@ -156,13 +168,66 @@ def load_task(task_dir: str | Path) -> PlacementTask:
     obj = None
     if doc.get("object") is not None:
         oframe, od = _load_frame(root, doc["object"], "object")
-        mask = read_mask(root / str(_require(od, "mask", "object")), "object.mask")
-        obj = ObjectObservation(frame=oframe, mask=mask)
+        if od.get("mask") is not None:
+            mask = read_mask(root / str(od["mask"]), "object.mask")
+            obj = ObjectObservation(frame=oframe, mask=mask)
+        else:
+            obj = segment_object_view(oframe, od, doc.get("instruction", ""), segmenter)
     gt = doc.get("ground_truth")
     if gt is not None and not isinstance(gt, dict):
         raise InputError("ground_truth", "must be an object")
     return PlacementTask(instruction=doc.get("instruction", ""), scene=scene, object=obj,
                          category=doc.get("category"), ground_truth=gt, task_id=doc.get("task_id", root.name))
+
+
+def segment_object_view(frame: RGBDFrame, od: dict, instruction: str, segmenter: str | None = None) -> ObjectObservation:
+    """The object view's mask from a segmenter (a task without object.mask)."""
+    import os
+    from .segment import SegmentPrompt, get_segmenter
+    from .segment.base import object_name_from_instruction
+    backend = od.get("segmenter") or segmenter or os.environ.get("AERMANI_SEGMENTER") or "tabletop"
+    if od.get("prompt") is not None:
+        prompt = SegmentPrompt.from_json(od["prompt"], "object.prompt")
+        how = "object.prompt"
+    else:
+        name = object_name_from_instruction(instruction)
+        if name is None:
+            raise InputError("object.mask", "is missing and no prompt can be derived: the instruction names no object "
+                             "that can be read off; add object.mask, or object.prompt {\"points\": [[u, v]]} (a click "
+                             "on the object in object_color.png), or run `aermani-place segment TASK_DIR --click U,V --save`")
+        prompt = SegmentPrompt(text=name)
+        how = "instruction"
+    if prompt.text and not prompt.points and prompt.box is None and backend == "tabletop":
+        raise InputError("object.mask", f"is missing and the only prompt is the object's name ({prompt.text!r}, from the "
+                         f"{how}), which tabletop cannot segment by: add object.prompt {{\"points\": [[u, v]]}} or "
+                         "{\"box\": [x0, y0, x1, y1]}, or set object.segmenter / AERMANI_SEGMENTER to sam-http or sam "
+                         "(SAM 3 segments by name), or run `aermani-place segment TASK_DIR --click U,V --save`")
+    import asyncio
+    seg = get_segmenter(backend)
+    res = asyncio.run(seg.segment(frame, prompt)) if not _loop_running() else _run_in_thread(seg, frame, prompt)
+    if not res.ok:
+        raise InputError("object.mask", f"is missing and segmenting the object view with {backend} ({prompt.kind} from "
+                         f"the {how}) failed: {res.status}: {res.message}")
+    src = {"segmenter": backend, "prompt": prompt.to_json(), "from": how, "status": str(res.status),
+           "score": res.score, "message": res.message}
+    return ObjectObservation(frame=frame, mask=res.mask, mask_source=src)
+
+
+def _loop_running() -> bool:
+    import asyncio
+    try:
+        asyncio.get_running_loop()
+        return True
+    except RuntimeError:
+        return False
+
+
+def _run_in_thread(seg, frame, prompt):
+    """load_task called from inside an event loop (the API): segment on a private loop in a thread."""
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(1) as ex:
+        return ex.submit(lambda: asyncio.run(seg.segment(frame, prompt))).result()
 
 
 def save_task(task: PlacementTask, task_dir: str | Path, depth_scale: float = 1000.0) -> Path:
@@ -184,6 +249,8 @@ def save_task(task: PlacementTask, task_dir: str | Path, depth_scale: float = 10
         od = frame_doc(task.object.frame, "object")
         cv2.imwrite(str(root / "object_mask.png"), task.object.mask.astype(np.uint8) * 255)
         od["mask"] = "object_mask.png"
+        if task.object.mask_source is not None:
+            od["mask_source"] = task.object.mask_source
         doc["object"] = od
     if task.ground_truth is not None:
         doc["ground_truth"] = task.ground_truth

@@ -203,3 +203,27 @@ def draw_prompt(img_rgb: np.ndarray, prompt: SegmentPrompt, color=(40, 255, 255)
         x0, y0, x1, y1 = (int(round(x)) for x in prompt.box)
         cv2.rectangle(out, (x0, y0), (x1, y1), color, 2)
     return out
+
+
+_VERB = r"(?:place|put|set down|set|leave|move|drop off|drop|deposit|take|have|get|bring|position|lay)"
+_STOP = r"(?:\s+(?:in|into|on|onto|to|next|between|beside|besides|near|at|inside|under|by|behind|in front|left|right|and|it|closest|nearest|goes|over|atop|upon|within|along)\b|[,.?!;:]|$)"
+
+
+def object_name_from_instruction(instruction: str) -> str | None:
+    """The held object's name in an instruction ("Please put the soda can on the tray" -> "soda can"),
+    or None when it cannot be read off. A plain pattern, not a language model: it covers the
+    benchmark's templates and phrasings like them."""
+    import re
+    if not isinstance(instruction, str):
+        return None
+    s = " ".join(instruction.strip().split())
+    pats = [rf"\b{_VERB}\s+(?:the|this|that|a|an|my|our)\s+(.+?){_STOP}",
+            rf"^(?:the|this)\s+(.+?)\s+goes\b", rf"\b(?:like|want)\s+the\s+(.+?){_STOP}",
+            rf"^{_VERB}\s+(.+?){_STOP}"]
+    for p in pats:
+        m = re.search(p, s, flags=re.IGNORECASE)
+        if m:
+            name = m.group(1).strip()
+            if name and len(name.split()) <= 5:
+                return name.lower()
+    return None
