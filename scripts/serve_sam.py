@@ -133,11 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=8766)
     ap.add_argument("--device", default=None, help="cuda (default when available) or cpu")
     ap.add_argument("--dtype", default=None, choices=("float32", "float16", "bfloat16"))
+    ap.add_argument("--prompts", default="points,text", help="SAM 3: load the click/box model (points), the name model (text) or both")
     args = ap.parse_args(argv)
     import uvicorn
 
     from pipeline.segment.sam import SamEngine
-    engine = SamEngine.load(args.model, args.device, args.dtype)
+    engine = SamEngine.load(args.model, args.device, args.dtype, prompts=tuple(args.prompts.split(",")))
     print(f"serve_sam: {engine.model_id} ({engine.family}) on {engine.device}, text prompts: {engine.understands_text}",
           flush=True)
     uvicorn.run(create_app(engine, api_key=os.environ.get("AERMANI_SAM_API_KEY")), host=args.host, port=args.port,

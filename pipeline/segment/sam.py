@@ -63,7 +63,10 @@ class SamEngine:
 
     # -- loading
     @classmethod
-    def load(cls, model_id: str = DEFAULT_MODEL, device: str | None = None, dtype: str | None = None) -> "SamEngine":
+    def load(cls, model_id: str = DEFAULT_MODEL, device: str | None = None, dtype: str | None = None,
+             prompts: tuple[str, ...] = ("points", "text")) -> "SamEngine":
+        """prompts: which models to load from a SAM 3 checkpoint ("points": the tracker for clicks
+        and boxes, "text": the detector for names); SAM 2 has the first only."""
         import torch
         import transformers as tf
         device = device or ("cuda" if torch.cuda.is_available() else "cpu")
@@ -79,8 +82,9 @@ class SamEngine:
         if family == "sam2":
             point_model = tf.Sam2Model.from_pretrained(model_id, **kw)
         else:
-            point_model = tf.Sam3TrackerModel.from_pretrained(model_id, **kw)
-            if family == "sam3":
+            if "points" in prompts:
+                point_model = tf.Sam3TrackerModel.from_pretrained(model_id, **kw)
+            if family == "sam3" and "text" in prompts:
                 text_model = tf.Sam3Model.from_pretrained(model_id, **kw)
                 tokenizer = tf.AutoTokenizer.from_pretrained(model_id)
         for m in (point_model, text_model):
@@ -124,6 +128,9 @@ class SamEngine:
         hw = image_rgb.shape[:2]
         with self.lock, torch.inference_mode():
             if points or box is not None:
+                if self.point_model is None:
+                    return EngineOutput(Status.BAD_PROMPT, None, None, f"{self.model_id} is loaded for names only; "
+                                        "give the object's name, or load it with clicks and boxes")
                 return self._predict_points(image_rgb, hw, list(points), labels, box)
             if text:
                 if not self.understands_text:

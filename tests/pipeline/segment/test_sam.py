@@ -180,3 +180,27 @@ def test_sam_http_configuration(monkeypatch):
     monkeypatch.setenv("AERMANI_SAM_URL", "http://127.0.0.1:1")
     assert segmenter_configured("sam-http") == (True, "")
     assert "s3" not in repr(get_segmenter("sam-http", api_key="s3cret"))
+
+
+# -- names: a tiny SAM 3 (detector + masks from text)
+@pytest.fixture(scope="session")
+def tiny_sam3(tmp_path_factory):
+    from .tiny_sam import make_tiny_sam3
+    return make_tiny_sam3(tmp_path_factory.mktemp("tiny_sam3"))
+
+
+def test_sam3_text_prompt_runs_the_detector_and_thresholds_its_scores(tiny_sam3, frame):
+    eng = SamEngine.load(str(tiny_sam3), "cpu", prompts=("text",))
+    assert eng.family == "sam3" and eng.understands_text and type(eng.text_model).__name__ == "Sam3Model"
+    low = eng.predict(frame.color, [], text="red box", text_threshold=0.0)
+    assert low.extra["n_detections"] == 8                                  # every query passes a 0 threshold
+    assert low.status in (Status.OK, Status.AMBIGUOUS_OBJECT)
+    if low.status == Status.OK:
+        assert low.mask.shape == (240, 320)
+    high = eng.predict(frame.color, [], text="red box", text_threshold=0.999)
+    assert high.status == Status.NO_OBJECT and "no 'red box' found" in high.message
+    assert eng.predict(frame.color, [(10, 10)]).status == Status.BAD_PROMPT   # loaded for names only
+    seg = get_segmenter("sam", engine=eng, text_threshold="0.999")
+    import asyncio
+    r = asyncio.run(seg.segment(frame, SegmentPrompt(text="red box")))
+    assert r.status == Status.NO_OBJECT and r.evidence["family"] == "sam3"
