@@ -170,6 +170,13 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
         zz = z[vv, uu]
         return zz * (p.n[0] * xr[0, uu] + p.n[1] * yr[vv, 0] + p.n[2]) + p.d
 
+    def _extends_beyond(p: _Plane, mh: float, b) -> bool:
+        """More of the plane lies outside the box than in it: a table, not the object's own top face."""
+        hh = z * (np.float32(p.n[0]) * xr + np.float32(p.n[1]) * yr + np.float32(p.n[2])) + np.float32(p.d)
+        on = valid & (np.abs(hh) <= mh)
+        inside = int(on[b[1]:b[3], b[0]:b[2]].sum())
+        return int(on.sum()) - inside > inside
+
     def _surface_around(p: _Plane, pts, mh: float, r: int = 10) -> bool:
         """The plane *is* the surface around the clicks (not a RANSAC slice through objects)."""
         for (u, v) in pts:
@@ -198,7 +205,8 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
                 continue
         else:
             above = h[h > mh]
-            if any(p is g for g in global_planes) and np.mean(np.abs(h) <= mh) >= 0.4:
+            if (any(p is g for g in global_planes) and np.mean(np.abs(h) <= mh) >= 0.4
+                    and _extends_beyond(p, mh, box)):
                 # a surface that fills much of the box is the support: nothing lower counts
                 box_support = p if box_support is None else box_support
             if len(above) < max(cfg.min_cluster_px, 0.1 * len(h)):
@@ -206,7 +214,7 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
             ref_h = float(np.median(above))
         if ref_h < best_h:
             best, best_h = p, ref_h
-    if box_support is not None and best is not box_support:
+    if box_support is not None and (best is None or not _same_plane(best, box_support)):
         return failure(name, Status.NO_OBJECT, "the box holds only the support surface (nothing stands above it "
                        "inside the box); drag the box around an object",
                        plane_cam=[*box_support.n.tolist(), box_support.d])
@@ -290,6 +298,11 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
 
 
 # ---------------------------------------------------------------------------------------------
+def _same_plane(a: _Plane, b: _Plane, tol_m: float = 0.01) -> bool:
+    """The same surface found twice (the view's planes and the prompt window's)."""
+    return float(a.n @ b.n) > np.cos(np.deg2rad(5)) and abs(a.d - b.d) < tol_m
+
+
 def _min_height(p: _Plane, cfg: TabletopConfig) -> float:
     lo, hi = cfg.min_height_m
     return float(np.clip(3.5 * p.sigma_m + 0.002, lo, hi))
