@@ -38,8 +38,8 @@ from .base import SegmentationResult, SegmentPrompt, failure
 @dataclass(frozen=True)
 class TabletopConfig:
     plane_dist_m: float = 0.008       # RANSAC inlier distance
-    plane_iters: int = 100
-    plane_points: int = 12000         # RANSAC on about this many pixels (a regular subsample) ...
+    plane_iters: int = 60
+    plane_points: int = 8000          # RANSAC on about this many pixels (a regular subsample) ...
     max_planes: int = 3               # ... of the whole view and of the window around the prompt
     local_window: float = 0.5         # that window's side, as a share of the image's larger side
     min_plane_frac: float = 0.04      # of the sampled points; smaller planes are object faces
