@@ -59,6 +59,7 @@ class TabletopConfig:
     refine: bool = True
     grabcut_iters: int = 3
     grabcut_max_side: int = 150       # the crop is downscaled to this for GrabCut
+    work_max_side: int = 800          # geometry on every 2nd pixel above this size (0: always full)
     seed: int = 0
 
 
@@ -117,17 +118,27 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
                            f"{W}x{H} image; drag a box around the object")
         box = (bx0, by0, bx1, by1)
 
-    z = frame.depth_m
+    # the geometry runs on every s-th pixel of a large frame (GrabCut puts the edge back at full
+    # resolution): 4x less work at 1280x720 for the same IoU
+    sc = max(1, int(np.ceil(max(H, W) / cfg.work_max_side))) if cfg.work_max_side else 1
+    Hf, Wf, box_f = H, W, box
+    if sc > 1:
+        H, W = (H + sc - 1) // sc, (W + sc - 1) // sc
+        if box is not None:
+            box = (box[0] // sc, box[1] // sc, -(-box[2] // sc), -(-box[3] // sc))
+    pts = [(min(W - 1.0, u / sc), min(H - 1.0, v / sc)) for (u, v) in prompt.points]
+    z = frame.depth_m[::sc, ::sc]
     valid = np.isfinite(z) & (z > 0)
     z = np.where(valid, z, 0).astype(np.float32)
     intr = frame.intrinsics
-    xr = ((np.arange(W, dtype=np.float32) - intr.cx) / intr.fx)[None, :]
-    yr = ((np.arange(H, dtype=np.float32) - intr.cy) / intr.fy)[:, None]
+    fx, fy, cx, cy = intr.fx / sc, intr.fy / sc, intr.cx / sc, intr.cy / sc
+    xr = ((np.arange(W, dtype=np.float32) - cx) / fx)[None, :]
+    yr = ((np.arange(H, dtype=np.float32) - cy) / fy)[:, None]
 
     # -- the prompt's reference pixels (with depth)
     refs: list[tuple[int, int]] = []
-    for (u, v) in prompt.points:
-        px = _nearest_valid(valid, int(round(u)), int(round(v)), cfg.search_px)
+    for (u, v), (uw, vw) in zip(prompt.points, pts):
+        px = _nearest_valid(valid, int(round(uw)), int(round(vw)), cfg.search_px)
         if px is None:
             return failure(name, Status.NO_DEPTH, f"the click at ({u:g}, {v:g}) has no depth reading within "
                            f"{cfg.search_px} px (a hole: dark, shiny or too near/far); click on a part of the object "
@@ -239,8 +250,8 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
     # -- organised Euclidean clusters
     labels, n_lab, areas = _clusters(z, above, cfg)
     sel: set[int] = set()
-    for (u, v), (ru_, rv_) in zip(prompt.points, refs):
-        lab, why = _label_at(labels, areas, int(round(u)), int(round(v)), cfg)
+    for (u, v), (uw, vw), (ru_, rv_) in zip(prompt.points, pts, refs):
+        lab, why = _label_at(labels, areas, int(round(uw)), int(round(vw)), cfg)
         if lab is None and why == "ambiguous":
             return failure(name, Status.AMBIGUOUS_OBJECT, f"the click at ({u:g}, {v:g}) lies between two objects; "
                            "click inside the one you mean (or drag a box around it)")
@@ -268,12 +279,20 @@ def segment_tabletop(frame: RGBDFrame, prompt: SegmentPrompt, cfg: TabletopConfi
     if refs and cfg.concave_split:
         # objects that touch flush (no depth jump) meet in a concave crease; one object's own
         # creases are convex. Cut the cluster there and keep the clicked part(s).
-        geo, split_off = _split_concave(z, xr, yr, geo, refs, intr.fx, cfg)
+        geo, split_off = _split_concave(z, xr, yr, geo, refs, fx, cfg)
     t3 = time.perf_counter()
 
     # -- image-level refinement
     others = ((labels > 0) & ~geo & (areas[labels] >= cfg.min_cluster_px)) | split_off
     below = valid & (h_img < -3 * min_h)
+    if sc > 1:   # back onto the frame's grid
+        def up(m):
+            return cv2.resize(m.astype(np.uint8), (Wf, Hf), interpolation=cv2.INTER_NEAREST) > 0
+        geo, others, below = up(geo), up(others), up(below)
+        h_img = cv2.resize(h_img, (Wf, Hf), interpolation=cv2.INTER_NEAREST)
+        refs = [(min(Wf - 1, u * sc), min(Hf - 1, v * sc)) for (u, v) in refs]
+        H, W, box = Hf, Wf, box_f
+        valid = np.isfinite(frame.depth_m) & (frame.depth_m > 0)
     mask = _refine(frame.color, geo, valid, others, below, box, cfg) if cfg.refine else _fill(geo)
     if box is not None:
         bx = _box_mask(H, W, box, margin=max(2, int(0.03 * max(box[2] - box[0], box[3] - box[1]))))
@@ -482,24 +501,32 @@ def _fill(mask: np.ndarray, close_px: int = 2) -> np.ndarray:
 
 
 def _refine(color, geo, valid, others, below, box, cfg: TabletopConfig) -> np.ndarray:
+    """GrabCut seeded by the geometric mask, all on a crop around it (the frame's other pixels are
+    never touched: at 1280x720 whole-frame morphology cost more than GrabCut itself)."""
     H, W = geo.shape
-    filled = _fill(geo)
-    vv, uu = np.nonzero(filled)
+    vv, uu = np.nonzero(geo)
     size = max(uu.max() - uu.min(), vv.max() - vv.min()) + 1
     pad = int(max(12, 0.25 * size))
     x0, x1 = max(0, uu.min() - pad), min(W, uu.max() + pad + 1)
     y0, y1 = max(0, vv.min() - pad), min(H, vv.max() + pad + 1)
+    g_c, oth_c = geo[y0:y1, x0:x1], others[y0:y1, x0:x1]
+    filled = _fill(g_c)
+    full = np.zeros((H, W), bool)
+
+    def paste(m):
+        full[y0:y1, x0:x1] = m
+        return full
+
     scale = min(1.0, cfg.grabcut_max_side / max(x1 - x0, y1 - y0))
     cw, ch = max(8, int(round((x1 - x0) * scale))), max(8, int(round((y1 - y0) * scale)))
 
-    def crop(a, interp=cv2.INTER_NEAREST):
-        c = a[y0:y1, x0:x1]
+    def small(c, interp=cv2.INTER_NEAREST):
         if c.dtype == bool:
             c = c.astype(np.uint8)
         return cv2.resize(c, (cw, ch), interpolation=interp) if scale < 1 else c
 
-    img = crop(color, cv2.INTER_AREA)
-    f = crop(filled) > 0
+    img = small(color[y0:y1, x0:x1], cv2.INTER_AREA)
+    f = small(filled) > 0
     r = max(2, int(round(0.06 * size * scale)))   # rim width on the crop's grid
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)
     sure_fg = cv2.erode(f.astype(np.uint8), ker) > 0
@@ -508,28 +535,26 @@ def _refine(color, geo, valid, others, below, box, cfg: TabletopConfig) -> np.nd
     gc[near] = cv2.GC_PR_BGD
     gc[f] = cv2.GC_PR_FGD
     gc[sure_fg] = cv2.GC_FGD
-    gc[(crop(others) > 0) & ~sure_fg] = cv2.GC_BGD
-    gc[(crop(below) > 0) & ~sure_fg] = cv2.GC_BGD
+    gc[(small(oth_c) > 0) & ~sure_fg] = cv2.GC_BGD
+    gc[(small(below[y0:y1, x0:x1]) > 0) & ~sure_fg] = cv2.GC_BGD
     if box is not None:
-        gc[~(crop(_box_mask(H, W, box, 2)) > 0)] = cv2.GC_BGD
+        gc[~(small(_box_mask(H, W, box, 2)[y0:y1, x0:x1]) > 0)] = cv2.GC_BGD
     if not (gc == cv2.GC_FGD).any() or (gc == cv2.GC_BGD).sum() < 20:
-        return filled
+        return paste(filled)
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(cfg.seed)
     try:
         cv2.grabCut(np.ascontiguousarray(img[..., ::-1]), gc, None, bgd, fgd, cfg.grabcut_iters, cv2.GC_INIT_WITH_MASK)
     except cv2.error:
-        return filled
+        return paste(filled)
     fg = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.uint8)
     if scale < 1:
         # upsample the soft edge, not the blocky one
         fg = cv2.resize(fg.astype(np.float32), (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR) > 0.5
-    out = np.zeros((H, W), bool)
-    out[y0:y1, x0:x1] = fg > 0
-    out &= ~others
+    out = (fg > 0) & ~oth_c
     # keep the connected part(s) that overlap the geometric cluster, filled
     n, lab = cv2.connectedComponents(out.astype(np.uint8), connectivity=8)
     if n > 2:
-        hit = np.unique(lab[geo & out])
+        hit = np.unique(lab[g_c & out])
         out = np.isin(lab, hit[hit > 0])
-    return _fill(out, close_px=1)
+    return paste(_fill(out, close_px=1))
