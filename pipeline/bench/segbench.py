@@ -123,6 +123,11 @@ def summarize(rows: list[dict], modes=("click", "box")) -> dict[str, Any]:
                             "pe_gt_mask_mean_cm": round(float(np.mean([p["pe_gt_mask_cm"] for p in pl if p["pe_gt_mask_cm"] is not None])), 4),
                             "pe_seg_mask_mean_cm": round(float(np.mean([p["pe_seg_mask_cm"] for p in pl if p["pe_seg_mask_cm"] is not None])), 4),
                             "pe_abs_diff_max_cm": round(float(max(d)), 4) if d else None,
+                            "within_0p2_cm": sum(x <= 0.2 for x in d),
+                            # positive = the segmented mask placed worse than the ground-truth mask
+                            "pe_seg_minus_gt_max_cm": round(float(max(p["pe_seg_mask_cm"] - p["pe_gt_mask_cm"] for p in pl
+                                                                      if p["pe_seg_mask_cm"] is not None
+                                                                      and p["pe_gt_mask_cm"] is not None)), 4) if d else None,
                             "pe_abs_diff_mean_cm": round(float(np.mean(d)), 4) if d else None}
     return out
 
@@ -142,5 +147,7 @@ def markdown(doc: dict) -> str:
         p = s["placement"]
         L += ["## placement (gt localizer)", "", f"PE mean with the gt mask {p['pe_gt_mask_mean_cm']} cm, with the segmented "
               f"mask {p['pe_seg_mask_mean_cm']} cm; |difference| mean {p['pe_abs_diff_mean_cm']} cm, max "
-              f"{p['pe_abs_diff_max_cm']} cm over {p['n']} tasks ({p['both_ok']} placed in both)", ""]
+              f"{p['pe_abs_diff_max_cm']} cm over {p['n']} tasks ({p['both_ok']} placed in both); within 0.2 cm: "
+              f"{p['within_0p2_cm']}; the segmented mask placed worse than the gt mask by at most "
+              f"{p['pe_seg_minus_gt_max_cm']} cm", ""]
     return "\n".join(L)

@@ -159,3 +159,16 @@ def test_mask_overlay_tints_inside_and_outlines(touching_scene):
     assert np.abs(out[inner].astype(int) - s.frame.color[inner]).sum(1).min() > 0     # tinted
     assert np.array_equal(out[far], s.frame.color[far])                               # untouched
     assert np.array_equal(mask_overlay(s.frame.color, None), s.frame.color)
+
+
+def test_a_1280x720_view_runs_the_geometry_at_half_resolution_and_answers_at_full():
+    from pipeline.bench.generate import HELD_OBJECTS, GenConfig, held_object_view
+    cfg = GenConfig()
+    ob = held_object_view(HELD_OBJECTS[2], np.random.default_rng([5, 2]), cfg, cfg.intrinsics())
+    assert (ob.frame.width, ob.frame.height) == (1280, 720)
+    full = segment_tabletop(ob.frame, SegmentPrompt(points=[center_click(ob.mask)]))
+    assert _iou(full, ob.mask) >= 0.95
+    assert full.mask.shape == full.evidence["geometric_mask"].shape == full.evidence["height_m"].shape == (720, 1280)
+    from pipeline.segment.tabletop import TabletopConfig
+    ref = segment_tabletop(ob.frame, SegmentPrompt(points=[center_click(ob.mask)]), TabletopConfig(work_max_side=0))
+    assert abs(iou(full.mask, ob.mask) - iou(ref.mask, ob.mask)) < 0.01     # same answer as all pixels
