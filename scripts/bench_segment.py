@@ -48,16 +48,17 @@ def main() -> None:
     rows, ious = [], []
     for ob in views:
         p = SegmentPrompt(points=[center_click(ob.mask)])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = segment_tabletop(ob.frame, p)
-        wall = (time.perf_counter() - t0) * 1e3
-        rows.append({**r.timings_ms, "wall": wall})
+        wall, cpu = (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
+        rows.append({**r.timings_ms, "wall": wall, "cpu": cpu})
         ious.append(iou(r.mask, ob.mask) if r.mask is not None else 0.0)
     ref1 = host_reference_ms()
     w, h = views[0].frame.width, views[0].frame.height
     print(f"tabletop, click at the object's centre, {len(views)} views at {w}x{h}; host reference workload "
           f"{ref0:.1f} ms before, {ref1:.1f} ms after")
-    for k in ("plane", "clusters", "refine", "total", "wall"):
+    # cpu: this process's CPU time (all its threads), which other tenants' load does not inflate
+    for k in ("plane", "clusters", "refine", "total", "wall", "cpu"):
         a = np.array([r[k] for r in rows])
         print(f"  {k:9s} p50 {np.median(a):7.1f} ms   p90 {np.percentile(a, 90):7.1f} ms")
     print(f"  mean IoU {np.mean(ious):.4f} (min {np.min(ious):.4f})")

@@ -57,8 +57,8 @@ class TabletopConfig:
     concave_baseline_m: float = 0.008  # normals and the crease test over about this distance
     concave_thr: float = 0.6          # (n_i - n_j) . (p_i - p_j) / |p_i - p_j| below minus this = concave crease
     refine: bool = True
-    grabcut_iters: int = 3
-    grabcut_max_side: int = 150       # the crop is downscaled to this for GrabCut
+    grabcut_iters: int = 2
+    grabcut_max_side: int = 128       # the crop is downscaled to this for GrabCut
     work_max_side: int = 800          # geometry on every 2nd pixel above this size (0: always full)
     seed: int = 0
 
