@@ -202,20 +202,16 @@ class Console:
         return artefacts.ply_bytes(p, col)
 
     async def segment(self, scene_id: str, body) -> dict[str, Any]:
-        task = await asyncio.to_thread(self.scenes.task, scene_id)
-        try:
-            from pipeline.segment import SegmentPrompt, get_segmenter
-        except ImportError:
-            raise ApiError(503, "unavailable", "object segmentation is not installed in this build") from None
         from pipeline.errors import InputError
-        if task.object is None:
-            raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to segment: upload object_color "
-                                            "and object_depth with the scene")
+        from pipeline.segment import SegmentPrompt, available_segmenters, get_segmenter
+        frame = await asyncio.to_thread(self.scenes.object_frame, scene_id)
+        if body.backend not in available_segmenters():
+            raise ApiError(422, "invalid_input", f"unknown segmenter {body.backend!r}; available: "
+                                                 f"{', '.join(available_segmenters())}", field="backend")
         try:
             prompt = SegmentPrompt(points=[tuple(p) for p in body.points], box=tuple(body.box) if body.box else None,
                                    text=body.text)
-            seg = get_segmenter(body.backend)
-            res = await seg.segment(task.object.frame, prompt)
+            res = await get_segmenter(body.backend).segment(frame, prompt)
         except InputError as e:
             raise ApiError(422, "invalid_input", str(e), field=e.field) from None
         saved = False

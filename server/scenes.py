@@ -165,7 +165,24 @@ class SceneLibrary:
 
     def _commit(self, staging: Path, scene_id: str, label: str | None) -> str:
         try:
-            load_task(staging)
+            try:
+                load_task(staging)
+            except InputError as e:
+                # an object view without a mask is accepted: it is segmented later (POST
+                # /scenes/{id}/segment); everything else in the upload must load now
+                doc = json.loads((staging / TASK_FILE).read_text())
+                if e.field != "object.mask" or not isinstance(doc.get("object"), dict) or doc["object"].get("mask"):
+                    raise
+                self._object_frame_of(staging, doc)
+                shadow = staging / ".validate"
+                shadow.mkdir()
+                (shadow / TASK_FILE).write_text(json.dumps({**{k: v for k, v in doc.items() if k != "object"},
+                                                            "scene": {**doc["scene"], "color": f"../{doc['scene']['color']}",
+                                                                      "depth": f"../{doc['scene']['depth']}"}}))
+                try:
+                    load_task(shadow)
+                finally:
+                    shutil.rmtree(shadow, ignore_errors=True)
         except InputError as e:
             shutil.rmtree(staging, ignore_errors=True)
             raise ApiError(422, "invalid_input", str(e), field=e.field) from None
@@ -272,6 +289,24 @@ class SceneLibrary:
             shutil.rmtree(st, ignore_errors=True)
             raise ApiError(422, "invalid_input", f"cannot unpack the task: {e}", field="task_zip") from None
         return self._commit(st, sid, label)
+
+    @staticmethod
+    def _object_frame_of(root: Path, doc: dict):
+        from pipeline.task import _load_frame
+        frame, _ = _load_frame(root, doc["object"], "object")
+        return frame
+
+    def object_frame(self, scene_id: str):
+        """The held object's RGB-D view, with or without a mask (for segmenting it)."""
+        p = self.path(scene_id)
+        doc = json.loads((p / TASK_FILE).read_text())
+        if not isinstance(doc.get("object"), dict):
+            raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to segment: upload object_color and "
+                                            "object_depth with the scene")
+        try:
+            return self._object_frame_of(p, doc)
+        except InputError as e:
+            raise ApiError(422, "invalid_scene", f"scene {scene_id!r}: {e}", field=e.field) from None
 
     def save_mask(self, scene_id: str, mask: np.ndarray) -> None:
         """Store a segmented object mask with the scene (the object view must exist)."""

@@ -25,12 +25,26 @@ async def list_scenes(c: ConsoleDep) -> Any:
 @router.get("/{scene_id}", response_model=SceneDetail, responses=responses(404, 422), summary="One scene")
 async def get_scene(scene_id: str, c: ConsoleDep) -> Any:
     info = await asyncio.to_thread(c.scenes.info, scene_id)
-    task = await asyncio.to_thread(c.scenes.task, scene_id)
+    try:
+        task = await asyncio.to_thread(c.scenes.task, scene_id)
+    except ApiError as e:
+        if e.field != "object.mask":
+            raise
+        task = None   # an object view still to be segmented: the scene is shown, jobs are refused until then
+    if task is None:
+        obj_frame = await asyncio.to_thread(c.scenes.object_frame, scene_id)
+        scene_frame = await asyncio.to_thread(_scene_frame, c, scene_id)
+        images = {k: f"/api/v1/scenes/{scene_id}/images/{k}.png" for k in ("color", "depth", "object_color", "object_depth",
+                                                                            "object_mask_overlay")}
+        if info["has_edit"]:
+            images["edited"] = f"/api/v1/scenes/{scene_id}/images/edited.png"
+        return {**info, "intrinsics": scene_frame.intrinsics.to_dict(), "T_world_cam": scene_frame.T_world_cam.tolist(),
+                "object_intrinsics": obj_frame.intrinsics.to_dict(), "images": images}
     images = {k: f"/api/v1/scenes/{scene_id}/images/{k}.png" for k in ("color", "depth")}
     if info["has_edit"]:
         images["edited"] = f"/api/v1/scenes/{scene_id}/images/edited.png"
-    if task.object is not None:
-        for k in ("object_color", "object_depth", "object_mask", "object_mask_overlay"):
+    if info["has_object"]:
+        for k in ("object_color", "object_depth", "object_mask_overlay") + (("object_mask",) if info["has_object_mask"] else ()):
             images[k] = f"/api/v1/scenes/{scene_id}/images/{k}.png"
     return {**info, "intrinsics": task.scene.intrinsics.to_dict(), "T_world_cam": task.scene.T_world_cam.tolist(),
             "object_intrinsics": task.object.frame.intrinsics.to_dict() if task.object is not None else None,
@@ -53,6 +67,15 @@ async def scene_image(scene_id: str, name: str, c: ConsoleDep) -> Any:
     return FileResponse(path, media_type="image/png", headers={"Cache-Control": "no-cache"})
 
 
+def _scene_frame(c, scene_id: str):
+    import json as _json
+
+    from pipeline.task import _load_frame
+    p = c.scenes.path(scene_id)
+    frame, _ = _load_frame(p, _json.loads((p / "task.json").read_text())["scene"], "scene")
+    return frame
+
+
 def _to_png(path) -> bytes:
     import cv2
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -62,17 +85,16 @@ def _to_png(path) -> bytes:
 
 def _mask_overlay_png(c, scene_id: str) -> bytes:
     import cv2
-    import numpy as np
-    task = c.scenes.task(scene_id)
-    if task.object is None:
-        raise ApiError(404, "not_found", f"scene {scene_id!r} has no object view")
-    rgb = task.object.frame.color.copy()
-    m = task.object.mask
-    tint = rgb.copy()
-    tint[m] = (0.5 * tint[m] + 0.5 * np.array([57, 255, 20])).astype(np.uint8)
-    cnts, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(tint, cnts, -1, (255, 0, 255), 2, cv2.LINE_AA)
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(tint, cv2.COLOR_RGB2BGR))
+
+    from pipeline.segment import mask_overlay
+    frame = c.scenes.object_frame(scene_id)
+    task = None
+    try:
+        task = c.scenes.task(scene_id)
+    except ApiError:
+        pass
+    mask = task.object.mask if task is not None and task.object is not None else None
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(mask_overlay(frame.color, mask), cv2.COLOR_RGB2BGR))
     return buf.tobytes()
 
 
