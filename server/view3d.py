@@ -194,7 +194,7 @@ VIEW_FOV_RAD = math.radians(75.0)   # viser's default vertical field of view
 
 
 def frame_camera(T_world_cam: np.ndarray, points_world: np.ndarray, radius_m: float = 0.0,
-                 azimuth_deg: float = 70.0, elevation_deg: float = 35.0,
+                 azimuth_deg: float = 40.0, elevation_deg: float = 38.0,
                  focus_world=None) -> tuple[np.ndarray, np.ndarray]:
     """A viewing pose (eye, look_at) that frames `points_world`: from behind the scene camera's
     heading, turned by azimuth_deg and raised by elevation_deg, so that the scene reads as the
@@ -202,7 +202,7 @@ def frame_camera(T_world_cam: np.ndarray, points_world: np.ndarray, radius_m: fl
     above or straight behind would flatten them)."""
     p = np.asarray(points_world, float).reshape(-1, 3)
     lo, hi = p.min(axis=0), p.max(axis=0)
-    centre = (lo + hi) / 2 if focus_world is None else 0.5 * (lo + hi) / 2 + 0.5 * np.asarray(focus_world, float)
+    centre = (lo + hi) / 2 if focus_world is None else 0.4 * (lo + hi) / 2 + 0.6 * np.asarray(focus_world, float)
     r = max(float(np.linalg.norm(p - centre, axis=1).max()), radius_m, 0.2)
     fwd = np.asarray(T_world_cam, float)[:3, 2]
     back = -np.array([fwd[0], fwd[1], 0.0])
@@ -268,6 +268,7 @@ class View3D:
         self._plan: PlanView | None = None
         self._plan_shown_at: float | None = None
         self._camera: tuple[np.ndarray, np.ndarray] | None = None
+        self._framed_job: str | None = None
         self._callbacks: list[Callable[[np.ndarray], None]] = []
         self._click_registered = False
         self._last_click: np.ndarray | None = None
@@ -392,6 +393,7 @@ class View3D:
                 self._scene = sc
                 self._scene_sends += 1
                 self._set_camera(sc.camera_from, sc.look_at)
+                self._framed_job = None   # the next plan on this scene is framed again
             self._apply_collision_visibility()
 
     def _set_camera(self, eye, look_at) -> None:
@@ -405,7 +407,7 @@ class View3D:
                 client.camera.position = self._camera[0]
                 client.camera.look_at = self._camera[1]
 
-    def _add_collision(self, hm: "HeightMap", max_cells: int = 40_000) -> int:
+    def _add_collision(self, hm: "HeightMap", max_cells: int = 20_000) -> int:
         """The height map as one column per (pooled) cell, from the lowest surface up to the cell's
         height: what the planner's vertical-clearance checks see. Pooled with max (conservative)."""
         hgt = hm.height
@@ -450,62 +452,93 @@ class View3D:
 
     # ---------------------------------------------------------------- plan
     def show_plan(self, view: PlanView | None) -> None:
-        """Replace the drawn plan with `view` (None clears it). All of it reaches a tab at once."""
+        """Replace the drawn plan with `view` (None clears it). All of it reaches a tab at once.
+
+        The plan's nodes are made once and then updated in place (points, positions, texts,
+        visibility): a new node costs the browser a shader/geometry set-up (hundreds of ms under
+        software WebGL) where an update costs a buffer upload."""
         s = self._server.scene
         with self._lock, self._server.atomic():
-            self._remove_prefix("/plan")
-            new_job = view is not None and (self._plan is None or self._plan.job_id != view.job_id)
+            # the camera frames a job's plan once: not again for its revisions, nor after a clear
+            new_job = view is not None and view.job_id != self._framed_job
             self._plan = view
             self._plan_shown_at = time.time()
+            root = self._nodes.get("/plan")
+            if root is None:
+                root = self._nodes["/plan"] = s.add_frame("/plan", show_axes=False, visible=view is not None)
             if view is None:
+                if root.visible:
+                    root.visible = False
                 return
-            self._nodes["/plan"] = s.add_frame("/plan", show_axes=False)
+            used: set[str] = {"/plan"}
             if new_job and self._scene is not None:  # a new job: frame its plan; revisions keep the operator's view
+                self._framed_job = view.job_id
                 self._set_camera(*frame_camera(self._scene.frame.T_world_cam, plan_focus_points(view),
                                                radius_m=0.35, focus_world=view.p_star_world))
             rev = f" (rev {view.revision})"
-            if view.object_at_init_world is not None:
-                self._nodes["/plan/object_at_init"] = s.add_point_cloud(
-                    "/plan/object_at_init", view.object_at_init_world.astype(np.float32), COLOURS["p_init"],
-                    point_size=0.006, precision="float32", point_shape="circle", point_shading="flat")
-            if view.object_at_star_world is not None:
-                self._nodes["/plan/object_at_star"] = s.add_point_cloud(
-                    "/plan/object_at_star", view.object_at_star_world.astype(np.float32), COLOURS["p_star"],
-                    point_size=0.006, precision="float32", point_shape="circle", point_shading="flat")
+            for key, pts in (("p_init", view.object_at_init_world), ("p_star", view.object_at_star_world)):
+                if pts is not None:
+                    name = f"/plan/object_at_{'init' if key == 'p_init' else 'star'}"
+                    used.add(name)
+                    self._upsert(name, lambda n=name, p=pts, c=COLOURS[key]: s.add_point_cloud(
+                        n, p.astype(np.float32), c, point_size=0.006, precision="float32", point_shape="circle",
+                        point_shading="flat"), points=pts.astype(np.float32))
             same = (view.p_init_world is not None and view.p_star_world is not None
                     and np.linalg.norm(view.p_star_world - view.p_init_world) < 0.01)
             if view.p_init_world is not None:  # drawn under P* when they coincide: one label says so
-                self._marker("/plan/p_init", view.p_init_world, COLOURS["p_init"], 0.016,
-                             None if same else "P_init" + rev, "top-right")
+                used |= self._marker("/plan/p_init", view.p_init_world, COLOURS["p_init"], 0.016,
+                                     None if same else "P_init" + rev, "bottom-right")
             if view.p_star_world is not None:
-                self._marker("/plan/p_star", view.p_star_world, COLOURS["p_star"], 0.02 if same else 0.016,
-                             ("P* = P_init" if same else "P*") + rev, "top-left")
+                used |= self._marker("/plan/p_star", view.p_star_world, COLOURS["p_star"], 0.018,
+                                     ("P* = P_init" if same else "P*") + rev, "top-left")
             if view.p_init_world is not None and view.p_star_world is not None and \
                     np.linalg.norm(view.p_star_world - view.p_init_world) > 0.005:
                 # how far refinement moved the point: a thin line P_init -> P*
-                self._nodes["/plan/refine_offset"] = s.add_line_segments(
-                    "/plan/refine_offset", np.stack([view.p_init_world, view.p_star_world])[None].astype(np.float32),
-                    (255, 255, 255), thickness=2.0, thickness_units="screen")
+                seg = np.stack([view.p_init_world, view.p_star_world])[None].astype(np.float32)
+                used.add("/plan/refine_offset")
+                self._upsert("/plan/refine_offset", lambda: s.add_line_segments(
+                    "/plan/refine_offset", seg, (255, 255, 255), thickness=2.0, thickness_units="screen"), points=seg)
             if view.trajectory_p_world is not None and len(view.trajectory_p_world) >= 2:
                 segs = phase_segments(view.trajectory_p_world, view.trajectory_phase)
                 if "retract" in segs:  # it climbs the descent's own line: drawn beside it, or it hides
                     segs["retract"] = segs["retract"] + self._beside_offset()
-                for name, seg in segs.items():
-                    self._nodes[f"/plan/trajectory/{name}"] = s.add_line_segments(
-                        f"/plan/trajectory/{name}", seg, COLOURS[name], thickness=_WIDTH_PX[name],
-                        thickness_units="screen")
+                for ph, seg in segs.items():
+                    name = f"/plan/trajectory/{ph}"
+                    used.add(name)
+                    self._upsert(name, lambda n=name, g=seg, c=COLOURS[ph], w=_WIDTH_PX[ph]: s.add_line_segments(
+                        n, g, c, thickness=w, thickness_units="screen"), points=seg)
                 start = view.trajectory_p_world[0]
-                self._nodes["/plan/start"] = s.add_icosphere(
+                used.add("/plan/start")
+                self._upsert("/plan/start", lambda: s.add_icosphere(
                     "/plan/start", radius=0.012, color=COLOURS["transit"], position=start, subdivisions=2,
-                    material="toon3")
+                    material="toon3"), position=start)
             if view.release_p_world is not None:
-                self._marker("/plan/release", view.release_p_world, COLOURS["release"], 0.014, "release", "bottom-left")
+                used |= self._marker("/plan/release", view.release_p_world, COLOURS["release"], 0.014, "release",
+                                     "bottom-left", label_dz=0.05)
             if view.status != "ok":
                 at = view.p_star_world if view.p_star_world is not None else view.p_init_world
                 if at is not None:
-                    self._nodes["/plan/status"] = s.add_label(
-                        "/plan/status", f"{view.status}: {view.message}"[:160], position=at + [0, 0, 0.08],
-                        anchor="bottom-center")
+                    text, pos = f"{view.status}: {view.message}"[:160], at + [0, 0, 0.08]
+                    used.add("/plan/status")
+                    self._upsert("/plan/status", lambda: s.add_label(
+                        "/plan/status", text, position=pos, anchor="bottom-center"), text=text, position=pos)
+            for name, h in self._nodes.items():
+                if name.startswith("/plan") and name not in used and h.visible:
+                    h.visible = False
+            if not root.visible:
+                root.visible = True
+
+    def _upsert(self, name: str, make: Callable[[], Any], **props) -> Any:
+        """The node `name`: made by `make()` the first time, else updated with `props` and shown."""
+        h = self._nodes.get(name)
+        if h is None:
+            h = self._nodes[name] = make()
+            return h
+        for k, v in props.items():
+            setattr(h, k, v)
+        if not h.visible:
+            h.visible = True
+        return h
 
     def _beside_offset(self) -> np.ndarray:
         """RETRACT_BESIDE_M sideways as seen from the default view (so descent and retract read as
@@ -518,14 +551,18 @@ class View3D:
         side = side / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
         return (side * RETRACT_BESIDE_M).astype(np.float32)
 
-    def _marker(self, name: str, p, colour, radius: float, text: str | None, anchor: str) -> None:
+    def _marker(self, name: str, p, colour, radius: float, text: str | None, anchor: str,
+                label_dz: float = 0.0) -> set[str]:
         s = self._server.scene
-        self._nodes[name] = s.add_icosphere(name, radius=radius, color=colour, position=np.asarray(p, float),
-                                            subdivisions=2, material="toon3")
+        p = np.asarray(p, float)
+        self._upsert(name, lambda: s.add_icosphere(name, radius=radius, color=colour, position=p, subdivisions=2,
+                                                   material="toon3"), position=p)
         if text is None:
-            return
-        self._nodes[name + "/label"] = s.add_label(name + "/label", text, position=(0.0, 0.0, radius * 1.5),
-                                                   anchor=anchor, font_screen_scale=0.9)
+            return {name}
+        lp = (0.0, 0.0, radius * 1.5 + label_dz)
+        self._upsert(name + "/label", lambda: s.add_label(name + "/label", text, position=lp, anchor=anchor,
+                                                          font_screen_scale=0.9), text=text)
+        return {name, name + "/label"}
 
     # ---------------------------------------------------------------- vehicle
     def update_vehicle(self, p_body_world, p_gripper_world) -> None:

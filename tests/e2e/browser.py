@@ -134,3 +134,13 @@ def dismiss_viser_notifications(frame) -> None:
     never on a GPU) so that screenshots show the scene."""
     frame.evaluate("""() => document.querySelectorAll('.mantine-Notification-closeButton, .mantine-Notifications-root button')
                         .forEach((b) => b.click())""")
+
+
+def wait_for_node_shown(frame, name: str, shown: bool = True, timeout_ms: float = 30_000) -> None:
+    """Wait until the viser client has node `name` with the given effective visibility (its own
+    and its parents')."""
+    frame.wait_for_function("""([n, v]) => {
+      const t = window.__viserSceneTree; if (!t) return false;
+      const s = t.getState()[n];
+      return v ? (s !== undefined && s.effectiveVisibility === true) : (s === undefined || s.effectiveVisibility === false);
+    }""", arg=[name, shown], timeout=timeout_ms)

@@ -73,7 +73,7 @@ def test_show_scene_state_and_cache(view, task, result):
     nodes = st["nodes"]
     assert nodes["/scene/cloud"]["shown"] and nodes["/scene/camera"]["shown"]
     assert "/scene/collision" in nodes and not nodes["/scene/collision"]["shown"]
-    assert st["n_collision_cells"] > 1000 and st["collision_visible"] is False
+    assert 1000 < st["n_collision_cells"] <= 20_000 and st["collision_visible"] is False
     # the default camera looks at the table from above
     cam = st["camera"]
     assert cam["position"][2] > TABLE_Z + 0.5 and abs(cam["look_at"][2] - TABLE_Z) < 0.5
@@ -111,13 +111,17 @@ def test_show_plan_state_revisions_and_clear(view, task, result):
     view.show_plan(PlanView.from_result("job-1", 2, r2))
     st = view.state()
     assert st["revision"] == 2 and st["camera"] == cam1
-    assert "/plan/refine_offset" not in st["nodes"]     # P* = P_init this time: no offset line
-    # another job: the camera frames it
-    view.show_plan(PlanView.from_result("job-2", 1, result))
-    assert view.state()["job_id"] == "job-2"
+    assert not st["nodes"]["/plan/refine_offset"]["shown"]     # P* = P_init this time: no offset line
+    # cleared and shown again: the camera stays; another job: the camera frames it
+    view.show_plan(None)
+    view.show_plan(PlanView.from_result("job-1", 3, result))
+    assert view.state()["camera"] == cam1
+    view.show_plan(PlanView.from_result("job-2", 1, r2))
+    st = view.state()
+    assert st["job_id"] == "job-2" and st["camera"] != cam1
     view.show_plan(None)
     st = view.state()
-    assert st["job_id"] is None and not [n for n in st["nodes"] if n.startswith("/plan")]
+    assert st["job_id"] is None and not [n for n, x in st["nodes"].items() if n.startswith("/plan") and x["shown"]]
     assert st["nodes"]["/scene/cloud"]["shown"]
 
 
@@ -127,8 +131,12 @@ def test_failed_plan_shows_what_there_is(view, task, result):
                   message="no collision-free spot within 15 cm")
     view.show_plan(pv)
     nodes = view.state()["nodes"]
-    assert "/plan/p_init" in nodes and "/plan/status" in nodes
-    assert not [n for n in nodes if n.startswith("/plan/trajectory")]
+    assert nodes["/plan/p_init"]["shown"] and nodes["/plan/status"]["shown"]
+    assert not [n for n, x in nodes.items() if n.startswith("/plan/trajectory") and x["shown"]]
+    # the next good plan hides the status again
+    view.show_plan(PlanView.from_result("job-f", 2, result))
+    nodes = view.state()["nodes"]
+    assert not nodes["/plan/status"]["shown"] and nodes["/plan/trajectory/descent"]["shown"]
 
 
 def test_plan_view_from_json_matches_from_result(result):
