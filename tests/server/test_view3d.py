@@ -280,3 +280,42 @@ def test_frame_camera_looks_at_the_points():
     eye, look = frame_camera(T, np.array([[2.0, 0, 0.7], [2.0, 0.2, 1.2]]))
     assert np.allclose(look, [2.0, 0.1, 0.95])
     assert eye[2] > look[2] and eye[0] < look[0]         # above and behind (camera heading +x)
+
+
+def test_open_tabs_follow_a_new_scene_and_job(view, task, result):
+    """With a tab connected (viser's protocol from Python), a new scene and a new job move its camera."""
+    import msgspec
+    import viser
+    import websockets
+
+    stop = threading.Event()
+
+    async def tab():
+        async with websockets.connect(f"ws://127.0.0.1:{view.port}", subprotocols=[f"viser-v{viser.__version__}"],
+                                      max_size=None) as ws:
+            await ws.send(msgspec.msgpack.encode({
+                "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [3.0, 3.0, 3.0], "fov": 1.0,
+                "near": 0.01, "far": 100.0, "image_height": 720, "image_width": 1280, "look_at": [0.0, 0.0, 0.0],
+                "up_direction": [0.0, 0.0, 1.0]}))
+            while not stop.is_set():
+                try:
+                    await asyncio.wait_for(ws.recv(), 0.2)
+                except asyncio.TimeoutError:
+                    pass
+
+    th = threading.Thread(target=lambda: asyncio.run(tab()))
+    th.start()
+    try:
+        t0 = time.time()
+        while view.n_clients() == 0 and time.time() - t0 < 10:
+            time.sleep(0.05)
+        assert view.n_clients() == 1
+        view.show_scene("sample", task.scene, result.scene_model)
+        client = next(iter(view.server.get_clients().values()))
+        np.testing.assert_allclose(client.camera.look_at, view.state()["camera"]["look_at"], atol=1e-3)
+        view.show_plan(PlanView.from_result("job-9", 1, result))
+        np.testing.assert_allclose(client.camera.look_at, view.state()["camera"]["look_at"], atol=1e-3)
+        assert view.state()["clients"] == 1
+    finally:
+        stop.set()
+        th.join(10)
