@@ -132,7 +132,7 @@ class Console:
         if s.view3d:
             try:
                 from .view3d import View3D
-                self.view = View3D(host=s.view3d_host or s.host, port=s.view3d_port)
+                self.view = View3D(host=s.view3d_host or s.host, port=s.view3d_port, max_scene_points=s.view3d_max_points)
             except Exception as e:  # noqa: BLE001 - the console works without the 3D view
                 log.warning("3D view disabled: %s", e)
                 self.view = None

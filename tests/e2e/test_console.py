@@ -170,3 +170,44 @@ def test_keyboard_names_and_focus(page_factory, console):
     expect(page2.locator("#alert")).to_contain_text("No token")
     expect(page2.get_by_role("button", name="Run", exact=True)).to_be_disabled()
     assert TOKEN
+
+
+def test_g_3d_view_in_the_page_draws_the_plan_and_a_3d_click_overrides(page_factory, console3d):
+    """The 3D view embedded in the page (viser iframe, SwiftShader WebGL): the plan's colours are
+    on its canvas after a click on the scene image, and a click on the scene in 3D makes a new
+    revision through the same override path."""
+    from server.view3d import COLOURS
+
+    from .browser import canvas_rgb, colour_fraction, dismiss_viser_notifications, wait_for_node_shown, wait_for_viser
+    page = page_factory(console3d.url)
+    expect(page.locator("#view3d")).to_be_visible()
+    scene = "demo-sample"
+    _pick(page, scene, "click")
+    frame = page.frame_locator("#view3d")
+    view = next(f for f in page.frames if f != page.main_frame)
+    u, v = gt_pixel(console3d, scene)
+    click_scene_pixel(page, u, v, 640, 480)
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    wait_for_viser(view, ("/scene/cloud", "/plan/trajectory/descent"), timeout_ms=60_000)
+    wait_for_node_shown(view, "/plan/trajectory/descent", timeout_ms=60_000)
+    dismiss_viser_notifications(view)
+    page.wait_for_timeout(1500)
+    img = canvas_rgb(view)
+    found = {k: colour_fraction(img, COLOURS[k], tol=45) for k in ("transit", "descent", "p_star")}
+    assert found["descent"] > 1e-4 and found["transit"] > 1e-4, found
+    assert img.std() > 10                                  # a rendered scene, not a blank canvas
+    shot(page, "g-3d-view")
+    # a click on the scene in 3D: aim at the canvas centre-ish area where the table is
+    canvas = frame.locator("canvas").first
+    box = canvas.bounding_box()
+    before = httpx.get(console3d.base + "/api/v1/jobs?limit=1").json()["jobs"][0]["revision"]
+    for dx, dy in ((0.5, 0.62), (0.45, 0.7), (0.55, 0.55), (0.5, 0.75)):
+        page.mouse.click(box["x"] + box["width"] * dx, box["y"] + box["height"] * dy)
+        try:
+            expect(page.get_by_test_id("plan-revision")).to_have_text(str(before + 1), timeout=8000)
+            break
+        except AssertionError:
+            continue
+    job = httpx.get(console3d.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
+    assert job["revision"] == before + 1 and job["result"]["source"] == "click"
+    shot(page, "g-3d-click-override")
