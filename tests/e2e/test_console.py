@@ -211,3 +211,37 @@ def test_g_3d_view_in_the_page_draws_the_plan_and_a_3d_click_overrides(page_fact
     job = httpx.get(console3d.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
     assert job["revision"] == before + 1 and job["result"]["source"] == "click"
     shot(page, "g-3d-click-override")
+
+
+def test_h_object_view_click_segments_and_the_job_uses_the_mask(page_factory, console):
+    import cv2
+    import numpy as np
+    scene = "demo-relative-positioning"
+    root = console.root / "data" / "scenes" / scene
+    gt = cv2.imread(str(root / "object_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    (root / "object_mask.png").rename(root / "object_mask.gt.png")      # as if uploaded without a mask
+    import json
+    doc = json.loads((root / "task.json").read_text())
+    doc["object"].pop("mask")
+    (root / "task.json").write_text(json.dumps(doc))
+    page = page_factory(console.url)
+    _pick(page, scene, "click")
+    page.locator("#object-card summary").click()
+    img = page.get_by_role("img", name="Held object view with its mask")
+    expect(img).to_be_visible()
+    page.wait_for_function("document.getElementById('object-img').naturalWidth > 0")
+    vv, uu = np.nonzero(gt)
+    h, w = gt.shape
+    box = img.bounding_box()
+    img.click(position={"x": uu.mean() / w * box["width"], "y": vv.mean() / h * box["height"]})
+    expect(page.locator("#segment-status")).to_contain_text("mask stored")
+    page.wait_for_function("(() => { const i = document.getElementById('object-img'); "
+                           "return i.src.includes('object_mask_overlay') && i.complete && i.naturalWidth > 0; })()")
+    shot(page, "h-object-mask")
+    m = cv2.imread(str(root / "object_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    assert (m & gt).sum() / (m | gt).sum() > 0.8
+    u, v = gt_pixel(console, scene)
+    click_scene_pixel(page, u, v, 1280, 720)
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    job = httpx.get(console.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
+    assert job["scene_id"] == scene and job["result"]["object"]["n_points"] > 50

@@ -340,6 +340,60 @@ def test_localizers_and_info_and_vehicle_status(client, monkeypatch):
     assert page.status_code == 200 and 'id="confirm"' in page.text
 
 
+def _mask_centre(scenes_dir, sid):
+    m = cv2.imread(str(scenes_dir / sid / "object_mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    vv, uu = np.nonzero(m)
+    return m, [float(uu.mean()), float(vv.mean())]
+
+
+def test_segment_endpoint_stores_the_mask_and_jobs_use_it(client, scenes_dir):
+    gt_mask, c = _mask_centre(scenes_dir, "demo-direct-surface")
+    r = client.post("/api/v1/scenes/demo-direct-surface/segment", json={"points": [c], "backend": "tabletop"})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert out["status"] == "ok" and out["saved"] and out["mask_pixels"] > 100
+    m = cv2.imdecode(np.frombuffer(client.get(out["mask_url"]).content, np.uint8), cv2.IMREAD_GRAYSCALE) > 0
+    iou = (m & gt_mask).sum() / (m | gt_mask).sum()
+    assert iou > 0.8, iou
+    ov = client.get(out["overlay_url"])
+    assert ov.status_code == 200 and ov.headers["content-type"] == "image/png"
+    # bad prompts: a clear status or a 422 naming the field, never a traceback
+    h, w = gt_mask.shape
+    for body, want in (({"points": [[w + 50, 5]]}, "bad_prompt"), ({"points": [[5, 5]]}, None),
+                       ({"text": "spice jar"}, "bad_prompt")):
+        r = client.post("/api/v1/scenes/demo-direct-surface/segment", json={**body, "save": False})
+        assert r.status_code == 200, r.text
+        assert r.json()["status"] != "ok" and (want is None or r.json()["status"] == want), r.json()
+        assert r.json()["message"]
+    r = client.post("/api/v1/scenes/demo-direct-surface/segment", json={"box": [10, 10, 10, 10]})
+    assert r.status_code == 422 and r.json()["field"]
+    assert client.post("/api/v1/scenes/demo-direct-surface/segment", json={"points": [c], "backend": "nope"}).status_code == 422
+
+
+def test_upload_without_a_mask_then_segment_then_place(client, scenes_dir):
+    doc, files, data = _parts(scenes_dir, "demo-direct-surface")
+    obj = doc["object"]
+    rd = lambda n: (scenes_dir / "demo-direct-surface" / n).read_bytes()  # noqa: E731
+    files = {**files, "object_color": ("oc.png", rd(obj["color"]), "image/png"), "object_depth": ("od.png", rd(obj["depth"]), "image/png")}
+    data = {**data, "object_depth_scale": str(obj["depth_scale"]), "object_intrinsics": json.dumps(obj["intrinsics"]),
+            "object_T_world_cam": json.dumps(obj["T_world_cam"]), "instruction": "put the jar on the box", "scene_id": "nomask"}
+    r = client.post("/api/v1/scenes", files=files, data=data)
+    assert r.status_code == 201, r.text
+    assert r.json()["has_object"] and not r.json()["has_object_mask"]
+    d = client.get("/api/v1/scenes/nomask").json()
+    assert "object_mask_overlay" in d["images"] and "object_mask" not in d["images"]
+    r = client.post("/api/v1/jobs", json={"scene_id": "nomask"})
+    assert r.status_code == 422 and r.json()["field"] == "object.mask" and "object.prompt" in r.json()["detail"]
+    _, c = _mask_centre(scenes_dir, "demo-direct-surface")
+    seg = client.post("/api/v1/scenes/nomask/segment", json={"points": [c]}).json()
+    assert seg["status"] == "ok" and seg["saved"]
+    assert client.get("/api/v1/scenes/nomask").json()["has_object_mask"]
+    j = client.post("/api/v1/jobs", json={"scene_id": "nomask", "localizer": {"name": "click",
+                                          "config": {"pixel": gt_pixel(scenes_dir / "demo-direct-surface")}}}).json()
+    j = wait_state(client, j["id"], {"awaiting_confirmation", "failed"})
+    assert j["state"] == "awaiting_confirmation" and j["result"]["object"]["n_points"] > 50
+
+
 def test_segment_endpoint_refusals(client):
     r = client.post("/api/v1/scenes/nope/segment", json={"points": [[1, 1]]})
     assert r.status_code == 404
