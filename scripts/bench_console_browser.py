@@ -41,13 +41,15 @@ WATCH_PAGE = """(rev) => { window.__aermani_t = null; new Promise((resolve) => {
   mo.observe(document.getElementById('plan'), { childList: true, subtree: true, characterData: true });
   setTimeout(() => { mo.disconnect(); resolve(-1); }, 10000);
   void el; void t0;
-}).then((t) => { window.__aermani_t = t; }); }"""
+}).then((t) => { window.__aermani_t = t; }, () => { window.__aermani_t = -3; }); }"""
 
 # inside the viser iframe: resolve with the time (page clock via performance.timeOrigin) when
 # the WebGL canvas's pixels change from what they are now
 WATCH_3D = """() => { window.__aermani_t = null; new Promise((resolve) => {
-  const c = document.querySelector('canvas');
-  if (!c) { resolve(-2); return; }
+  const cs = [...document.querySelectorAll('canvas')];   // viser also has a 0x0 helper canvas
+  cs.sort((a, b) => b.width * b.height - a.width * a.height);
+  const c = cs[0];
+  if (!c || !c.width) { resolve(-2); return; }
   const gl = c.getContext('webgl2') || c.getContext('webgl');
   const grab = () => { const t = document.createElement('canvas'); t.width = 96; t.height = 64;
     const g = t.getContext('2d'); g.drawImage(c, 0, 0, 96, 64); return g.getImageData(0, 0, 96, 64).data; };
@@ -63,7 +65,7 @@ WATCH_3D = """() => { window.__aermani_t = null; new Promise((resolve) => {
   };
   requestAnimationFrame(step);
   void gl;
-}).then((t) => { window.__aermani_t = t; }); }"""
+}).then((t) => { window.__aermani_t = t; }, () => { window.__aermani_t = -3; }); }"""
 
 
 def main() -> int:
@@ -136,6 +138,8 @@ def main() -> int:
                 if w_3d:
                     view.wait_for_function("window.__aermani_t !== null", timeout=15000)
                     t3 = view.evaluate("window.__aermani_t")
+                    if os.environ.get("BENCH_DEBUG"):
+                        print("  3d", t3 - t_click if t3 > 0 else t3, file=sys.stderr)
                     if t3 > 0:
                         view_ms.append(t3 - t_click)
                 page.wait_for_timeout(300)

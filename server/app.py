@@ -39,13 +39,17 @@ class ViewBridge:
     def __init__(self, console: "Console", view):
         self.c, self.view = console, view
         self.job_id: str | None = None
+        self.shown: tuple[str, int] | None = None
 
     def _frame(self, scene_id: str):
         return self.c.scenes.task(scene_id).scene
 
     def show_job(self, job: dict[str, Any]) -> None:
         from .view3d import PlanView
+        if self.shown == (job["id"], job["revision"]):
+            return   # drawn already when it was planned
         self.job_id = job["id"]
+        self.shown = (job["id"], job["revision"])
         task = self.c.scenes.task(job["scene_id"])
         self.view.show_scene(job["scene_id"], task.scene, self.c.scenes.scene_model(job["scene_id"], _scene_cfg()))
         obj = None
@@ -64,6 +68,7 @@ class ViewBridge:
             task = self.c.scenes.task(job["scene_id"])
             self.view.show_scene(job["scene_id"], task.scene, result.scene_model)
             self.view.show_plan(PlanView.from_result(job["id"], job["revision"], result))
+            self.shown = (job["id"], job["revision"])
         except Exception:  # noqa: BLE001 - the 3D view must never break planning
             log.exception("3D view update failed")
 

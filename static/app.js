@@ -198,11 +198,10 @@ function followJob(id) {
   es.onerror = () => { if (es.readyState === EventSource.CLOSED && S.jobES === es) S.jobES = null; };
 }
 
-async function mergeJob(job) {
-  // the stream carries the job without history; fetch the full one when the revision changes
-  if (!S.job || S.job.id !== job.id || S.job.revision !== job.revision || S.job.state !== job.state) {
-    try { job = await get(`/api/v1/jobs/${encodeURIComponent(job.id)}`); } catch { /* keep the streamed copy */ }
-  }
+function mergeJob(job) {
+  // every state event carries the whole job (history aside, which the page does not draw): render
+  // it as is, unless an answer we already drew is newer (a POST's reply can overtake the stream)
+  if (S.job && S.job.id === job.id && S.job.updated_at > job.updated_at) return;
   renderJob(job);
 }
 
