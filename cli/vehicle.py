@@ -34,7 +34,30 @@ def register(sub) -> None:
     e.add_argument("--gripper-instance", type=int, default=1)
     e.add_argument("--home", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
                    help="vehicle home (local NED origin) in world metres")
+    e.add_argument("--pose-source", default="vehicle",
+                   help="where the position comes from: 'vehicle' (the autopilot's own estimate, default), "
+                        "'sitl-truth' (PX4 SITL ground truth as motion capture), 'udp-pose' (a mocap/VIO bridge); "
+                        "an external source also sets the EKF2 parameters it needs")
+    e.add_argument("--pose-noise", type=float, default=None, help="sitl-truth: position noise 1-sigma (m, default 0.002)")
+    e.add_argument("--pose-port", type=int, default=None, help="udp-pose: UDP port the bridge sends to (default 14600)")
+    e.add_argument("--no-ekf2-params", action="store_true", help="do not set the pose source's EKF2 parameters")
+    e.add_argument("--placement-tolerance", type=float, default=0.03,
+                   help="m; refuse before arming when the position estimate cannot release this close (default 0.03)")
+    e.add_argument("--gate-sigma", type=float, default=3.0, help="gates are at least this many sigma of the estimate")
+    e.add_argument("--release-tolerance", type=float, default=0.01, help="m; release gate before widening to the estimate")
+    e.add_argument("--approach-tolerance", type=float, default=0.05, help="m; settle gate before widening to the estimate")
+    e.add_argument("--no-position-check", action="store_true",
+                   help="fly on the gates even when the estimate cannot support the tolerance (not recommended)")
     e.set_defaults(func=_execute)
+
+
+def _pose_options(args) -> dict:
+    opts = {}
+    if args.pose_noise is not None and args.pose_source == "sitl-truth":
+        opts["sigma_m"] = args.pose_noise
+    if args.pose_port is not None and args.pose_source == "udp-pose":
+        opts["port"] = args.pose_port
+    return opts
 
 
 def _sim_vehicle(args) -> int:
@@ -80,14 +103,28 @@ def _execute(args) -> int:
                              safe_z_world=args.safe_z, max_speed_m_s=args.max_speed,
                              p_body_gripper=(0.0, 0.0, -abs(args.gripper_offset)), gripper_instance=args.gripper_instance,
                              T_world_home=frames.home_pose(args.home),
-                             geofence=Geofence(tuple(args.fence[:3]), tuple(args.fence[3:])) if args.fence else Geofence())
+                             geofence=Geofence(tuple(args.fence[:3]), tuple(args.fence[3:])) if args.fence else Geofence(),
+                             pose_source=args.pose_source, pose_source_options=_pose_options(args),
+                             set_ekf2_params=not args.no_ekf2_params, placement_tolerance_m=args.placement_tolerance,
+                             gate_sigma_k=args.gate_sigma, release_tolerance_m=args.release_tolerance,
+                             approach_tolerance_m=args.approach_tolerance,
+                             require_position_quality=not args.no_position_check)
     except ValueError as e:
         return _fail(args, str(VehicleStatus.INVALID_PLAN), str(e), 2)
+    from vehicle.pose import available
+    if args.pose_source not in available():
+        return _fail(args, str(VehicleStatus.POSE_SOURCE_FAILED),
+                     f"unknown pose source {args.pose_source!r}; available: {', '.join(available())}", 2)
     ex = Executor(cfg)
     try:
         ex.check_plan(plan)  # refuse a bad plan before connecting or asking anyone
     except VehicleError as e:
         return _fail(args, str(e.vehicle_status), e.message, 1)
+    g = ex.gates()
+    print(f"plan check: ok (fence, speed); pose source {args.pose_source}; gates: settle {g.approach_tolerance_m * 100:.1f} cm "
+          f"/ {g.approach_max_speed_m_s:.2f} m/s, release {g.release_tolerance_m * 100:.1f} cm / "
+          f"{g.release_max_speed_m_s:.2f} m/s, placement tolerance {g.placement_tolerance_m * 100:.1f} cm at "
+          f"{g.k_sigma:g} sigma of the estimate (widened to the vehicle's covariance once connected)", file=sys.stderr)
     if not args.yes:
         rp = [round(float(x), 3) for x in plan.release_p_world]
         print(f"About to fly a {plan.duration_s:.1f} s placement on {args.connect}, releasing at {rp}.", file=sys.stderr)

@@ -77,6 +77,7 @@ class BatteryEvent(Event):
 class SetpointRateEvent(Event):
     rate_hz: float
     max_gap_ms: float
+    at: str = "executor"  # "vehicle" when measured from the vehicle's echo of the setpoints
 
 
 @_kind("tracking_error")
@@ -98,6 +99,34 @@ class LinkEvent(Event):
 class ReleaseEvent(Event):
     p_gripper_world: tuple[float, float, float]
     error_m: float
+
+
+@_kind("gripper")
+@dataclass(frozen=True)
+class GripperEvent(Event):
+    state: str            # sent, in_progress, accepted, failed
+    detail: str = ""
+
+
+@_kind("position_quality")
+@dataclass(frozen=True)
+class PositionQualityEvent(Event):
+    sigma_xy_m: float
+    sigma_z_m: float
+    source: str
+
+
+@_kind("gates")
+@dataclass(frozen=True)
+class GatesEvent(Event):
+    gates: dict
+
+
+@_kind("setpoint_stall")
+@dataclass(frozen=True)
+class SetpointStallEvent(Event):
+    age_s: float          # how long the vehicle had seen no new setpoint
+    detail: str = ""
 
 
 @_kind("outcome")

@@ -13,7 +13,14 @@ Safety behaviours (each has a test in tests/vehicle):
     down so nothing resumes on its own when the link comes back;
   * tracking error above tracking_error_max_m during descent -> abort and climb;
   * offboard refused / arming denied / command timeout / vehicle leaving offboard -> a clear
-    status, the vehicle left holding (or disarmed on the ground if it never left it).
+    status, the vehicle left holding (or disarmed on the ground if it never left it);
+  * position quality: the estimate's covariance (ODOMETRY) sets the settle / release gates, and a
+    vehicle whose estimate cannot support the placement tolerance is refused before arming;
+  * the setpoint stream is verified at the vehicle (PX4 echoes what it tracks in
+    POSITION_TARGET_LOCAL_NED; each setpoint carries a sequence code in its yaw): a stall is
+    detected within stall_detect_s and the vehicle is put in Hold (`setpoint_stall`);
+  * the gripper command goes through vehicle/link.py (IN_PROGRESS, then ACCEPTED / DENIED /
+    timeout), the vehicle holding at the release point until it is accepted.
 """
 from __future__ import annotations
 
@@ -28,12 +35,15 @@ import numpy as np
 from pipeline.trajectory import Trajectory
 
 from . import frames
-from .events import (ArmedEvent, BatteryEvent, Event, EventBus, FlightModeEvent, LinkEvent, OutcomeEvent,
-                     PhaseEvent, PositionEvent, ReleaseEvent, SetpointRateEvent, TrackingErrorEvent, VelocityEvent)
+from .events import (ArmedEvent, BatteryEvent, Event, EventBus, FlightModeEvent, GatesEvent, GripperEvent, LinkEvent,
+                     OutcomeEvent, PhaseEvent, PositionEvent, PositionQualityEvent, ReleaseEvent, SetpointRateEvent,
+                     SetpointStallEvent, TrackingErrorEvent, VelocityEvent)
+from .link import GRIPPER_ACTION_RELEASE, MAV_CMD_DO_GRIPPER, CommandFailed, MavLink, cov_diag
+from .quality import Gates, PositionQuality, derive_gates
 from .mission import Mission, build_mission, straight_move
 from .safety import Geofence, VehicleError, check_fence, check_speed
 from .status import VehicleStatus
-from .streamer import SetpointStreamer
+from .streamer import SetpointStreamer, YAW_CODE_STEP_DEG, YAW_CODES
 
 DEFAULT_URL = "udpin://0.0.0.0:14540"
 
@@ -67,6 +77,24 @@ class ExecutorConfig:
     telemetry_event_rate_hz: float = 10.0
     realtime_stream: bool = True        # ask for SCHED_FIFO for the setpoint thread (falls back quietly)
     stream_spin_s: float = 0.005        # yield-spin this long before each send deadline (VM wake-up latency)
+    # --- position quality (the estimate's 1-sigma from ODOMETRY's covariance) and the gates from it
+    placement_tolerance_m: float = 0.03  # how close to the plan the object must be released
+    gate_sigma_k: float = 3.0           # gates are at least k sigma; release gate + k sigma <= tolerance
+    require_position_quality: bool = True  # refuse before arming when the estimate cannot support it
+    quality_wait_s: float = 3.0         # how long to wait for the first covariance report
+    # --- external positioning (vehicle/pose): "vehicle" = the autopilot's own estimate, send nothing
+    pose_source: str = "vehicle"
+    pose_source_options: dict = field(default_factory=dict)
+    set_ekf2_params: bool = True        # set the source's EKF2 parameters on connect
+    # --- the setpoint stream verified at the vehicle (POSITION_TARGET_LOCAL_NED echo)
+    verify_setpoints: bool = True
+    stall_detect_s: float = 0.5         # no new setpoint seen at the vehicle this long = stall
+    echo_rate_hz: float = 100.0         # POSITION_TARGET_LOCAL_NED rate asked for
+    # --- takeoff (PX4 ramps thrust for MPC_TKO_RAMP_T before leaving the ground)
+    liftoff_height_m: float = 0.15      # airborne once this far above the ground...
+    liftoff_wait_s: float = 10.0        # ...within this long of the takeoff start, else abort
+    tracking_max_age_s: float = 0.25    # tracking checks and gates only act on positions this fresh
+    gripper_timeout_s: float = 5.0      # for the final ack after IN_PROGRESS
 
     def __post_init__(self) -> None:
         if self.abort_action not in ("hold", "climb"):
@@ -75,6 +103,8 @@ class ExecutorConfig:
             raise ValueError(f"end_action must be 'hold' or 'land', got {self.end_action!r}")
         if not (2.0 < self.setpoint_rate_hz <= 100.0):
             raise ValueError("setpoint_rate_hz must be in (2, 100]: PX4 leaves offboard below 2 Hz")
+        if self.placement_tolerance_m <= 0 or self.gate_sigma_k <= 0:
+            raise ValueError("placement_tolerance_m and gate_sigma_k must be positive")
 
 
 @dataclass
@@ -90,6 +120,18 @@ class ExecutionResult:
     duration_s: float = 0.0
     max_tracking_error_m: float = 0.0
     phases: list[str] = field(default_factory=list)
+    # where the rate figures come from: "vehicle" (the setpoints PX4 echoed, on its clock) or
+    # "executor" (our send calls, when the vehicle echoes nothing); both sets are kept
+    setpoint_measured_at: str = "executor"
+    sent_rate_hz: float = 0.0
+    sent_interval_p99_ms: float = 0.0
+    sent_max_gap_ms: float = 0.0
+    setpoints_seen_at_vehicle: int = 0
+    release_t_s: float | None = None        # time.monotonic() when the vehicle accepted the release
+    gripper: dict | None = None             # sent / in-progress / accepted times of the release command
+    gates: dict | None = None
+    position_quality: dict | None = None
+    pose_source: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -101,7 +143,11 @@ class ExecutionResult:
                 "setpoint_interval_p99_ms": round(self.setpoint_interval_p99_ms, 2),
                 "max_gap_ms": round(self.max_gap_ms, 2), "setpoints_sent": self.setpoints_sent,
                 "duration_s": round(self.duration_s, 3), "max_tracking_error_m": round(self.max_tracking_error_m, 4),
-                "phases": self.phases}
+                "phases": self.phases, "setpoint_measured_at": self.setpoint_measured_at,
+                "sent_rate_hz": round(self.sent_rate_hz, 2), "sent_interval_p99_ms": round(self.sent_interval_p99_ms, 2),
+                "sent_max_gap_ms": round(self.sent_max_gap_ms, 2), "setpoints_seen_at_vehicle": self.setpoints_seen_at_vehicle,
+                "release_t_s": self.release_t_s, "gripper": self.gripper, "gates": self.gates,
+                "position_quality": self.position_quality, "pose_source": self.pose_source}
 
 
 def interval_stats(t_s: list[float]) -> tuple[float, float, float]:
@@ -140,6 +186,16 @@ class Executor:
         self.health = None
         self.link_ok = False
         self._last_pub = {"position": -math.inf, "battery": -math.inf}
+        self.link: MavLink | None = None
+        self.pose_source = None
+        self.quality: PositionQuality | None = None
+        self.t_quality_s = -math.inf
+        # the vehicle's echo of our setpoints: (vehicle time_boot_ms, rx monotonic) per new code seen
+        self._echo_code: int | None = None
+        self._echo_t_ms: list[float] = []
+        self._echo_rx_s = -math.inf
+        self._echo_msgs = 0
+        self._sp_stalled = False
 
     # ------------------------------------------------------------------ public
     def events(self) -> AsyncIterator[Event]:
@@ -153,7 +209,6 @@ class Executor:
         """Listen on the URL, wait for the autopilot and start telemetry. Sends no command."""
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
         from mavsdk.asyncio.plugins.action import ActionAsync
-        from mavsdk.asyncio.plugins.gripper import GripperAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         self.bus.publish(PhaseEvent(phase="connect", detail=self.cfg.connection_url))
@@ -170,11 +225,118 @@ class Executor:
         self._system = system
         self._telemetry = TelemetryAsync(system)
         self._action = ActionAsync(system)
-        self._gripper = GripperAsync(system)
+        self.link = MavLink(system, target_system=await system.get_system_id())
+        self.link.watch("ODOMETRY", self._on_odometry)
+        self.link.watch("ESTIMATOR_STATUS", self._on_estimator_status)
+        self.link.watch("POSITION_TARGET_LOCAL_NED", self._on_setpoint_echo)
         for coro in (self._watch_position(), self._watch_armed(), self._watch_mode(), self._watch_landed(),
                      self._watch_battery(), self._watch_health()):
             self._tasks.append(asyncio.create_task(coro))
         self.link_ok = True
+        for name, hz in (("ODOMETRY", 30.0), ("ESTIMATOR_STATUS", 5.0), ("POSITION_TARGET_LOCAL_NED", self.cfg.echo_rate_hz)):
+            await self.link.set_message_interval(name, hz)
+        await self._start_pose_source()
+
+    async def _start_pose_source(self) -> None:
+        from .pose import PoseSourceError, make
+        try:
+            src = make(self.cfg.pose_source, **self.cfg.pose_source_options)
+        except (PoseSourceError, TypeError) as e:
+            raise VehicleError(VehicleStatus.POSE_SOURCE_FAILED, str(e)) from None
+        if not src.feeds_vehicle:
+            self.pose_source = src
+            return
+        self.bus.publish(PhaseEvent(phase="pose_source", detail=src.name))
+        try:
+            await src.start(self._system, self.link)
+        except PoseSourceError as e:
+            await src.stop()
+            raise VehicleError(VehicleStatus.POSE_SOURCE_FAILED, str(e)) from None
+        self.pose_source = src
+        if self.cfg.set_ekf2_params and src.ekf2_params:
+            await self._set_params(src.ekf2_params)
+        await self._wait_estimate_follows(src)
+
+    async def _set_params(self, params: dict) -> None:
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        par = ParamAsync(self._system)
+        try:
+            for name, value in params.items():
+                try:
+                    if isinstance(value, int):
+                        await asyncio.wait_for(par.set_param_int(name, value), self.cfg.command_timeout_s)
+                    else:
+                        await asyncio.wait_for(par.set_param_float(name, float(value)), self.cfg.command_timeout_s)
+                except Exception as e:  # noqa: BLE001 - ParamError / timeout
+                    raise VehicleError(VehicleStatus.POSE_SOURCE_FAILED,
+                                       f"could not set {name}={value} on the vehicle ({e}); set the pose source's EKF2 "
+                                       "parameters by hand (docs/vehicle.md) and pass set_ekf2_params=False") from None
+        finally:
+            par.destroy()
+
+    async def _wait_estimate_follows(self, src, timeout_s: float = 15.0) -> None:
+        """After switching EKF2 to external vision, wait until its position follows the source (it
+        resets onto it within a few seconds) and its covariance has come down to the source's noise,
+        both for a second in a row."""
+        align = getattr(src, "align", None)
+        sigma_ok = max(3.0 * getattr(src, "sigma_m", 0.003), 0.01)
+        t_end = time.monotonic() + timeout_s
+        t_good = None
+        while time.monotonic() < t_end:
+            await asyncio.sleep(0.1)
+            good = self.p_body_world is not None and self._position_fresh()
+            if good and align is not None:
+                good = align(frames.world_to_ned(self.p_body_world, self.cfg.T_world_home))
+            q = self.quality
+            good = good and q is not None and time.monotonic() - self.t_quality_s < 1.0 and q.sigma_m <= sigma_ok
+            if not good:
+                t_good = None
+            elif t_good is None:
+                t_good = time.monotonic()
+            elif time.monotonic() - t_good >= 1.0:
+                return
+        off = getattr(src, "misalignment_m", None)
+        if off is not None and np.any(np.abs(off) >= 0.05):
+            raise VehicleError(VehicleStatus.POSE_SOURCE_FAILED,
+                               f"the vehicle's estimate does not follow the {src.name} pose source after {timeout_s:.0f} s "
+                               f"(off by {np.round(off, 3).tolist()} m NED): check the EKF2 parameters (docs/vehicle.md) "
+                               "and that the source's frame is the vehicle's local NED")
+        # otherwise not fatal here: the quality check before arming decides, with the numbers in its message
+
+    def _on_odometry(self, f: dict) -> None:
+        from .quality import quality_from_odometry
+        q = quality_from_odometry(f.get("pose_covariance"))
+        if q is not None:
+            self._set_quality(q)
+
+    def _on_estimator_status(self, f: dict) -> None:
+        from .quality import quality_from_estimator_status
+        if self.quality is not None and self.quality.source.startswith("ODOMETRY") and \
+                time.monotonic() - self.t_quality_s < 1.0:
+            return  # the covariance is the better source while it flows
+        q = quality_from_estimator_status(f)
+        if q is not None:
+            self._set_quality(q)
+
+    def _set_quality(self, q: PositionQuality) -> None:
+        self.quality = q
+        self.t_quality_s = time.monotonic()
+
+    def _on_setpoint_echo(self, f: dict) -> None:
+        """POSITION_TARGET_LOCAL_NED: the setpoint PX4 is tracking. A new yaw code = a new setpoint of ours."""
+        self._echo_msgs += 1
+        if self._streamer is None or self.flight_mode != "OFFBOARD":
+            return
+        yaw = f.get("yaw")
+        if yaw is None or not math.isfinite(yaw) or f.get("coordinate_frame") != 1:
+            return
+        code = int(round(math.degrees(yaw) / YAW_CODE_STEP_DEG))
+        if not 0 <= code < YAW_CODES or abs(math.degrees(yaw) - code * YAW_CODE_STEP_DEG) > YAW_CODE_STEP_DEG / 4:
+            return  # not one of ours (a setpoint of PX4's own: takeoff, hold)
+        if code != self._echo_code:
+            self._echo_code = code
+            self._echo_t_ms.append(float(f.get("time_boot_ms", 0.0)))
+            self._echo_rx_s = f["_t_rx_s"]
 
     async def close(self) -> None:
         for t in self._tasks:
@@ -182,6 +344,12 @@ class Executor:
         await asyncio.gather(*self._tasks, return_exceptions=True)
         self._tasks.clear()
         self._teardown_stream()
+        if self.pose_source is not None:
+            await self.pose_source.stop()
+            self.pose_source = None
+        if self.link is not None:
+            await self.link.close()
+            self.link = None
         self.bus.close()
         if self._mavsdk is not None:
             self._mavsdk.destroy()
@@ -251,6 +419,30 @@ class Executor:
         check_fence(p_body, self.cfg.geofence, "the plan (vehicle body)", plan.t_s)
         check_speed(plan.t_s, plan.p_world, plan.v_world, self.cfg.max_speed_m_s, "the plan")
 
+    def gates(self) -> Gates:
+        """The settle / release gates for the vehicle's current position quality (the configured
+        ones before any covariance is known). Shown in the plan check's output."""
+        c = self.cfg
+        return derive_gates(self.quality, approach_tolerance_m=c.approach_tolerance_m,
+                            approach_max_speed_m_s=c.approach_max_speed_m_s, release_tolerance_m=c.release_tolerance_m,
+                            release_max_speed_m_s=c.release_max_speed_m_s, placement_tolerance_m=c.placement_tolerance_m,
+                            k_sigma=c.gate_sigma_k)
+
+    async def _check_position_quality(self) -> Gates:
+        from .quality import check_quality
+        t_end = time.monotonic() + self.cfg.quality_wait_s
+        while self.quality is None and time.monotonic() < t_end:
+            await asyncio.sleep(0.05)
+        g = self.gates()
+        if self.quality is not None:
+            q = self.quality
+            self.bus.publish(PositionQualityEvent(sigma_xy_m=round(q.sigma_xy_m, 4), sigma_z_m=round(q.sigma_z_m, 4),
+                                                  source=q.source))
+        self.bus.publish(GatesEvent(gates=g.to_dict()))
+        if self.cfg.require_position_quality:
+            check_quality(g, self.cfg.pose_source)
+        return g
+
     def check_mission(self, m: Mission) -> None:
         check_fence(m.p_body_world, self.cfg.geofence, "the mission (vehicle body, incl. takeoff/approach)", m.t_s)
         # On the ground the nominal gripper point lies below the body's resting height (home is
@@ -271,6 +463,11 @@ class Executor:
         self._max_track = 0.0
         self._armed_by_us = False
         self._left_ground = False
+        self._gates: Gates | None = None
+        self._gripper_info: dict | None = None
+        self._release_t: float | None = None
+        self._echo_t_ms = []
+        self._sp_stalled = False
         try:
             if not isinstance(plan, Trajectory):
                 raise VehicleError(VehicleStatus.INVALID_PLAN, "execute() needs a pipeline.trajectory.Trajectory")
@@ -290,7 +487,19 @@ class Executor:
         rate, p99, gap = interval_stats(self._sends)
         res = ExecutionResult(status=status, message=msg, setpoint_rate_hz=rate, setpoint_interval_p99_ms=p99,
                               max_gap_ms=gap, setpoints_sent=len(self._sends), duration_s=duration_s,
-                              max_tracking_error_m=self._max_track, phases=list(self._phases))
+                              max_tracking_error_m=self._max_track, phases=list(self._phases),
+                              sent_rate_hz=rate, sent_interval_p99_ms=p99, sent_max_gap_ms=gap,
+                              setpoints_seen_at_vehicle=len(self._echo_t_ms), release_t_s=self._release_t,
+                              gripper=self._gripper_info, gates=self._gates.to_dict() if self._gates else None,
+                              pose_source=self.pose_source.stats() if self.pose_source is not None else None)
+        if self.quality is not None:
+            res.position_quality = {"sigma_xy_m": round(self.quality.sigma_xy_m, 4),
+                                    "sigma_z_m": round(self.quality.sigma_z_m, 4), "source": self.quality.source}
+        if len(self._echo_t_ms) >= 2:
+            # the vehicle's own clock (time_boot_ms of the echo where a new setpoint first showed)
+            v_rate, v_p99, v_gap = interval_stats([t / 1000.0 for t in self._echo_t_ms])
+            res.setpoint_rate_hz, res.setpoint_interval_p99_ms, res.max_gap_ms = v_rate, v_p99, v_gap
+            res.setpoint_measured_at = "vehicle"
         if self._release_p is not None and plan is not None:
             res.release_p_world = [round(float(x), 4) for x in self._release_p]
             res.release_error_m = round(float(np.linalg.norm(self._release_p - plan.release_p_world)), 4)
@@ -338,10 +547,16 @@ class Executor:
         while (self.armed is None or self.landed_state is None) and time.monotonic() < t_end:
             await asyncio.sleep(0.05)  # armed / landed state arrive with the first heartbeats
         landed = not self.armed or self.landed_state in ("ON_GROUND",)
-        mission = build_mission(plan, self.p_body_world, landed, p_body_gripper=self.cfg.p_body_gripper,
+        p_start = self.p_body_world.copy()
+        if landed:
+            # On the ground the body is at home height by definition; what the estimate says there
+            # is its drift (PX4 SIH's GPS-grade EKF: +-0.1-0.45 m). The plan is checked, not the noise.
+            p_start[2] = frames.ned_to_world([0.0, 0.0, 0.0], self.cfg.T_world_home)[2]
+        mission = build_mission(plan, p_start, landed, p_body_gripper=self.cfg.p_body_gripper,
                                 start_tolerance_m=self.cfg.start_tolerance_m, move_speed_m_s=self.cfg.move_speed_m_s,
                                 move_accel_m_s2=self.cfg.move_accel_m_s2)
         self.check_mission(mission)  # everything we will command, before anything is armed
+        self._gates = await self._check_position_quality()  # refuses a vehicle that cannot place this finely
         if not self.armed:
             await self._wait_healthy()
 
@@ -387,8 +602,9 @@ class Executor:
         await self._leave_holding(on_ground=False)
         return status, msg
 
-    def _send_sync(self, p_body_world: np.ndarray, v_world: np.ndarray) -> None:
-        """Runs on the streamer thread: world body setpoint -> PX4 local NED -> MAVSDK."""
+    def _send_sync(self, p_body_world: np.ndarray, v_world: np.ndarray, seq: int = 0) -> None:
+        """Runs on the streamer thread: world body setpoint -> PX4 local NED -> MAVSDK. The yaw carries
+        the sequence code the vehicle's echo is checked against (streamer.YAW_CODES)."""
         from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
         off = self._offboard
         if off is None:
@@ -396,7 +612,8 @@ class Executor:
         n, e, d = (float(x) for x in frames.world_to_ned(p_body_world, self.cfg.T_world_home))
         vn, ve, vd = (float(x) for x in frames.vel_world_to_ned(v_world, self.cfg.T_world_home))
         # the synchronous plugin under the async wrapper: same MAVSDK instance that start() checks
-        off._plugin.set_position_velocity_ned(PositionNedYaw(n, e, d, 0.0), VelocityNedYaw(vn, ve, vd, 0.0))
+        yaw_deg = (seq % YAW_CODES) * YAW_CODE_STEP_DEG
+        off._plugin.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, 0.0))
 
     def _teardown_stream(self) -> None:
         """Stop MAVSDK's own setpoint resending too, so nothing flows if the link comes back."""
@@ -442,6 +659,7 @@ class Executor:
                 self.bus.publish(LinkEvent(ok=False, detail=f"no position for {age:.2f} s"))
                 raise _Stop(VehicleStatus.LINK_LOST, f"link lost: no position from the vehicle for {age:.2f} s; "
                                                      "the executor stopped and will not resume on its own")
+            self._check_stall(now)
             if self.flight_mode is not None and self.flight_mode != "OFFBOARD" and now - self._offboard_t0 > 1.0:
                 self._teardown_stream()
                 raise _Stop(VehicleStatus.OFFBOARD_LOST,
@@ -460,9 +678,14 @@ class Executor:
                 self._streamer.set_target(p, v)
             if now - last_rate_pub >= 1.0 and len(self._sends) > 2:
                 last_rate_pub = now
-                recent = [s for s in self._sends if s >= now - 1.0]
-                rate, _, gap = interval_stats(recent)
-                self.bus.publish(SetpointRateEvent(rate_hz=round(rate, 2), max_gap_ms=round(gap, 1)))
+                if len(self._echo_t_ms) > 2:
+                    t_v = self._echo_t_ms[-1]
+                    rate, _, gap = interval_stats([t / 1000.0 for t in self._echo_t_ms if t >= t_v - 1000.0])
+                    self.bus.publish(SetpointRateEvent(rate_hz=round(rate, 2), max_gap_ms=round(gap, 1), at="vehicle"))
+                else:
+                    recent = [s for s in self._sends if s >= now - 1.0]
+                    rate, _, gap = interval_stats(recent)
+                    self.bus.publish(SetpointRateEvent(rate_hz=round(rate, 2), max_gap_ms=round(gap, 1)))
             k += 1
             t_next = t0 + k * period_s
             now = time.monotonic()
@@ -473,77 +696,151 @@ class Executor:
             if self._abort_reason is not None and not getattr(self, "_aborting", False):
                 raise _AbortRequested(self._abort_reason)
 
+    def _check_stall(self, now: float) -> None:
+        """The vehicle echoes the setpoint it tracks; once it has echoed ours, a code that stops
+        changing for stall_detect_s means our setpoints no longer arrive (whatever our send calls say)."""
+        if not self.cfg.verify_setpoints or self._sp_stalled or not self._echo_t_ms:
+            return
+        if self.flight_mode != "OFFBOARD" or self._streamer is None:
+            return
+        age = now - self._echo_rx_s
+        if age <= self.cfg.stall_detect_s:
+            return
+        if now - self.t_position_s > self.cfg.tracking_max_age_s:
+            return  # nothing is arriving at all: that is the link check's business, not a stall
+        self._sp_stalled = True
+        sent_recent = sum(1 for t in self._sends if t >= now - age)
+        self.bus.publish(SetpointStallEvent(age_s=round(age, 3), detail=f"{sent_recent} sent meanwhile"))
+        raise _StreamStall(age, sent_recent)
+
     async def _run_mission(self, m: Mission) -> tuple[VehicleStatus, str]:
         period = 1.0 / self.cfg.setpoint_rate_hz
         self._offboard_t0 = time.monotonic()
         self._aborting = False
         self._left_ground = True
+        g = self._gates or self.gates()
         # Gates: the mission clock stops at a gate until its condition holds, then runs on shifted
-        # by the wait. At the approach pose: settled before the descent starts (so descent tracking
-        # error measures drift, not transit lag). At the release point: settled, then the gripper opens.
-        gates = [("approach", m.t_descent_s)] if m.t_descent_s is not None and m.t_descent_s < m.t_release_s else []
-        gates.append(("release", m.t_release_s))
-        st = {"gate": 0, "shift": 0.0, "frozen_at": None, "gripper": None, "phase": m.phase[0]}
-        released = lambda: self._release_p is not None  # noqa: E731
+        # by the wait. Takeoff: PX4 ramps thrust (MPC_TKO_RAMP_T) before the vehicle leaves the
+        # ground, so the profile waits at a low point until it is airborne, and at the top until it
+        # has the altitude. At the approach pose: settled before the descent starts (so descent
+        # tracking error measures drift, not transit lag). At the release point: settled, then the
+        # gripper command, then its final ACCEPTED ack (PX4: IN_PROGRESS at once, ACCEPTED ~1 s later).
+        gates: list[dict] = []
+        i_to = [i for i, ph in enumerate(m.phase) if ph == "takeoff"]
+        if i_to:
+            z0 = m.p_body_world[i_to[0], 2]
+            i_lift = next((i for i in i_to if m.p_body_world[i, 2] - z0 >= 0.5), i_to[-1])
+            gates.append({"name": "liftoff", "t": float(m.t_s[i_lift]), "wait": self.cfg.liftoff_wait_s})
+            gates.append({"name": "takeoff_top", "t": float(m.t_s[i_to[-1]]), "wait": self.cfg.settle_wait_s})
+        if m.t_descent_s is not None and m.t_descent_s < m.t_release_s:
+            gates.append({"name": "approach", "t": m.t_descent_s, "wait": self.cfg.settle_wait_s})
+        gates.append({"name": "release", "t": m.t_release_s, "wait": self.cfg.release_wait_s})
+        gates.append({"name": "gripper", "t": m.t_release_s, "wait": math.inf})
+        frozen_label = {"liftoff": "takeoff", "takeoff_top": "takeoff", "approach": "settle", "release": "release",
+                        "gripper": "release"}
+        st = {"gate": 0, "shift": 0.0, "frozen_at": None, "gripper": None, "gripper_error": None,
+              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2])}
+        released = lambda: st["gate"] > len(gates) - 1  # noqa: E731 - the gripper gate passed
 
         def mission_time(t: float) -> float:
             tm = t - st["shift"]
             if st["gate"] < len(gates):
-                tm = min(tm, gates[st["gate"]][1])
+                tm = min(tm, gates[st["gate"]]["t"])
             return tm
 
         def profile(t: float):
             tm = mission_time(t)
             p, v, ph = m.sample(tm)
-            frozen = st["gate"] < len(gates) and t - st["shift"] >= gates[st["gate"]][1]
+            frozen = st["gate"] < len(gates) and t - st["shift"] >= gates[st["gate"]]["t"]
             if frozen and st["frozen_at"] is None:
                 st["frozen_at"] = t
             if frozen:
-                st["phase"] = "settle" if gates[st["gate"]][0] == "approach" else "release"
+                st["phase"] = frozen_label[gates[st["gate"]]["name"]]
                 return p, np.zeros(3)
             st["phase"] = ph
             return p, v
 
         def pass_gate(t: float) -> None:
-            st["shift"] = t - gates[st["gate"]][1]
+            st["shift"] = t - gates[st["gate"]]["t"]
             st["gate"] += 1
             st["frozen_at"] = None
+            # a gate at the same mission time (release -> gripper) is frozen at once
+            if st["gate"] < len(gates) and gates[st["gate"]]["t"] <= t - st["shift"]:
+                st["frozen_at"] = t
 
         def on_tick(t: float, p_sp: np.ndarray) -> None:
             ph = st["phase"]
             self._phase(ph)
-            if self.p_body_world is None:
-                return
+            if self.p_body_world is None or time.monotonic() - self.t_position_s > self.cfg.tracking_max_age_s:
+                return  # never judge on stale telemetry (a link loss is the link check's business)
             err = float(np.linalg.norm(self.p_body_world - p_sp))
             if ph in ("descent", "release"):
                 self._max_track = max(self._max_track, err)
                 self.bus.publish(TrackingErrorEvent(error_m=round(err, 4), phase=ph))
-                if err > self.cfg.tracking_error_max_m and not released():
+                if err > self.cfg.tracking_error_max_m and st["gripper"] is None:
                     raise _TrackingAbort(err, ph)
-            if st["frozen_at"] is None:
+            if st["frozen_at"] is None or st["gate"] >= len(gates):
                 return
+            gate = gates[st["gate"]]
             speed = float(np.linalg.norm(self.v_world))
             waited = t - st["frozen_at"]
-            if gates[st["gate"]][0] == "approach":
-                if err <= self.cfg.approach_tolerance_m and speed <= self.cfg.approach_max_speed_m_s:
+            name = gate["name"]
+            if name == "liftoff":
+                if self.p_body_world[2] - st["z_ground"] >= self.cfg.liftoff_height_m:
                     pass_gate(t)
-                elif waited > self.cfg.settle_wait_s:
-                    raise _TrackingAbort(err, "settle", f"did not settle within {self.cfg.approach_tolerance_m * 100:.0f} cm "
-                                                        f"of the approach pose in {self.cfg.settle_wait_s:.0f} s "
+                elif waited > gate["wait"]:
+                    raise _TrackingAbort(err, "takeoff", f"did not leave the ground within {gate['wait']:.0f} s of the "
+                                                         "takeoff setpoint: check the vehicle (motors, thrust, PX4 takeoff "
+                                                         "parameters); aborted")
+                return
+            if name == "takeoff_top":
+                if abs(self.p_body_world[2] - p_sp[2]) <= max(g.approach_tolerance_m, 0.1) and speed <= 0.3:
+                    pass_gate(t)
+                elif waited > gate["wait"]:
+                    raise _TrackingAbort(err, "takeoff", f"did not reach the takeoff altitude within {gate['wait']:.0f} s "
+                                                         f"(off by {abs(self.p_body_world[2] - p_sp[2]):.2f} m): aborted")
+                return
+            if name == "approach":
+                if err <= g.approach_tolerance_m and speed <= g.approach_max_speed_m_s:
+                    pass_gate(t)
+                elif waited > gate["wait"]:
+                    raise _TrackingAbort(err, "settle", f"did not settle within {g.approach_tolerance_m * 100:.1f} cm "
+                                                        f"of the approach pose in {gate['wait']:.0f} s "
                                                         f"(off by {err:.3f} m): aborted and climbed")
                 return
             pg = frames.body_to_gripper(self.p_body_world, self.cfg.p_body_gripper)
             e_rel = float(np.linalg.norm(pg - m.release_p_world))
-            if e_rel <= self.cfg.release_tolerance_m and speed <= self.cfg.release_max_speed_m_s:
-                self._release_p = pg
+            if name == "release":
+                if e_rel <= g.release_tolerance_m and speed <= g.release_max_speed_m_s:
+                    pass_gate(t)
+                    self._gripper_info = {"sent_t_s": time.monotonic(), "error_at_send_m": round(e_rel, 4)}
+                    self.bus.publish(GripperEvent(state="sent", detail=f"DO_GRIPPER release, instance {self.cfg.gripper_instance}"))
+                    st["gripper"] = asyncio.create_task(self._gripper_release())
+                elif waited > gate["wait"]:
+                    raise _TrackingAbort(e_rel, "release", f"did not settle within {g.release_tolerance_m * 100:.1f} cm "
+                                                           f"of the release point in {gate['wait']:.0f} s "
+                                                           f"(off by {e_rel:.3f} m): aborted and climbed")
+                return
+            # gripper: hold at the release point until the vehicle's final answer
+            task = st["gripper"]
+            if task is None or not task.done():
+                return
+            try:
+                out = task.result()
+            except Exception as e:  # noqa: BLE001 - CommandFailed (DENIED / FAILED / TIMEOUT) or link error
+                st["gripper_error"] = e
+                self.bus.publish(GripperEvent(state="failed", detail=str(e)))
                 pass_gate(t)
-                self.bus.publish(ReleaseEvent(p_gripper_world=_tup(pg), error_m=round(e_rel, 4)))
-                st["gripper"] = asyncio.create_task(
-                    asyncio.wait_for(self._gripper.release(self.cfg.gripper_instance), self.cfg.command_timeout_s))
-            elif waited > self.cfg.release_wait_s:
-                raise _TrackingAbort(e_rel, "release", f"did not settle within {self.cfg.release_tolerance_m * 100:.0f} cm "
-                                                       f"of the release point in {self.cfg.release_wait_s:.0f} s "
-                                                       f"(off by {e_rel:.3f} m): aborted and climbed")
+                return
+            self._release_p = pg
+            self._release_t = out.t_accepted_s
+            self._gripper_info.update({"in_progress_after_s": None if out.t_in_progress_s is None else
+                                       round(out.t_in_progress_s - out.t_sent_s, 3),
+                                       "accepted_after_s": round(out.t_accepted_s - out.t_sent_s, 3),
+                                       "accepted_t_s": out.t_accepted_s})
+            self.bus.publish(GripperEvent(state="accepted", detail=f"after {out.t_accepted_s - out.t_sent_s:.2f} s"))
+            self.bus.publish(ReleaseEvent(p_gripper_world=_tup(pg), error_m=round(e_rel, 4)))
+            pass_gate(t)
 
         def finished(t: float) -> bool:
             return released() and mission_time(t) >= m.duration_s
@@ -554,13 +851,39 @@ class Executor:
             return await self._abort_flight(self.cfg.abort_action, VehicleStatus.ABORTED, f"aborted: {a.reason}")
         except _TrackingAbort as e:
             return await self._abort_flight("climb", VehicleStatus.TRACKING_ERROR, e.message)
-        g = st["gripper"]
-        if g is not None:
-            try:
-                await g
-            except Exception as e:  # noqa: BLE001 - GripperError or our timeout
-                return VehicleStatus.GRIPPER_FAILED, f"gripper release command failed ({e!r}); retracted and holding"
-        return VehicleStatus.DONE, "placed: released at the planned point and retracted"
+        except _StreamStall as e:
+            return await self._on_stall(e)
+        finally:
+            task = st["gripper"]
+            if task is not None and not task.done():
+                task.cancel()
+        if st["gripper_error"] is not None:
+            e = st["gripper_error"]
+            return VehicleStatus.GRIPPER_FAILED, f"gripper release command failed ({e}); retracted and holding"
+        return VehicleStatus.DONE, "placed: released at the planned point (the vehicle accepted the gripper command) and retracted"
+
+    async def _gripper_release(self):
+        """DO_GRIPPER through our own ack handling (vehicle/link.py): IN_PROGRESS, then ACCEPTED."""
+        out = await self.link.command_long(MAV_CMD_DO_GRIPPER, (self.cfg.gripper_instance, GRIPPER_ACTION_RELEASE),
+                                           timeout_s=self.cfg.gripper_timeout_s)
+        if out.t_in_progress_s is not None:
+            self.bus.publish(GripperEvent(state="in_progress", detail=f"after {out.t_in_progress_s - out.t_sent_s:.2f} s"))
+        return out
+
+    async def _on_stall(self, e: "_StreamStall") -> tuple[VehicleStatus, str]:
+        """Our setpoints stopped arriving. Put the vehicle in Hold through a second path (a raw
+        DO_SET_MODE), tear the stream down; PX4's own offboard-loss failsafe is the backstop."""
+        self._phase("hold", "setpoint stall")
+        self._teardown_stream()
+        how = "PX4's offboard-loss failsafe (COM_OF_LOSS_T)"
+        try:
+            await self.link.command_long(176, (1.0, 4.0, 3.0), timeout_s=2.0)  # DO_SET_MODE: custom, AUTO, LOITER
+            how = "a Hold command"
+        except Exception:  # noqa: BLE001 - the link itself may be what failed
+            pass
+        return VehicleStatus.SETPOINT_STALL, (
+            f"setpoint stall: the vehicle saw no new setpoint for {e.age_s:.2f} s while the executor made "
+            f"{e.sent} send calls; stopped and left holding via {how}. Nothing resumes on its own")
 
     async def _abort_flight(self, action: str, status: VehicleStatus, msg: str) -> tuple[VehicleStatus, str]:
         self._aborting = True
@@ -587,6 +910,11 @@ class Executor:
 class _AbortRequested(Exception):
     def __init__(self, reason: str):
         self.reason = reason
+
+
+class _StreamStall(Exception):
+    def __init__(self, age_s: float, sent: int):
+        self.age_s, self.sent = age_s, sent
 
 
 class _TrackingAbort(Exception):

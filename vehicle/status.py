@@ -19,6 +19,9 @@ class VehicleStatus(str, Enum):
     TRACKING_ERROR = "tracking_error"
     GRIPPER_FAILED = "gripper_failed"
     TIMEOUT = "timeout"
+    POSITION_QUALITY = "position_quality"   # the estimate cannot support the placement tolerance
+    SETPOINT_STALL = "setpoint_stall"       # the vehicle stopped receiving our setpoints
+    POSE_SOURCE_FAILED = "pose_source_failed"
 
     def __str__(self) -> str:
         return self.value

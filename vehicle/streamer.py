@@ -20,6 +20,13 @@ from typing import Callable
 
 import numpy as np
 
+# Every setpoint carries a sequence code in its yaw (0, 0.01, ... 0.07 deg, harmless): PX4 echoes the
+# setpoint it tracks (POSITION_TARGET_LOCAL_NED), so a change of code there is one setpoint of ours
+# received, and a code that stops changing is a stream that stopped at the vehicle - even when
+# every setpoint is the same position (hover, gates).
+YAW_CODES = 8
+YAW_CODE_STEP_DEG = 0.01
+
 
 def _raise_priority() -> str:
     tid = threading.get_native_id()
@@ -39,7 +46,7 @@ class SetpointStreamer:
     def __init__(self, send: Callable[[np.ndarray, np.ndarray], None], rate_hz: float,
                  p_world, v_world=(0.0, 0.0, 0.0), realtime: bool = True, max_extrapolation_s: float = 0.2,
                  spin_s: float = 0.005):
-        self._send = send            # send(p_body_world, v_world): converts to NED and calls MAVSDK
+        self._send = send            # send(p_body_world, v_world, seq): converts to NED and calls MAVSDK
         self.period_s = 1.0 / rate_hz
         self._lock = threading.Lock()
         self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
@@ -83,7 +90,7 @@ class SetpointStreamer:
         p, v = self.target_now()
         t = time.monotonic()
         try:
-            self._send(p, v)
+            self._send(p, v, len(self.send_times))
         except Exception as e:  # noqa: BLE001 - keep the schedule; the control loop sees the errors
             self.errors.append(repr(e))
             return

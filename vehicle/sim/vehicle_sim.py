@@ -5,7 +5,11 @@ MAVSDK connects with `udpin://...:PORT` exactly as to PX4. What it emulates of P
 heartbeat with PX4 custom modes, AUTOPILOT_VERSION / HOME_POSITION on request, COMMAND_ACKs,
 arming, NAV_TAKEOFF / NAV_LAND, DO_SET_MODE with PX4's offboard rule (refused unless setpoints
 already stream; falls back to Hold when they stop for 1 s), DO_GRIPPER, LOCAL_POSITION_NED,
-ATTITUDE, GLOBAL_POSITION_INT, SYS_STATUS (health, pre-arm), EXTENDED_SYS_STATE, BATTERY_STATUS.
+ATTITUDE, GLOBAL_POSITION_INT, SYS_STATUS (health, pre-arm), EXTENDED_SYS_STATE, BATTERY_STATUS,
+ODOMETRY with the estimate's covariance, POSITION_TARGET_LOCAL_NED (the setpoint it tracks).
+Like stock PX4 SITL (measured, ../shared/tools/px4-sitl): DO_GRIPPER is acked IN_PROGRESS at once
+and ACCEPTED ~1.07 s later; in offboard on the ground the thrust ramps for MPC_TKO_RAMP_T (3 s)
+before it lifts off; optionally the reported estimate wanders like a GPS vehicle's (--estimate-noise).
 Events (ready, armed, mode, offboard_lost, released + rest position) go out as JSON lines.
 """
 from __future__ import annotations
@@ -57,6 +61,11 @@ class SimConfig:
     position_rate_hz: float = 50.0
     events_path: str | None = None
     params: MultirotorParams = field(default_factory=MultirotorParams)
+    gripper_delay_s: float = 1.07      # PX4 payload_deliverer: IN_PROGRESS, then ACCEPTED this much later
+    gripper_result: str = "accepted"   # "accepted" | "denied" (the final ack)
+    takeoff_ramp_s: float = 3.0        # PX4 MPC_TKO_RAMP_T: leaves the ground ~0.93 of it after the takeoff setpoint
+    estimate_noise_m: float = 0.0      # 1-sigma of the reported position's error (random walk, tau 2 s)
+    reported_sigma_m: float = 0.002    # covariance reported when estimate_noise_m is 0 (motion-capture grade)
 
 
 def _i(x: float) -> int:
@@ -86,6 +95,11 @@ class SimVehicle:
         self.sp_times: list[float] = []
         self.takeoff_target_down = -2.5
         self.released = False
+        self.sp_yaw = 0.0
+        self.gripper_due: tuple | None = None   # (t, instance, sysid, compid) of the pending final ack
+        self.t_ramp_start: float | None = None
+        self.est_err_ned = np.zeros(3)
+        self._rng = np.random.default_rng(0)
         self._events_file = open(cfg.events_path, "a", buffering=1) if cfg.events_path else None
         self._on_event = on_event
         if cfg.start == "hover":
@@ -172,6 +186,8 @@ class SimVehicle:
         mask = m.type_mask
         if not mask & 0b111:
             self.sp_p_ned = np.array([m.x, m.y, m.z])
+        if not mask & (1 << 10):
+            self.sp_yaw = float(m.yaw)
         self.sp_v_ned = np.zeros(3) if mask & 0b111000 else np.array([m.vx, m.vy, m.vz])
         now = self.now()
         self.last_sp_t = now
@@ -222,7 +238,11 @@ class SimVehicle:
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             self.set_mode(MAIN_AUTO, SUB_LAND)
         elif cmd == mavlink.MAV_CMD_DO_GRIPPER:
-            res = self.cmd_gripper(_i(p[0]), _i(p[1]))
+            if self.gripper_due is not None:
+                res = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            else:  # like PX4's payload_deliverer: IN_PROGRESS now, the final ack when the servo is done
+                self.gripper_due = (self.now() + self.cfg.gripper_delay_s, _i(p[0]), _i(p[1]), sysid, compid)
+                res = mavlink.MAV_RESULT_IN_PROGRESS
         else:
             res = unsupported
         self.ack(cmd, res, sysid, compid)
@@ -279,6 +299,16 @@ class SimVehicle:
             self.send_statustext(f"Gripper {instance} released at {p[0]:.3f} {p[1]:.3f} {p[2]:.3f}")
         return mavlink.MAV_RESULT_ACCEPTED
 
+    def finish_gripper(self) -> None:
+        if self.gripper_due is None or self.now() < self.gripper_due[0]:
+            return
+        _, instance, action, sysid, compid = self.gripper_due
+        self.gripper_due = None
+        if self.cfg.gripper_result == "denied":
+            self.ack(mavlink.MAV_CMD_DO_GRIPPER, mavlink.MAV_RESULT_DENIED, sysid, compid)
+            return
+        self.ack(mavlink.MAV_CMD_DO_GRIPPER, self.cmd_gripper(instance, action), sysid, compid)
+
     # ---------------------------------------------------------------- outbound
     def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
@@ -323,12 +353,36 @@ class SimVehicle:
         # late PX4 check (e.g. "Arming denied: geofence"), so the executor's arm path is exercised.
         self.send(self.mav.sys_status_encode(sensors, sensors, sensors, 300, 16000, 5000, 85, 0, 0, 0, 0, 0, 0))
 
+    def est_p_ned(self) -> np.ndarray:
+        return self.body.s.p_ned + self.est_err_ned
+
+    def step_estimate(self, dt: float) -> None:
+        """The reported estimate's error: a first-order Gauss-Markov walk (tau 2 s) of the set sigma."""
+        sig = self.cfg.estimate_noise_m
+        if sig <= 0:
+            return
+        tau = 2.0
+        a = math.exp(-dt / tau)
+        self.est_err_ned = a * self.est_err_ned + self._rng.normal(0.0, sig * math.sqrt(1 - a * a), 3)
+
     def send_state(self) -> None:
         s = self.body.s
         tb = int(self.now() * 1000)
-        self.send(self.mav.local_position_ned_encode(tb, *s.p_ned, *s.v_ned))
+        p = self.est_p_ned()
+        self.send(self.mav.local_position_ned_encode(tb, *p, *s.v_ned))
         roll, pitch, yaw = self.body.euler_rad()
         self.send(self.mav.attitude_encode(tb, roll, pitch, yaw, 0.0, 0.0, 0.0))
+        var = max(self.cfg.estimate_noise_m, self.cfg.reported_sigma_m) ** 2
+        cov = [math.nan] * 21
+        for i, v in zip((0, 6, 11, 15, 18, 20), (var, var, var, 1e-4, 1e-4, 1e-4)):
+            cov[i] = v
+        self.send(self.mav.odometry_encode(int(self.now() * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                                           *p, [1.0, 0.0, 0.0, 0.0], *s.v_ned, 0.0, 0.0, 0.0, cov, [math.nan] * 21,
+                                           0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
+        if self.mode[0] == MAIN_OFFBOARD:  # what PX4 streams as the setpoint it tracks
+            self.send(self.mav.position_target_local_ned_encode(tb, mavlink.MAV_FRAME_LOCAL_NED, 0b0000110111000000,
+                                                                *self.sp_p_ned, *self.sp_v_ned, 0.0, 0.0, 0.0,
+                                                                self.sp_yaw, 0.0))
 
     def send_global(self) -> None:
         s = self.body.s
@@ -356,7 +410,8 @@ class SimVehicle:
                 self.send_statustext("Offboard signal lost, switching to Hold", mavlink.MAV_SEVERITY_WARNING)
                 self.emit("offboard_lost")
                 return self.hold_p_ned, np.zeros(3)
-            return self.sp_p_ned, self.sp_v_ned
+            # the setpoints are in the estimate's frame: the controller tracks the estimate
+            return self.sp_p_ned - self.est_err_ned, self.sp_v_ned
         if self.mode == (MAIN_AUTO, SUB_TAKEOFF):
             p = self.hold_p_ned.copy()
             p[2] = max(self.takeoff_target_down, s.p_ned[2] - 1.0)  # climb at ~1 m/s
@@ -373,6 +428,16 @@ class SimVehicle:
                 self.hold_here()
             return p, np.array([0.0, 0.0, 0.7])
         return self.hold_p_ned, np.zeros(3)
+
+    def ramping(self, p_sp) -> bool:
+        """PX4's takeoff in offboard: on the ground with a setpoint above it, thrust ramps up over
+        MPC_TKO_RAMP_T and the vehicle leaves the ground near the end of it (measured ~2.8 s of 3)."""
+        if not (self.armed and self.landed and self.mode[0] == MAIN_OFFBOARD and p_sp[2] < self.body.s.p_ned[2] - 0.2):
+            self.t_ramp_start = None
+            return False
+        if self.t_ramp_start is None:
+            self.t_ramp_start = self.now()
+        return self.now() - self.t_ramp_start < 0.93 * self.cfg.takeoff_ramp_s
 
     def wind_ned(self) -> np.ndarray:
         w = np.asarray(self.cfg.wind_world, float)
@@ -393,11 +458,15 @@ class SimVehicle:
                 steps = 0
                 while t_phys + dt <= now and steps < 50:  # fixed-step physics, catching up on wall time
                     p_sp, v_sp = self.target()
+                    if self.ramping(p_sp):
+                        p_sp, v_sp = self.body.s.p_ned.copy(), np.zeros(3)
                     self.body.step(dt, p_sp, v_sp, self.armed, self.wind_ned())
+                    self.step_estimate(dt)
                     t_phys += dt
                     steps += 1
                 if t_phys + dt <= now:  # fell far behind (machine stalled): drop the backlog
                     t_phys = now
+                self.finish_gripper()
                 for k, per in periods.items():
                     if now >= due[k]:
                         due[k] = now + per
@@ -443,6 +512,11 @@ def add_arguments(ap) -> None:
     ap.add_argument("--deny-arming", action="store_true")
     ap.add_argument("--refuse-offboard", action="store_true")
     ap.add_argument("--ignore-command", type=int, action="append", default=[], help="MAV_CMD id never acknowledged")
+    ap.add_argument("--gripper-delay", type=float, default=1.07, help="s from IN_PROGRESS to the final gripper ack (PX4: 1.07)")
+    ap.add_argument("--gripper-deny", action="store_true", help="answer the gripper command DENIED after IN_PROGRESS")
+    ap.add_argument("--takeoff-ramp", type=float, default=3.0, help="PX4 MPC_TKO_RAMP_T, s (0: lifts off at once)")
+    ap.add_argument("--estimate-noise", type=float, default=0.0,
+                    help="1-sigma (m) of the reported position's wander, like a GPS vehicle's EKF (e.g. 0.3)")
     ap.add_argument("--events", default=None, help="append JSON-line events to this file (default: stdout)")
     ap.add_argument("--duration", type=float, default=math.inf, help="stop after this many seconds")
 
@@ -460,7 +534,9 @@ def run_from_args(args) -> int:
     cfg = SimConfig(port=args.port, host=args.host, start=args.start, hover_alt_m=args.hover_alt,
                     wind_world=tuple(args.wind), gust_world=tuple(args.gust), gust_below_z_world=args.gust_below_z,
                     deny_arming=args.deny_arming, refuse_offboard=args.refuse_offboard,
-                    ignore_commands=tuple(args.ignore_command), events_path=args.events)
+                    ignore_commands=tuple(args.ignore_command), events_path=args.events,
+                    gripper_delay_s=args.gripper_delay, gripper_result="denied" if args.gripper_deny else "accepted",
+                    takeoff_ramp_s=args.takeoff_ramp, estimate_noise_m=args.estimate_noise)
     on_event = None if args.events else (lambda d: print(json.dumps(d), flush=True))
     sim = SimVehicle(cfg, ground, on_event=on_event)
     signal.signal(signal.SIGTERM, lambda *_: setattr(sim, "running", False))

@@ -1,0 +1,84 @@
+"""The pose-source interface."""
+from __future__ import annotations
+
+import math
+
+from pipeline.errors import AermaniError
+
+# EKF2 for external vision as the only position/height/yaw reference (PX4 main, 2025):
+#   EKF2_EV_CTRL 11   fuse vision horizontal position (1) + vertical position (2) + yaw (8)
+#   EKF2_GPS_CTRL 0   no GPS fusion (it would fight the lab frame; indoors there is none)
+#   EKF2_HGT_REF 3    height reference = vision
+#   EKF2_BARO_CTRL 0  no barometer fusion (drifts by decimetres; vision gives height)
+#   EKF2_EV_NOISE_MD 0  take the measurement noise from the message's covariance
+#   EKF2_EVP_NOISE / EKF2_EVA_NOISE  floor for that noise (m, rad)
+#   EKF2_EV_DELAY     latency of the vision data relative to the IMU (ms)
+#   EKF2_MAG_TYPE 5   no magnetometer heading (vision yaw instead)
+EKF2_VISION_PARAMS: dict[str, int | float] = {
+    "EKF2_EV_CTRL": 11, "EKF2_GPS_CTRL": 0, "EKF2_HGT_REF": 3, "EKF2_BARO_CTRL": 0,
+    "EKF2_EV_NOISE_MD": 0, "EKF2_EVP_NOISE": 0.01, "EKF2_EVA_NOISE": 0.05, "EKF2_EV_DELAY": 10.0,
+    "EKF2_MAG_TYPE": 5,
+}
+
+
+class PoseSourceError(AermaniError):
+    """The pose source cannot run (no data, wrong vehicle, bad options); the message says what to do."""
+
+
+class PoseSource:
+    """Feeds the vehicle's estimator from an external positioning system.
+
+    start(system, link) begins forwarding (MAVSDK system + vehicle.link.MavLink); stop() ends it.
+    `ekf2_params` are set on the vehicle before the flight; `stats()` is diagnostics for the report.
+    """
+
+    name = "base"
+    feeds_vehicle = True
+    ekf2_params: dict[str, int | float] = EKF2_VISION_PARAMS
+
+    async def start(self, system, link) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    async def stop(self) -> None:
+        pass
+
+    def stats(self) -> dict:
+        return {"source": self.name}
+
+
+class VehicleEstimate(PoseSource):
+    """The autopilot's own estimate: nothing to send, no parameters to change."""
+
+    name = "vehicle"
+    feeds_vehicle = False
+    ekf2_params: dict[str, int | float] = {}
+
+    async def start(self, system, link) -> None:
+        pass
+
+
+EARTH_RADIUS_M = 6371000.0  # PX4's map projection radius (its ground truth local frame uses it)
+
+
+def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float,
+                    lat0_deg: float, lon0_deg: float, alt0_m: float) -> tuple[float, float, float]:
+    """Local NED of a geodetic point about an origin; azimuthal equidistant like PX4's MapProjection
+    (identical to micrometres over a lab's few metres)."""
+    la, la0 = math.radians(lat_deg), math.radians(lat0_deg)
+    dlon = math.radians(lon_deg - lon0_deg)
+    cos_c = math.sin(la0) * math.sin(la) + math.cos(la0) * math.cos(la) * math.cos(dlon)
+    cos_c = min(max(cos_c, -1.0), 1.0)
+    c = math.acos(cos_c)
+    k = 1.0 if c == 0.0 else c / math.sin(c)
+    n = k * (math.cos(la0) * math.sin(la) - math.sin(la0) * math.cos(la) * math.cos(dlon)) * EARTH_RADIUS_M
+    e = k * math.cos(la) * math.sin(dlon) * EARTH_RADIUS_M
+    return n, e, -(alt_m - alt0_m)
+
+
+def quat_to_euler(q) -> tuple[float, float, float]:
+    """(w, x, y, z) -> roll, pitch, yaw (rad), aerospace ZYX."""
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw

@@ -1,0 +1,31 @@
+"""Pose-source registry: name -> factory(**options)."""
+from __future__ import annotations
+
+from typing import Callable
+
+from .base import PoseSource, PoseSourceError
+
+_FACTORIES: dict[str, Callable[..., PoseSource]] = {}
+
+
+def register(name: str):
+    def deco(factory):
+        _FACTORIES[name] = factory
+        return factory
+    return deco
+
+
+def available() -> list[str]:
+    _load()
+    return sorted(_FACTORIES)
+
+
+def make(name: str, **options) -> PoseSource:
+    _load()
+    if name not in _FACTORIES:
+        raise PoseSourceError(f"unknown pose source {name!r}; available: {', '.join(available())}")
+    return _FACTORIES[name](**options)
+
+
+def _load() -> None:
+    from . import sources  # noqa: F401  (registers the built-in sources)
