@@ -439,6 +439,7 @@ class Executor:
             self.bus.publish(PositionQualityEvent(sigma_xy_m=round(q.sigma_xy_m, 4), sigma_z_m=round(q.sigma_z_m, 4),
                                                   source=q.source))
         self.bus.publish(GatesEvent(gates=g.to_dict()))
+        self._gates = g
         if self.cfg.require_position_quality:
             check_quality(g, self.cfg.pose_source)
         return g
@@ -607,8 +608,8 @@ class Executor:
         the sequence code the vehicle's echo is checked against (streamer.YAW_CODES)."""
         from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
         off = self._offboard
-        if off is None:
-            return
+        if off is None or self._stall_stream:
+            return  # _stall_stream: test hook for the failure seen on PX4 - calls "succeed", nothing arrives
         n, e, d = (float(x) for x in frames.world_to_ned(p_body_world, self.cfg.T_world_home))
         vn, ve, vd = (float(x) for x in frames.vel_world_to_ned(v_world, self.cfg.T_world_home))
         # the synchronous plugin under the async wrapper: same MAVSDK instance that start() checks
@@ -672,9 +673,7 @@ class Executor:
             self._stream_sp = (p, v)
             if on_tick is not None:
                 on_tick(t, p)
-            if self._stall_stream and self._offboard is not None:
-                self._teardown_stream()  # test hook: the stream really stops (MAVSDK's own resend too)
-            elif self._streamer is not None:
+            if self._streamer is not None:
                 self._streamer.set_target(p, v)
             if now - last_rate_pub >= 1.0 and len(self._sends) > 2:
                 last_rate_pub = now

@@ -55,6 +55,7 @@ class MavLink:
         self.target_system, self.target_component = target_system, target_component
         self._acks: dict[int, asyncio.Queue] = {}
         self._tasks: list[asyncio.Task] = []
+        self._sync_subs: list = []
         self._tasks.append(asyncio.create_task(self._ack_reader()))
 
     # ------------------------------------------------------------ messages in
@@ -70,6 +71,20 @@ class MavLink:
                 f["_t_rx_s"] = time.monotonic()
                 on_message(f)
         self._tasks.append(asyncio.create_task(reader()))
+
+    def watch_in_mavsdk_thread(self, name: str, on_message: Callable[[dict], Any]) -> None:
+        """Like watch(), but on_message runs on MAVSDK's callback thread as the message arrives:
+        no hop through the event loop (whose latency a loaded host stretches to tens of ms). Keep
+        on_message short and thread-safe."""
+        def cb(m, _ud):
+            try:
+                f = json.loads(m.fields_json)
+            except ValueError:
+                return
+            f["_system_id"] = m.system_id
+            f["_t_rx_s"] = time.monotonic()
+            on_message(f)
+        self._sync_subs.append(self._md._plugin.subscribe_message(name, cb))
 
     async def _ack_reader(self) -> None:
         async for m in self._md.subscribe_message("COMMAND_ACK"):
@@ -140,6 +155,12 @@ class MavLink:
             t.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
         self._tasks.clear()
+        for h in self._sync_subs:
+            try:
+                self._md._plugin.unsubscribe_message(h)
+            except Exception:  # noqa: BLE001 - already gone with the plugin
+                pass
+        self._sync_subs.clear()
         self._md.destroy()
 
 

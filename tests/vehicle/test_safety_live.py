@@ -99,19 +99,25 @@ async def test_link_loss_mid_descent_reported_within_1s_and_no_resume(sim_factor
     assert all(e["event"] != "mode" for e in sim2.events())
 
 
-async def test_setpoint_stream_stop_sim_falls_back_to_hold(sim_factory, executor_factory):
+async def test_setpoint_stall_detected_at_the_vehicle_within_half_a_second(sim_factory, executor_factory):
+    """The failure seen on PX4 (issue 12): every send call returns, nothing reaches the vehicle
+    (MAVSDK's own resend of the last setpoint goes on). The vehicle's echo of the setpoint stops
+    changing; the executor must see that within 0.5 s, put the vehicle in Hold and say so."""
+    from vehicle.events import SetpointStallEvent
     sim = sim_factory("--start", "hover")
     ex = await executor_factory(sim_factory.port)
     task = asyncio.create_task(ex.execute(simple_placement_plan(P_STAR)))
     await wait_phase(ex, "descent")
-    ex._stall_stream = True  # test hook: our stream and MAVSDK's resend both stop
+    ex._stall_stream = True  # test hook: the send calls go on "succeeding", nothing is sent
     t_stall = time.monotonic()
     res = await asyncio.wait_for(task, 6.0)
-    t_done = time.monotonic()
-    assert res.status == VehicleStatus.OFFBOARD_LOST, res.message
-    assert sim.event("offboard_lost") is not None  # PX4 rule: no setpoints for 1 s -> Hold
-    assert 0.9 <= t_done - t_stall <= 4.0
+    assert res.status == VehicleStatus.SETPOINT_STALL, res.message
+    stall = next(e for e in ex.bus.log if isinstance(e, SetpointStallEvent))
+    # the last setpoint that got out may have left up to one period before the hook
+    assert stall.t_s - t_stall <= 0.5 + 0.1, f"stall seen {stall.t_s - t_stall:.2f} s after it began"
+    assert "send calls" in res.message and res.setpoints_sent > res.setpoints_seen_at_vehicle
     assert ex.flight_mode == "HOLD" and ex.armed
+    assert sim.event("offboard_lost") is None  # held by the executor, before PX4's own 1 s failsafe
     assert sim.event("released") is None
 
 

@@ -30,6 +30,36 @@ class _MocapForwarder(PoseSource):
         from mavsdk.plugins.mocap import Mocap
         self._mocap = Mocap(system._system)
 
+    def forward_odometry(self, p_ned, rpy, v_body_frd, sigma_v_m_s: float, t_usec: int = 0) -> None:
+        """Position + attitude + velocity (body FRD) as ODOMETRY (frame MOCAP_NED): EKF2 fuses the
+        velocity too (EKF2_EV_CTRL bit 2), which steadies the position loop."""
+        from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Odometry, PositionBody, Quaternion,
+                                          SpeedBody)
+        if self._mocap is None:
+            return
+        r, pch, y = (float(x) for x in rpy)
+        cr, sr, cp, sp, cy, sy = math.cos(r / 2), math.sin(r / 2), math.cos(pch / 2), math.sin(pch / 2), math.cos(y / 2), math.sin(y / 2)
+        q = Quaternion(cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                       cr * cp * sy - sr * sp * cy)
+        vp, va, vv = self.sigma_m ** 2, self.sigma_rad ** 2, sigma_v_m_s ** 2
+        pc, vc = [0.0] * 21, [0.0] * 21
+        for i, v in zip((0, 6, 11, 15, 18, 20), (vp, vp, vp, va, va, va)):
+            pc[i] = v
+        for i, v in zip((0, 6, 11, 15, 18, 20), (vv, vv, vv, math.nan, math.nan, math.nan)):
+            vc[i] = v
+        od = Odometry(t_usec, Odometry.MavFrame.MOCAP_NED, PositionBody(*(float(x) for x in p_ned)), q,
+                      SpeedBody(*(float(x) for x in v_body_frd)), AngularVelocityBody(math.nan, math.nan, math.nan),
+                      Covariance(pc), Covariance(vc), 0, Odometry.MavEstimatorType.MOCAP, 100)
+        try:
+            self._mocap.set_odometry(od)
+        except Exception:  # noqa: BLE001
+            self.errors += 1
+            return
+        now = time.monotonic()
+        self.t_first_s = self.t_first_s or now
+        self.t_last_s = now
+        self.sent += 1
+
     def forward(self, p_ned, rpy, t_usec: int = 0) -> None:
         from mavsdk.plugins.mocap import AngleBody, Covariance, PositionBody, VisionPositionEstimate
         if self._mocap is None:
@@ -73,8 +103,15 @@ class SitlTruth(_MocapForwarder):
 
     name = "sitl-truth"
 
-    def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 50.0, seed: int | None = None):
+    def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 50.0, seed: int | None = None,
+                 velocity: bool = True, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
         super().__init__(sigma_m, sigma_rad)
+        self.velocity, self.sigma_v_m_s = velocity, sigma_v_m_s
+        self.ekf2_params = dict(self.ekf2_params)
+        if velocity:
+            self.ekf2_params["EKF2_EV_CTRL"] = 15  # + velocity
+        if ev_delay_ms is not None:
+            self.ekf2_params["EKF2_EV_DELAY"] = float(ev_delay_ms)
         self.rate_hz = rate_hz
         self._rng = np.random.default_rng(seed)
         self.origin: tuple[float, float, float] | None = None
@@ -97,7 +134,9 @@ class SitlTruth(_MocapForwarder):
             par.destroy()
         self.z_shift = -await self._origin_altitude(link)
         self._open(system)
-        link.watch("HIL_STATE_QUATERNION", self._on_truth)
+        # forwarded from MAVSDK's own thread the moment the truth arrives: through the event loop a
+        # loaded host adds tens of ms of latency, which EKF2 sees as a lagging, jumpy vision fix
+        link.watch_in_mavsdk_thread("HIL_STATE_QUATERNION", self._on_truth)
         await link.set_message_interval("HIL_STATE_QUATERNION", self.rate_hz)
         t_end = time.monotonic() + 3.0
         while self.truth_ned is None:
@@ -138,7 +177,21 @@ class SitlTruth(_MocapForwarder):
         self.truth_ned, self.truth_rpy, self.t_truth_s = ned, rpy, f["_t_rx_s"]
         p = ned + self._rng.normal(0.0, self.sigma_m, 3) + (0.0, 0.0, self.z_shift)
         a = np.asarray(rpy) + self._rng.normal(0.0, self.sigma_rad, 3)
-        self.forward(p, a)
+        if not self.velocity:
+            self.forward(p, a)
+            return
+        v_ned = np.array([f["vx"], f["vy"], f["vz"]], float) * 0.01 + self._rng.normal(0.0, self.sigma_v_m_s, 3)
+        self.forward_odometry(p, a, _ned_to_body(v_ned, rpy), self.sigma_v_m_s)
+
+
+def _ned_to_body(v_ned, rpy) -> np.ndarray:
+    """Rotate a NED vector into body FRD (ZYX Euler)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    R_ned_body = np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+                           [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+                           [-sp, sr * cp, cr * cp]])
+    return R_ned_body.T @ np.asarray(v_ned, float)
 
 
 @register("udp-pose")
