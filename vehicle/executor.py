@@ -247,14 +247,18 @@ class Executor:
             self.pose_source = src
             return
         self.bus.publish(PhaseEvent(phase="pose_source", detail=src.name))
+        # EKF2 first, then the poses: with GPS off and no other aiding when the first vision fix
+        # arrives, EKF2 resets its position onto it; started the other way round it can keep its
+        # GPS-era position and fuse vision with a bias state, centimetres off for many seconds
         try:
+            await src.prepare(self._system, self.link)
+            if self.cfg.set_ekf2_params and src.ekf2_params:
+                await self._set_params(src.ekf2_params)
             await src.start(self._system, self.link)
         except PoseSourceError as e:
             await src.stop()
             raise VehicleError(VehicleStatus.POSE_SOURCE_FAILED, str(e)) from None
         self.pose_source = src
-        if self.cfg.set_ekf2_params and src.ekf2_params:
-            await self._set_params(src.ekf2_params)
         await self._wait_estimate_follows(src)
 
     async def _set_params(self, params: dict) -> None:

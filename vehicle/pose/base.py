@@ -36,6 +36,9 @@ class PoseSource:
     feeds_vehicle = True
     ekf2_params: dict[str, int | float] = EKF2_VISION_PARAMS
 
+    async def prepare(self, system, link) -> None:
+        """Read what the source needs from the vehicle before its EKF2 parameters change."""
+
     async def start(self, system, link) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 

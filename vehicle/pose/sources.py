@@ -104,7 +104,7 @@ class SitlTruth(_MocapForwarder):
     name = "sitl-truth"
 
     def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 50.0, seed: int | None = None,
-                 velocity: bool = True, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
+                 velocity: bool = False, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
         super().__init__(sigma_m, sigma_rad)
         self.velocity, self.sigma_v_m_s = velocity, sigma_v_m_s
         self.ekf2_params = dict(self.ekf2_params)
@@ -121,7 +121,7 @@ class SitlTruth(_MocapForwarder):
         self.z_shift = 0.0
         self.misalignment_m = None
 
-    async def start(self, system, link) -> None:
+    async def prepare(self, system, link) -> None:
         from mavsdk.asyncio.plugins.param import ParamAsync
         par = ParamAsync(system)
         try:
@@ -133,6 +133,10 @@ class SitlTruth(_MocapForwarder):
         finally:
             par.destroy()
         self.z_shift = -await self._origin_altitude(link)
+
+    async def start(self, system, link) -> None:
+        if self.origin is None:
+            await self.prepare(system, link)
         self._open(system)
         # forwarded from MAVSDK's own thread the moment the truth arrives: through the event loop a
         # loaded host adds tens of ms of latency, which EKF2 sees as a lagging, jumpy vision fix

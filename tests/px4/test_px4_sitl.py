@@ -1,0 +1,156 @@
+"""The executor against stock PX4 SITL (SIH quadrotor): each of issue 12's failures as a
+regression test, the safety cases, and a placement on the ground-truth motion-capture source.
+
+Instance numbers are fixed per test (1..6; PX4 gives instances above 9 one shared port) so the tests can run in parallel."""
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+
+import numpy as np
+import pytest
+
+from vehicle.demo_plan import simple_placement_plan
+from vehicle.events import LinkEvent, SetpointStallEvent
+from vehicle.safety import Geofence
+from vehicle.status import VehicleStatus
+
+pytestmark = [pytest.mark.px4, pytest.mark.timeout(150)]
+
+# a low, short placement: takeoff to 1.35 m (body), 0.6 m across, 0.4 m descent
+PLAN_KW = dict(start_world=(0.0, 0.0, 1.0))
+P_STAR = (0.6, 0.2, 0.25)
+# abort / link / stall tests are about what happens in the descent, not about precision: a
+# looser settle gate gets there on SIH's wandering hover
+REACH_DESCENT = dict(approach_tolerance_m=0.3, approach_max_speed_m_s=0.5, settle_wait_s=10.0,
+                     tracking_error_max_m=0.5)
+
+
+def armed_in_log(px4) -> bool:
+    return "Armed by external command" in px4.log()
+
+
+async def wait_phase(ex, name: str, task, timeout_s: float = 60.0) -> None:
+    t_end = time.monotonic() + timeout_s
+    while name not in getattr(ex, "_phases", []):
+        if task.done():
+            pytest.fail(f"flight ended before {name!r}: {task.result().status} {task.result().message}")
+        assert time.monotonic() < t_end, f"phase {name!r} never reached; phases {getattr(ex, '_phases', None)}"
+        await asyncio.sleep(0.02)
+
+
+async def test_gps_grade_estimate_refused_before_arming(px4, px4_executor):
+    """Issue 12, item 1 and 4: SIH's GPS-grade EKF cannot place within 3 cm - refuse on the ground,
+    naming what would fix it; and its landed height drift does not trip the fence floor first."""
+    p = px4(1)
+    ex = await px4_executor(p)  # pose source: the vehicle's own (GPS) estimate
+    res = await ex.execute(simple_placement_plan(P_STAR, **PLAN_KW))
+    assert res.status == VehicleStatus.POSITION_QUALITY, res.message
+    for words in ("motion capture", "VIO", "RTK", "Nothing was armed"):
+        assert words in res.message, res.message
+    assert res.position_quality["sigma_xy_m"] > 0.05
+    assert res.setpoints_sent == 0
+    await asyncio.sleep(0.5)
+    assert not armed_in_log(p)
+
+
+async def test_plan_outside_fence_refused_before_anything_moves(px4, px4_executor):
+    p = px4(2)
+    ex = await px4_executor(p, pose_source="sitl-truth", geofence=Geofence((-1, -1, -0.1), (1, 1, 3)))
+    res = await ex.execute(simple_placement_plan((1.5, 0.0, 0.4), **PLAN_KW))
+    assert res.status == VehicleStatus.GEOFENCE_VIOLATION and "geofence" in res.message
+    assert res.setpoints_sent == 0
+    await asyncio.sleep(0.5)
+    assert not armed_in_log(p)
+
+
+async def test_placement_on_sitl_truth_mocap(px4, px4_executor):
+    """Issue 12, items 2, 3, 5: through takeoff (PX4's ramp), the settle and release gates from the
+    estimate's covariance, the gripper's IN_PROGRESS then ACCEPTED (no crash), setpoints verified
+    at the vehicle; the release judged by PX4's ground truth at the instant the gripper was accepted."""
+    p = px4(3)
+    ex = await px4_executor(p, pose_source="sitl-truth")
+    truth: list[tuple[float, np.ndarray]] = []
+    src = ex.pose_source
+    plan = simple_placement_plan(P_STAR, **PLAN_KW)
+
+    async def record():
+        while True:
+            truth.append((src.t_truth_s, src.truth_ned.copy()))
+            await asyncio.sleep(0.02)
+
+    rec = asyncio.create_task(record())
+    res = await ex.execute(plan)
+    rec.cancel()
+    assert p.alive(), "PX4 died"
+    g = res.gates
+    assert g["quality_source"].startswith("ODOMETRY") and g["worst_release_error_m"] <= 0.03
+    assert res.phases[:4] == ["health", "arm", "offboard", "takeoff"]
+    assert res.setpoint_measured_at == "vehicle" and res.setpoint_rate_hz >= 19.0, res.to_json()
+    assert res.status == VehicleStatus.DONE, res.message
+    assert res.gripper["in_progress_after_s"] is not None and res.gripper["accepted_after_s"] > 0.5
+    # ground truth (HIL_STATE_QUATERNION, NED about SIH's origin = the world here) at the acceptance
+    t_rel = res.release_t_s
+    t_s = np.array([t for t, _ in truth])
+    ned = np.stack([q for _, q in truth])
+    i = int(np.argmin(np.abs(t_s - t_rel)))
+    body_world = np.array([ned[i, 1], ned[i, 0], -ned[i, 2]])
+    err = np.linalg.norm(body_world + np.array([0, 0, -0.35]) - plan.release_p_world)
+    assert err <= 0.03, f"released {err * 100:.1f} cm from the plan by the ground truth"
+
+
+async def test_abort_during_descent_holds(px4, px4_executor):
+    p = px4(4)
+    ex = await px4_executor(p, pose_source="sitl-truth", **REACH_DESCENT)
+    plan = simple_placement_plan(P_STAR, **PLAN_KW)
+    task = asyncio.create_task(ex.execute(plan))
+    await wait_phase(ex, "descent", task)
+    await asyncio.sleep(0.3)
+    z_abort = ex.p_body_world[2]
+    t_abort = time.monotonic()
+    ex.abort("test abort")
+    res = await asyncio.wait_for(task, 20)
+    assert res.status == VehicleStatus.ABORTED and "test abort" in res.message
+    hold = next(e for e in ex.bus.log if e.kind == "flight_mode" and e.mode == "HOLD" and e.t_s > t_abort)
+    assert hold.t_s - t_abort <= 1.5, f"in Hold {hold.t_s - t_abort:.2f} s after the abort"
+    assert res.gripper is None  # never opened
+    await asyncio.sleep(1.0)
+    assert ex.flight_mode == "HOLD" and abs(ex.p_body_world[2] - z_abort) < 0.2
+
+
+async def test_link_loss_px4_killed_reported_within_1s(px4, px4_executor):
+    """Also issue 12 item 5: during the loss no tracking decision is taken on stale positions."""
+    p = px4(5)
+    ex = await px4_executor(p, pose_source="sitl-truth", **REACH_DESCENT)
+    task = asyncio.create_task(ex.execute(simple_placement_plan(P_STAR, **PLAN_KW)))
+    await wait_phase(ex, "descent", task)
+    p.kill()
+    t_kill = time.monotonic()
+    res = await asyncio.wait_for(task, 10.0)
+    assert res.status == VehicleStatus.LINK_LOST, res.message
+    lost = next(e for e in ex.bus.log if isinstance(e, LinkEvent) and not e.ok)
+    assert lost.t_s - t_kill <= 1.0, f"link loss reported {lost.t_s - t_kill:.2f} s after PX4 died"
+    phases_after = [e.phase for e in ex.bus.log if e.kind == "phase" and e.t_s > t_kill]
+    assert "abort" not in phases_after, phases_after
+
+
+async def test_injected_setpoint_stall_detected_and_held(px4, px4_executor):
+    """Issue 12 item 3: the send calls go on returning, nothing reaches PX4 (MAVSDK's own resend of
+    the last setpoint goes on, like in the stall seen). Seen at the vehicle within 0.5 s, then Hold."""
+    p = px4(6)
+    ex = await px4_executor(p, pose_source="sitl-truth", **REACH_DESCENT)
+    task = asyncio.create_task(ex.execute(simple_placement_plan(P_STAR, **PLAN_KW)))
+    await wait_phase(ex, "transit", task)
+    await asyncio.sleep(0.5)
+    ex._stall_stream = True
+    t_stall = time.monotonic()
+    res = await asyncio.wait_for(task, 10.0)
+    assert res.status == VehicleStatus.SETPOINT_STALL, res.message
+    stall = next(e for e in ex.bus.log if isinstance(e, SetpointStallEvent))
+    assert stall.t_s - t_stall <= 0.6, f"stall seen {stall.t_s - t_stall:.2f} s after it began"
+    t_end = time.monotonic() + 3
+    while ex.flight_mode != "HOLD" and time.monotonic() < t_end:
+        await asyncio.sleep(0.05)
+    assert ex.flight_mode == "HOLD" and ex.armed
+    assert res.gripper is None
