@@ -43,7 +43,7 @@ def register(sub) -> None:
     e.add_argument("--no-ekf2-params", action="store_true", help="do not set the pose source's EKF2 parameters")
     e.add_argument("--placement-tolerance", type=float, default=0.03,
                    help="m; refuse before arming when the position estimate cannot release this close (default 0.03)")
-    e.add_argument("--gate-sigma", type=float, default=3.0, help="gates are at least this many sigma of the estimate")
+    e.add_argument("--gate-sigma", type=float, default=2.0, help="gates are at least this many sigma of the estimate")
     e.add_argument("--release-tolerance", type=float, default=0.01, help="m; release gate before widening to the estimate")
     e.add_argument("--approach-tolerance", type=float, default=0.05, help="m; settle gate before widening to the estimate")
     e.add_argument("--no-position-check", action="store_true",

@@ -79,7 +79,7 @@ class ExecutorConfig:
     stream_spin_s: float = 0.005        # yield-spin this long before each send deadline (VM wake-up latency)
     # --- position quality (the estimate's 1-sigma from ODOMETRY's covariance) and the gates from it
     placement_tolerance_m: float = 0.03  # how close to the plan the object must be released
-    gate_sigma_k: float = 3.0           # gates are at least k sigma; release gate + k sigma <= tolerance
+    gate_sigma_k: float = 2.0           # gates are at least k sigma; release gate + k sigma <= tolerance
     require_position_quality: bool = True  # refuse before arming when the estimate cannot support it
     quality_wait_s: float = 3.0         # how long to wait for the first covariance report
     # --- external positioning (vehicle/pose): "vehicle" = the autopilot's own estimate, send nothing
@@ -95,6 +95,7 @@ class ExecutorConfig:
     liftoff_wait_s: float = 10.0        # ...within this long of the takeoff start, else abort
     tracking_max_age_s: float = 0.25    # tracking checks and gates only act on positions this fresh
     gripper_timeout_s: float = 5.0      # for the final ack after IN_PROGRESS
+    arm_retry_s: float = 5.0            # keep asking while arming is denied (transient health failures)
 
     def __post_init__(self) -> None:
         if self.abort_action not in ("hold", "climb"):
@@ -194,6 +195,7 @@ class Executor:
         self._echo_code: int | None = None
         self._echo_t_ms: list[float] = []
         self._echo_rx_s = -math.inf
+        self._echo_last_ms = 0.0
         self._echo_msgs = 0
         self._sp_stalled = False
 
@@ -233,7 +235,7 @@ class Executor:
                      self._watch_battery(), self._watch_health()):
             self._tasks.append(asyncio.create_task(coro))
         self.link_ok = True
-        for name, hz in (("ODOMETRY", 30.0), ("ESTIMATOR_STATUS", 5.0), ("POSITION_TARGET_LOCAL_NED", self.cfg.echo_rate_hz)):
+        for name, hz in (("ODOMETRY", 10.0), ("ESTIMATOR_STATUS", 1.0), ("POSITION_TARGET_LOCAL_NED", self.cfg.echo_rate_hz)):
             await self.link.set_message_interval(name, hz)
         await self._start_pose_source()
 
@@ -331,6 +333,7 @@ class Executor:
         self._echo_msgs += 1
         if self._streamer is None or self.flight_mode != "OFFBOARD":
             return
+        self._echo_last_ms = float(f.get("time_boot_ms", 0.0))
         yaw = f.get("yaw")
         if yaw is None or not math.isfinite(yaw) or f.get("coordinate_frame") != 1:
             return
@@ -472,6 +475,7 @@ class Executor:
         self._gripper_info: dict | None = None
         self._release_t: float | None = None
         self._echo_t_ms = []
+        self._echo_last_ms = 0.0
         self._sp_stalled = False
         try:
             if not isinstance(plan, Trajectory):
@@ -575,11 +579,19 @@ class Executor:
         try:
             if not self.armed:
                 self._phase("arm")
-                try:
-                    await self._cmd(self._action.arm(), "arm")
-                except ActionError as e:
-                    st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.ARMING_DENIED
-                    raise _Stop(st, f"arming refused by the vehicle ({e.result.name}): check its pre-arm messages") from None
+                t_arm_end = time.monotonic() + self.cfg.arm_retry_s
+                while True:
+                    try:
+                        await self._cmd(self._action.arm(), "arm")
+                        break
+                    except ActionError as e:
+                        # PX4 denies arming for a moment after EKF2 changed its aiding ("Resolve system
+                        # health failures first") while the health telemetry already reads armable
+                        if e.result.name != "TIMEOUT" and time.monotonic() < t_arm_end:
+                            await asyncio.sleep(0.5)
+                            continue
+                        st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.ARMING_DENIED
+                        raise _Stop(st, f"arming refused by the vehicle ({e.result.name}): check its pre-arm messages") from None
                 self._armed_by_us = True
             self._phase("offboard")
             try:
@@ -706,11 +718,12 @@ class Executor:
             return
         if self.flight_mode != "OFFBOARD" or self._streamer is None:
             return
-        age = now - self._echo_rx_s
+        # judged on the vehicle's clock: the echoes keep coming (50-100 Hz) with their time_boot_ms;
+        # a stall is when they go on for stall_detect_s without a new code. A late event loop (a
+        # loaded host) delays the echoes and this check alike, so it cannot fake a stall.
+        age = (self._echo_last_ms - self._echo_t_ms[-1]) / 1000.0
         if age <= self.cfg.stall_detect_s:
             return
-        if now - self.t_position_s > self.cfg.tracking_max_age_s:
-            return  # nothing is arriving at all: that is the link check's business, not a stall
         self._sp_stalled = True
         sent_recent = sum(1 for t in self._sends if t >= now - age)
         self.bus.publish(SetpointStallEvent(age_s=round(age, 3), detail=f"{sent_recent} sent meanwhile"))
@@ -899,14 +912,14 @@ class Executor:
             if self.cfg.geofence.outside(p_top).any():
                 p_top[2] = min(p_top[2], self.cfg.geofence.max_world[2])
             t, p, v = straight_move(p_now, p_top, self.cfg.move_speed_m_s, self.cfg.move_accel_m_s2)
-        else:
-            t, p, v = np.array([0.0, 0.5]), np.stack([p_now, p_now]), np.zeros((2, 3))
+        else:  # stop where it is and hand over to PX4 Hold (which holds there too) at once
+            t, p, v = np.array([0.0, 0.1]), np.stack([p_now, p_now]), np.zeros((2, 3))
 
         def profile(tt: float):
             i = min(int(np.searchsorted(t, tt)), len(t) - 1)
             return p[i], v[i]
 
-        await self._stream(profile, lambda tt: tt > t[-1] + 0.3, period)
+        await self._stream(profile, lambda tt: tt > t[-1] + (0.3 if action == "climb" else 0.1), period)
         return status, msg
 
 

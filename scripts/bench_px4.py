@@ -1,0 +1,194 @@
+"""Placements on stock PX4 SITL (SIH quadrotor) with the ground-truth motion-capture pose source,
+judged by PX4's own flight log.
+
+Each run: a fresh PX4 instance (../shared/tools/px4-sitl/start), then exactly the command an operator
+types -
+    aermani-place execute PLAN.json --connect udpin://127.0.0.1:PORT --pose-source sitl-truth --yes --json
+- then PX4 is stopped and its ULog read: the release instant is PX4's own `vehicle_command_ack` of
+DO_GRIPPER with result ACCEPTED, and the gripper point there comes from
+`vehicle_global_position_groundtruth` + `vehicle_attitude_groundtruth` (the body's 0.35 m gripper
+offset rotated by the true attitude), in the same frame the pose source uses (NED about SIH_LOC_*).
+Nothing of the executor's own estimate enters the release error.
+
+    python scripts/bench_px4.py --runs 10                       # the sample task's plan
+    python scripts/bench_px4.py --runs 3 -- --placement-tolerance 0.3 --release-tolerance 0.15
+Prints one line per run and a summary; writes build/bench_px4/summary.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+PX4_DIR = Path(os.environ.get("AERMANI_PX4_SITL", ROOT.parent / "shared" / "tools" / "px4-sitl"))
+CLI = [sys.executable, "-m", "cli"]
+
+
+def sample_plan(out: Path) -> Path:
+    task, plan = out / "sample", out / "plan.json"
+    if not plan.exists():
+        subprocess.run([*CLI, "sample-task", str(task), "--edited-example"], cwd=ROOT, check=True, capture_output=True)
+        doc = subprocess.run([*CLI, "place", str(task), "--edited", str(task / "edited_example.png"), "--json"],
+                             cwd=ROOT, check=True, capture_output=True, text=True).stdout
+        plan.write_text(doc)
+    return plan
+
+
+def start_px4(instance: int, wd: Path) -> int:
+    out = subprocess.run([str(PX4_DIR / "start"), "-i", str(instance), str(wd)], capture_output=True, text=True,
+                         check=True).stdout.split()
+    pid = int(out[0])
+    t_end = time.monotonic() + 40
+    while "Ready for takeoff" not in (wd / "px4.log").read_text(errors="replace") if (wd / "px4.log").exists() else True:
+        if time.monotonic() > t_end:
+            raise RuntimeError(f"PX4 not ready in 40 s; see {wd / 'px4.log'}")
+        time.sleep(0.2)
+    return pid
+
+
+def stop_px4(pid: int) -> None:
+    for sig, wait_s in ((signal.SIGINT, 4.0), (signal.SIGKILL, 3.0)):  # SIGINT: PX4 shuts down, the log closes
+        try:
+            os.killpg(pid, sig)
+        except ProcessLookupError:
+            return
+        t_end = time.monotonic() + wait_s
+        while time.monotonic() < t_end:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
+
+
+def judge(ulog_path: Path, release_p_world, p_body_gripper_m: float = 0.35) -> dict:
+    """Release error by PX4's ground truth at PX4's own ACCEPTED ack of DO_GRIPPER."""
+    from pyulog import ULog
+
+    from vehicle.pose.base import geodetic_to_ned
+    u = ULog(str(ulog_path), ["vehicle_command_ack", "vehicle_global_position_groundtruth",
+                              "vehicle_attitude_groundtruth", "vehicle_local_position_groundtruth",
+                              "vehicle_local_position_setpoint"])
+    d = {x.name: x.data for x in u.data_list}
+    ack = d.get("vehicle_command_ack")
+    if ack is None:
+        return {"judged": False, "why": "no vehicle_command_ack in the log"}
+    ok = np.flatnonzero((ack["command"] == 211) & (ack["result"] == 0))
+    prog = np.flatnonzero((ack["command"] == 211) & (ack["result"] == 5))
+    if not ok.size:
+        return {"judged": False, "why": "PX4 never accepted a gripper command", "gripper_in_progress_acks": int(prog.size)}
+    t = float(ack["timestamp"][ok[0]])
+    g = d["vehicle_global_position_groundtruth"]
+    lat, lon, alt = (float(np.interp(t, g["timestamp"], g[k])) for k in ("lat", "lon", "alt"))
+    p = u.initial_parameters
+    n, e, dn = geodetic_to_ned(lat, lon, alt, p["SIH_LOC_LAT0"], p["SIH_LOC_LON0"], p["SIH_LOC_H0"])
+    a = d["vehicle_attitude_groundtruth"]
+    q = np.array([np.interp(t, a["timestamp"], a[f"q[{i}]"]) for i in range(4)])
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    grip_ned = np.array([n, e, dn]) + R @ np.array([0.0, 0.0, p_body_gripper_m])
+    grip_world = np.array([grip_ned[1], grip_ned[0], -grip_ned[2]])
+    err = grip_world - np.asarray(release_p_world, float)
+    # hover quality: the true body vs the setpoint PX4 tracked, in the 3 s before the release
+    lp, sp = d["vehicle_local_position_groundtruth"], d.get("vehicle_local_position_setpoint")
+    wander = None
+    if sp is not None:
+        m = (sp["timestamp"] > t - 3e6) & (sp["timestamp"] < t) & np.isfinite(sp["x"])
+        if m.any():
+            tt = sp["timestamp"][m]
+            dxy = np.hypot(np.interp(tt, lp["timestamp"], lp["x"]) - sp["x"][m], np.interp(tt, lp["timestamp"], lp["y"]) - sp["y"][m])
+            wander = round(float(np.max(dxy)), 4)
+    return {"judged": True, "release_error_m": round(float(np.linalg.norm(err)), 4),
+            "release_error_xyz_m": [round(float(v), 4) for v in err], "gripper_in_progress_acks": int(prog.size),
+            "truth_vs_setpoint_xy_max_3s_before_m": wander}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--instance", type=int, default=8, help="PX4 instance (1..9: UDP 14540+N)")
+    ap.add_argument("--plan", default=None, help="PLAN.json (default: the sample task's, generated)")
+    ap.add_argument("--out", default=str(ROOT / "build" / "bench_px4"))
+    ap.add_argument("--timeout", type=float, default=180.0)
+    ap.add_argument("extra", nargs="*", help="after --: more `execute` options")
+    args = ap.parse_args()
+    if not (PX4_DIR / "start").exists():
+        print(f"PX4 SITL not found at {PX4_DIR}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = Path(args.plan) if args.plan else sample_plan(out)
+    release_p = json.loads(plan.read_text())["release_p_world"]
+    port = 14540 + args.instance
+    rows = []
+    print(f"nproc {os.cpu_count()}, load {os.getloadavg()[0]:.2f}; plan {plan}; release at {release_p}")
+    for k in range(args.runs):
+        wd = out / f"run{k:02d}"
+        if wd.exists():
+            subprocess.run(["rm", "-rf", str(wd)], check=True)
+        load0 = os.getloadavg()[0]
+        pid = start_px4(args.instance, wd)
+        cmd = ["aermani-place", "execute", str(plan), "--connect", f"udpin://127.0.0.1:{port}",
+               "--pose-source", "sitl-truth", "--yes", "--json", *args.extra]
+        t0 = time.monotonic()
+        try:
+            r = subprocess.run([str(Path(sys.executable).parent / cmd[0]), *cmd[1:]], capture_output=True, text=True,
+                               timeout=args.timeout, cwd=ROOT)
+            rc, stdout, stderr = r.returncode, r.stdout, r.stderr
+        except subprocess.TimeoutExpired as e:
+            rc, stdout, stderr = "timeout", e.stdout or "", e.stderr or ""
+        wall = time.monotonic() - t0
+        stop_px4(pid)
+        (wd / "execute.stderr").write_text(stderr if isinstance(stderr, str) else stderr.decode(errors="replace"))
+        try:
+            res = json.loads(stdout.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            res = {"status": "no_json"}
+        logs = sorted(wd.glob("log/*/*.ulg"))
+        truth = judge(logs[-1], release_p) if logs else {"judged": False, "why": "no ulog"}
+        crashed = isinstance(rc, int) and rc < 0 or rc == 139 or res.get("status") == "no_json"
+        row = {"run": k, "status": res.get("status"), "rc": rc, "crashed": bool(crashed), "wall_s": round(wall, 1),
+               "load_1min": round(load0, 2), "message": res.get("message"),
+               "setpoints_at_vehicle": {"rate_hz": res.get("setpoint_rate_hz"), "p99_ms": res.get("setpoint_interval_p99_ms"),
+                                        "max_gap_ms": res.get("max_gap_ms"), "measured_at": res.get("setpoint_measured_at")},
+               "setpoints_sent": {"rate_hz": res.get("sent_rate_hz"), "p99_ms": res.get("sent_interval_p99_ms"),
+                                  "max_gap_ms": res.get("sent_max_gap_ms")},
+               "release_error_executor_m": res.get("release_error_m"), "gates": res.get("gates"),
+               "gripper": res.get("gripper"), "truth": truth}
+        rows.append(row)
+        te = truth.get("release_error_m")
+        print(f"run {k}: {row['status']:<16} truth err {'-' if te is None else f'{te * 100:.1f} cm':>8}  "
+              f"vehicle {row['setpoints_at_vehicle']['rate_hz']} Hz p99 {row['setpoints_at_vehicle']['p99_ms']} ms "
+              f"gap {row['setpoints_at_vehicle']['max_gap_ms']} ms | sent gap {row['setpoints_sent']['max_gap_ms']} ms | "
+              f"wander {truth.get('truth_vs_setpoint_xy_max_3s_before_m')} | load {load0:.1f} | {wall:.0f} s"
+              + ("" if row["status"] == "done" else f" | {str(row['message'])[:110]}"), flush=True)
+    done = [r for r in rows if r["status"] == "done"]
+    errs = [r["truth"]["release_error_m"] for r in done if r["truth"].get("judged")]
+    summary = {"runs": len(rows), "done": len(done), "crashes": sum(r["crashed"] for r in rows),
+               "within_3cm_by_truth": sum(e <= 0.03 for e in errs),
+               "truth_release_error_m": {"max": max(errs) if errs else None, "median": float(np.median(errs)) if errs else None},
+               "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
+               "vehicle_rate_hz_min": min((r["setpoints_at_vehicle"]["rate_hz"] or 0) for r in rows),
+               "vehicle_p99_ms_max": max((r["setpoints_at_vehicle"]["p99_ms"] or 0) for r in rows),
+               "vehicle_max_gap_ms": max((r["setpoints_at_vehicle"]["max_gap_ms"] or 0) for r in rows),
+               "nproc": os.cpu_count(), "extra_args": args.extra}
+    (out / "summary.json").write_text(json.dumps({"summary": summary, "runs": rows}, indent=1))
+    print(json.dumps(summary))
+    return 0 if summary["done"] == summary["runs"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
