@@ -160,6 +160,22 @@ def interval_stats(t_s: list[float]) -> tuple[float, float, float]:
     return float((len(t) - 1) / (t[-1] - t[0])), float(np.percentile(d, 99) * 1e3), float(d.max() * 1e3)
 
 
+def segmented_interval_stats(t_s: list[float], breaks: list[int]) -> tuple[float, float, float]:
+    """interval_stats over segments (a break index starts a new one; the gap across it is not an
+    interval of the stream: the vehicle was tracking a setpoint of its own, e.g. its takeoff ramp)."""
+    t = np.asarray(t_s, float)
+    if len(t) < 2:
+        return 0.0, 0.0, 0.0
+    keep = np.ones(len(t) - 1, bool)
+    for b in breaks:
+        if 0 < b < len(t):
+            keep[b - 1] = False
+    d = np.diff(t)[keep]
+    if not d.size:
+        return 0.0, 0.0, 0.0
+    return float(d.size / d.sum()), float(np.percentile(d, 99) * 1e3), float(d.max() * 1e3)
+
+
 class _Stop(Exception):
     def __init__(self, status: VehicleStatus, message: str):
         self.status, self.message = status, message
@@ -196,6 +212,8 @@ class Executor:
         self._echo_t_ms: list[float] = []
         self._echo_rx_s = -math.inf
         self._echo_last_ms = 0.0
+        self._echo_ours = self._echo_ours_before = False
+        self._echo_breaks: list[int] = []
         self._echo_msgs = 0
         self._sp_stalled = False
 
@@ -334,16 +352,21 @@ class Executor:
         if self._streamer is None or self.flight_mode != "OFFBOARD":
             return
         self._echo_last_ms = float(f.get("time_boot_ms", 0.0))
+        self._echo_ours_before = self._echo_ours
+        self._echo_ours = False
         yaw = f.get("yaw")
         if yaw is None or not math.isfinite(yaw) or f.get("coordinate_frame") != 1:
             return
         code = int(round(math.degrees(yaw) / YAW_CODE_STEP_DEG))
         if not 0 <= code < YAW_CODES or abs(math.degrees(yaw) - code * YAW_CODE_STEP_DEG) > YAW_CODE_STEP_DEG / 4:
-            return  # not one of ours (a setpoint of PX4's own: takeoff, hold)
+            return  # not one of ours: PX4 tracks a setpoint of its own (its takeoff ramp, a failsafe)
         if code != self._echo_code:
+            if not self._echo_ours_before and self._echo_t_ms:
+                self._echo_breaks.append(len(self._echo_t_ms))  # PX4 had its own setpoint in between
             self._echo_code = code
             self._echo_t_ms.append(float(f.get("time_boot_ms", 0.0)))
             self._echo_rx_s = f["_t_rx_s"]
+        self._echo_ours = True
 
     async def close(self) -> None:
         for t in self._tasks:
@@ -475,6 +498,7 @@ class Executor:
         self._gripper_info: dict | None = None
         self._release_t: float | None = None
         self._echo_t_ms = []
+        self._echo_breaks = []
         self._echo_last_ms = 0.0
         self._sp_stalled = False
         try:
@@ -506,7 +530,7 @@ class Executor:
                                     "sigma_z_m": round(self.quality.sigma_z_m, 4), "source": self.quality.source}
         if len(self._echo_t_ms) >= 2:
             # the vehicle's own clock (time_boot_ms of the echo where a new setpoint first showed)
-            v_rate, v_p99, v_gap = interval_stats([t / 1000.0 for t in self._echo_t_ms])
+            v_rate, v_p99, v_gap = segmented_interval_stats([t / 1000.0 for t in self._echo_t_ms], self._echo_breaks)
             res.setpoint_rate_hz, res.setpoint_interval_p99_ms, res.max_gap_ms = v_rate, v_p99, v_gap
             res.setpoint_measured_at = "vehicle"
         if self._release_p is not None and plan is not None:
@@ -722,12 +746,12 @@ class Executor:
         # a stall is when they go on for stall_detect_s without a new code. A late event loop (a
         # loaded host) delays the echoes and this check alike, so it cannot fake a stall.
         age = (self._echo_last_ms - self._echo_t_ms[-1]) / 1000.0
-        if age <= self.cfg.stall_detect_s:
-            return
+        if age <= self.cfg.stall_detect_s or not self._echo_ours:
+            return  # (while PX4 tracks its own setpoint - the takeoff ramp - ours cannot be judged)
         self._sp_stalled = True
         sent_recent = sum(1 for t in self._sends if t >= now - age)
         self.bus.publish(SetpointStallEvent(age_s=round(age, 3), detail=f"{sent_recent} sent meanwhile"))
-        raise _StreamStall(age, sent_recent)
+        raise _StreamStall(age, sent_recent, self._phases[-1] if self._phases else "")
 
     async def _run_mission(self, m: Mission) -> tuple[VehicleStatus, str]:
         period = 1.0 / self.cfg.setpoint_rate_hz
@@ -898,7 +922,7 @@ class Executor:
         except Exception:  # noqa: BLE001 - the link itself may be what failed
             pass
         return VehicleStatus.SETPOINT_STALL, (
-            f"setpoint stall: the vehicle saw no new setpoint for {e.age_s:.2f} s while the executor made "
+            f"setpoint stall during {e.phase}: the vehicle saw no new setpoint for {e.age_s:.2f} s while the executor made "
             f"{e.sent} send calls; stopped and left holding via {how}. Nothing resumes on its own")
 
     async def _abort_flight(self, action: str, status: VehicleStatus, msg: str) -> tuple[VehicleStatus, str]:
@@ -929,8 +953,8 @@ class _AbortRequested(Exception):
 
 
 class _StreamStall(Exception):
-    def __init__(self, age_s: float, sent: int):
-        self.age_s, self.sent = age_s, sent
+    def __init__(self, age_s: float, sent: int, phase: str = ""):
+        self.age_s, self.sent, self.phase = age_s, sent, phase
 
 
 class _TrackingAbort(Exception):
