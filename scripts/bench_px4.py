@@ -83,8 +83,9 @@ def judge(ulog_path: Path, release_p_world, p_body_gripper_m: float = 0.35) -> d
     ack = d.get("vehicle_command_ack")
     if ack is None:
         return {"judged": False, "why": "no vehicle_command_ack in the log"}
-    ok = np.flatnonzero((ack["command"] == 211) & (ack["result"] == 0))
-    prog = np.flatnonzero((ack["command"] == 211) & (ack["result"] == 5))
+    ours = (ack["command"] == 211) & (ack["target_system"] == 245)  # answers to the ground station (MAVSDK's id)
+    ok = np.flatnonzero(ours & (ack["result"] == 0))
+    prog = np.flatnonzero(ours & (ack["result"] == 5))
     if not ok.size:
         return {"judged": False, "why": "PX4 never accepted a gripper command", "gripper_in_progress_acks": int(prog.size)}
     t = float(ack["timestamp"][ok[0]])
@@ -167,12 +168,13 @@ def main() -> int:
                "setpoints_sent": {"rate_hz": res.get("sent_rate_hz"), "p99_ms": res.get("sent_interval_p99_ms"),
                                   "max_gap_ms": res.get("sent_max_gap_ms")},
                "release_error_executor_m": res.get("release_error_m"), "gates": res.get("gates"),
-               "gripper": res.get("gripper"), "truth": truth}
+               "gripper": res.get("gripper"), "vehicle_worst_gaps": res.get("vehicle_worst_gaps"), "truth": truth}
         rows.append(row)
         te = truth.get("release_error_m")
         print(f"run {k}: {row['status']:<16} truth err {'-' if te is None else f'{te * 100:.1f} cm':>8}  "
               f"vehicle {row['setpoints_at_vehicle']['rate_hz']} Hz p99 {row['setpoints_at_vehicle']['p99_ms']} ms "
               f"gap {row['setpoints_at_vehicle']['max_gap_ms']} ms | sent gap {row['setpoints_sent']['max_gap_ms']} ms | "
+              f"worst {(res.get('vehicle_worst_gaps') or [{}])[0]} | "
               f"wander {truth.get('truth_vs_setpoint_xy_max_3s_before_m')} | load {load0:.1f} | {wall:.0f} s"
               + ("" if row["status"] == "done" else f" | {str(row['message'])[:110]}"), flush=True)
     done = [r for r in rows if r["status"] == "done"]

@@ -133,6 +133,7 @@ class ExecutionResult:
     gates: dict | None = None
     position_quality: dict | None = None
     pose_source: dict | None = None
+    vehicle_worst_gaps: list | None = None  # the largest intervals seen at the vehicle, with the phase
 
     @property
     def ok(self) -> bool:
@@ -148,7 +149,8 @@ class ExecutionResult:
                 "sent_rate_hz": round(self.sent_rate_hz, 2), "sent_interval_p99_ms": round(self.sent_interval_p99_ms, 2),
                 "sent_max_gap_ms": round(self.sent_max_gap_ms, 2), "setpoints_seen_at_vehicle": self.setpoints_seen_at_vehicle,
                 "release_t_s": self.release_t_s, "gripper": self.gripper, "gates": self.gates,
-                "position_quality": self.position_quality, "pose_source": self.pose_source}
+                "position_quality": self.position_quality, "pose_source": self.pose_source,
+                "vehicle_worst_gaps": self.vehicle_worst_gaps}
 
 
 def interval_stats(t_s: list[float]) -> tuple[float, float, float]:
@@ -210,6 +212,7 @@ class Executor:
         # the vehicle's echo of our setpoints: (vehicle time_boot_ms, rx monotonic) per new code seen
         self._echo_code: int | None = None
         self._echo_t_ms: list[float] = []
+        self._echo_phase: list[str] = []
         self._echo_rx_s = -math.inf
         self._echo_last_ms = 0.0
         self._echo_ours = self._echo_ours_before = False
@@ -232,6 +235,8 @@ class Executor:
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         self.bus.publish(PhaseEvent(phase="connect", detail=self.cfg.connection_url))
+        if self.cfg.realtime_stream:
+            _raise_thread_priority()  # MAVSDK's threads, made next, inherit it (see _raise_thread_priority)
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
             await self._mavsdk.add_any_connection(self.cfg.connection_url)
@@ -303,7 +308,7 @@ class Executor:
         resets onto it within a few seconds) and its covariance has come down to the source's noise,
         both for a second in a row."""
         align = getattr(src, "align", None)
-        sigma_ok = max(3.0 * getattr(src, "sigma_m", 0.003), 0.01)
+        sigma_ok = 3.0 * getattr(src, "sigma_m", 0.003)  # EKF2 settles near 2x the source noise
         t_end = time.monotonic() + timeout_s
         t_good = None
         while time.monotonic() < t_end:
@@ -365,6 +370,7 @@ class Executor:
                 self._echo_breaks.append(len(self._echo_t_ms))  # PX4 had its own setpoint in between
             self._echo_code = code
             self._echo_t_ms.append(float(f.get("time_boot_ms", 0.0)))
+            self._echo_phase.append(self._phases[-1] if getattr(self, "_phases", None) else "")
             self._echo_rx_s = f["_t_rx_s"]
         self._echo_ours = True
 
@@ -498,6 +504,7 @@ class Executor:
         self._gripper_info: dict | None = None
         self._release_t: float | None = None
         self._echo_t_ms = []
+        self._echo_phase: list[str] = []
         self._echo_breaks = []
         self._echo_last_ms = 0.0
         self._sp_stalled = False
@@ -530,9 +537,19 @@ class Executor:
                                     "sigma_z_m": round(self.quality.sigma_z_m, 4), "source": self.quality.source}
         if len(self._echo_t_ms) >= 2:
             # the vehicle's own clock (time_boot_ms of the echo where a new setpoint first showed)
-            v_rate, v_p99, v_gap = segmented_interval_stats([t / 1000.0 for t in self._echo_t_ms], self._echo_breaks)
+            # PX4's takeoff handling holds its setpoint while it ramps and lifts off: intervals that
+            # end in the takeoff phase measure PX4, not the stream; they are left out (kept in
+            # vehicle_worst_gaps)
+            brk = sorted(set(self._echo_breaks) | {i for i, ph in enumerate(self._echo_phase) if ph == "takeoff"})
+            v_rate, v_p99, v_gap = segmented_interval_stats([t / 1000.0 for t in self._echo_t_ms], brk)
             res.setpoint_rate_hz, res.setpoint_interval_p99_ms, res.max_gap_ms = v_rate, v_p99, v_gap
             res.setpoint_measured_at = "vehicle"
+            d = np.diff(np.asarray(self._echo_t_ms, float))
+            for b in self._echo_breaks:
+                if 0 < b <= len(d):
+                    d[b - 1] = 0.0
+            worst = np.argsort(d)[::-1][:3]
+            res.vehicle_worst_gaps = [{"gap_ms": round(float(d[i]), 1), "phase": self._echo_phase[i + 1]} for i in worst]
         if self._release_p is not None and plan is not None:
             res.release_p_world = [round(float(x), 4) for x in self._release_p]
             res.release_error_m = round(float(np.linalg.norm(self._release_p - plan.release_p_world)), 4)
@@ -961,6 +978,18 @@ class _TrackingAbort(Exception):
     def __init__(self, err_m: float, phase: str, why: str = ""):
         self.message = why or (f"tracking error {err_m:.3f} m during {phase} exceeded the bound: "
                                "aborted and climbed to the safe altitude")
+
+
+def _raise_thread_priority() -> None:
+    """nice -10 for this thread (and the MAVSDK threads it creates after), when allowed.
+    Why: the SCHED_FIFO setpoint thread still needs the GIL, and a normal-priority thread of this
+    process holding it while preempted by other processes is a priority inversion: on this 2-core
+    host at load 6-10 it showed as 200+ ms gaps in the stream and in the vision feed."""
+    import os
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, min(os.getpriority(os.PRIO_PROCESS, 0), -10))
+    except (AttributeError, PermissionError, OSError):
+        pass
 
 
 def _tup(a) -> tuple[float, float, float]:
