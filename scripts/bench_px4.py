@@ -129,7 +129,7 @@ def main() -> int:
     if not (PX4_DIR / "start").exists():
         print(f"PX4 SITL not found at {PX4_DIR}", file=sys.stderr)
         return 2
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # the start script cds into its workdir
     out.mkdir(parents=True, exist_ok=True)
     plan = Path(args.plan) if args.plan else sample_plan(out)
     release_p = json.loads(plan.read_text())["release_p_world"]
