@@ -207,6 +207,9 @@ class Executor:
         self._last_pub = {"position": -math.inf, "battery": -math.inf}
         self.link: MavLink | None = None
         self.pose_source = None
+        self.home_shift_ned: np.ndarray | None = None
+        # home (the local NED origin as configured) is where the vehicle rests on the ground
+        self._ground_z_world = float(frames.ned_to_world([0.0, 0.0, 0.0], self.cfg.T_world_home)[2])
         self.quality: PositionQuality | None = None
         self.t_quality_s = -math.inf
         # the vehicle's echo of our setpoints: (vehicle time_boot_ms, rx monotonic) per new code seen
@@ -311,11 +314,27 @@ class Executor:
         sigma_ok = 3.0 * getattr(src, "sigma_m", 0.003)  # EKF2 settles near 2x the source noise
         t_end = time.monotonic() + timeout_s
         t_good = None
+        dz_hist: list[float] = []
         while time.monotonic() < t_end:
             await asyncio.sleep(0.1)
             good = self.p_body_world is not None and self._position_fresh()
             if good and align is not None:
                 good = align(frames.world_to_ned(self.p_body_world, self.cfg.T_world_home))
+                off = getattr(src, "misalignment_m", None)
+                q = self.quality
+                if not good and off is not None and q is not None and q.sigma_m <= sigma_ok and \
+                        np.all(np.abs(off[:2]) < 0.05):
+                    # EKF2 settled on the vision fix but its height origin differs (PX4 keeps the
+                    # vision height as an altitude above its GPS-set origin, which can move by the GPS's
+                    # vertical noise after the origin was read): a constant offset of the vehicle's
+                    # local frame from the lab frame, taken into home
+                    dz_hist.append(float(off[2]))
+                    if len(dz_hist) >= 10 and max(dz_hist[-10:]) - min(dz_hist[-10:]) < 0.02:
+                        self._shift_home_ned(np.array([0.0, 0.0, float(np.median(dz_hist[-10:]))]))
+                        src.misalignment_m = None
+                        return
+                else:
+                    dz_hist.clear()
             q = self.quality
             good = good and q is not None and time.monotonic() - self.t_quality_s < 1.0 and q.sigma_m <= sigma_ok
             if not good:
@@ -331,6 +350,16 @@ class Executor:
                                f"(off by {np.round(off, 3).tolist()} m NED): check the EKF2 parameters (docs/vehicle.md) "
                                "and that the source's frame is the vehicle's local NED")
         # otherwise not fatal here: the quality check before arming decides, with the numbers in its message
+
+    def _shift_home_ned(self, d_ned: np.ndarray) -> None:
+        """The vehicle's local NED = lab NED + d_ned: move home by d so world positions stay lab ones."""
+        T = np.array(self.cfg.T_world_home, float).copy()
+        d_home_enu = np.array([d_ned[1], d_ned[0], -d_ned[2]])
+        T[:3, 3] = T[:3, 3] - T[:3, :3] @ d_home_enu
+        self.cfg.T_world_home = T
+        self.home_shift_ned = d_ned
+        self.bus.publish(PhaseEvent(phase="pose_source", detail=f"vehicle frame offset {np.round(d_ned, 3).tolist()} m "
+                                                                "NED from the lab frame, taken into home"))
 
     def _on_odometry(self, f: dict) -> None:
         from .quality import quality_from_odometry
@@ -601,7 +630,7 @@ class Executor:
         if landed:
             # On the ground the body is at home height by definition; what the estimate says there
             # is its drift (PX4 SIH's GPS-grade EKF: +-0.1-0.45 m). The plan is checked, not the noise.
-            p_start[2] = frames.ned_to_world([0.0, 0.0, 0.0], self.cfg.T_world_home)[2]
+            p_start[2] = self._ground_z_world
         mission = build_mission(plan, p_start, landed, p_body_gripper=self.cfg.p_body_gripper,
                                 start_tolerance_m=self.cfg.start_tolerance_m, move_speed_m_s=self.cfg.move_speed_m_s,
                                 move_accel_m_s2=self.cfg.move_accel_m_s2)
