@@ -85,9 +85,12 @@ async def one_run(rate_hz: float, p_star, events_path: Path) -> dict:
     if released:
         sim_err = float(np.linalg.norm(np.asarray(released["p_gripper_world"]) - plan.release_p_world))
     return {"status": str(res.status), "flight_s": round(res.duration_s, 2),
-            "executor": {"rate_hz": round(res.setpoint_rate_hz, 2), "p99_ms": round(res.setpoint_interval_p99_ms, 1),
-                         "max_gap_ms": round(res.max_gap_ms, 1), "sent": res.setpoints_sent,
+            "executor": {"rate_hz": round(res.sent_rate_hz, 2), "p99_ms": round(res.sent_interval_p99_ms, 1),
+                         "max_gap_ms": round(res.sent_max_gap_ms, 1), "sent": res.setpoints_sent,
                          "wake_lateness_p99_ms": wake_p99_ms},
+            # what the executor measured from the vehicle's echo (the sim echoes at 50 Hz: 20 ms resolution)
+            "echo": {"rate_hz": round(res.setpoint_rate_hz, 2), "p99_ms": round(res.setpoint_interval_p99_ms, 1),
+                     "max_gap_ms": round(res.max_gap_ms, 1), "at": res.setpoint_measured_at},
             "vehicle": {"rate_hz": stopped.get("rate_hz"), "p99_ms": stopped.get("interval_p99_ms"),
                         "max_gap_ms": stopped.get("max_gap_ms"), "received": stopped.get("setpoints")},
             "release_error_m": {"executor": res.release_error_m, "sim_truth": None if sim_err is None else round(sim_err, 4)},
@@ -116,7 +119,7 @@ def main() -> int:
                 e, v = r["executor"], r["vehicle"]
                 print(f"run {i + 1}: {r['status']:>5} flight {r['flight_s']:5.1f} s | executor {e['rate_hz']:5.2f} Hz "
                       f"p99 {e['p99_ms']:5.1f} ms max {e['max_gap_ms']:5.1f} ms | vehicle {v['rate_hz']} Hz p99 {v['p99_ms']} ms "
-                      f"max {v['max_gap_ms']} ms | release err {r['release_error_m']['sim_truth']} m | host busy "
+                      f"max {v['max_gap_ms']} ms | echo {r['echo']['rate_hz']} Hz p99 {r['echo']['p99_ms']} max {r['echo']['max_gap_ms']} | release err {r['release_error_m']['sim_truth']} m | host busy "
                       f"{r['host']['busy_pct']}% bare-thread p99 lateness {r['host']['lateness_p99_ms']} ms", flush=True)
     ok = all(r["status"] == "done" and r["executor"]["rate_hz"] >= 19.9 and r["executor"]["p99_ms"] <= 60
              and r["executor"]["max_gap_ms"] <= 250 and (r["release_error_m"]["sim_truth"] or 1) <= 0.03

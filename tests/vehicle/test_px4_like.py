@@ -64,12 +64,13 @@ async def test_gps_grade_estimate_refused_before_arming(sim_factory, executor_fa
 
 
 async def test_gates_follow_the_covariance_and_show_in_the_result(sim_factory, executor_factory):
-    sim = sim_factory("--start", "hover", "--estimate-noise", "0.004")
+    sim = sim_factory("--start", "hover", "--estimate-noise", "0.007")
     ex = await executor_factory(sim_factory.port)
     res = await ex.execute(simple_placement_plan(P_STAR))
     g = res.gates
-    # 3 sigma of 4 mm is above the 1 cm release gate: it widens to it, and the release still fits 3 cm
-    assert g["release_tolerance_m"] == pytest.approx(0.012, abs=1e-3)
+    # 2 sigma of 7 mm is above the 1 cm release gate: it widens to it, and the release still fits 3 cm
+    assert g["k_sigma"] == 2.0 and g["sigma_xy_m"] == pytest.approx(0.007, abs=1e-4)
+    assert g["release_tolerance_m"] == pytest.approx(0.014, abs=1e-3)
     assert g["worst_release_error_m"] <= 0.03
     assert res.status == VehicleStatus.DONE, res.message
 
