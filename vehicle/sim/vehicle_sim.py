@@ -96,6 +96,7 @@ class SimVehicle:
         self.takeoff_target_down = -2.5
         self.released = False
         self.sp_yaw = 0.0
+        self.vision_count = 0
         self.gripper_due: tuple | None = None   # (t, instance, sysid, compid) of the pending final ack
         self.t_ramp_start: float | None = None
         self.est_err_ned = np.zeros(3)
@@ -176,6 +177,10 @@ class SimVehicle:
         elif t == "COMMAND_LONG":
             self.on_command(m.command, [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7],
                             m.get_srcSystem(), m.get_srcComponent())
+        elif t == "VISION_POSITION_ESTIMATE":  # external positioning (mocap / VIO): recorded, not fused
+            self.vision_count += 1
+            if self.vision_count == 1:
+                self.emit("vision", p_ned=[round(float(v), 5) for v in (m.x, m.y, m.z)])
         elif t == "COMMAND_INT":
             self.on_command(m.command, [m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z],
                             m.get_srcSystem(), m.get_srcComponent())
