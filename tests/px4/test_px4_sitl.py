@@ -74,8 +74,8 @@ async def test_placement_on_sitl_truth_mocap(px4, px4_executor):
     # this test is about the path through takeoff, gates, gripper and stream, so its gates are
     # decimetric; the 3 cm figure is scripts/bench_px4.py's
     ex = await px4_executor(p, pose_source="sitl-truth", placement_tolerance_m=0.5, approach_tolerance_m=0.3,
-                            approach_max_speed_m_s=0.5, settle_wait_s=10.0, release_tolerance_m=0.2,
-                            release_max_speed_m_s=0.3, release_wait_s=10.0, tracking_error_max_m=0.5)
+                            approach_max_speed_m_s=0.5, settle_wait_s=10.0, release_tolerance_m=0.15,
+                            release_max_speed_m_s=0.2, release_wait_s=10.0, tracking_error_max_m=0.5)
     truth: list[tuple[float, np.ndarray]] = []
     src = ex.pose_source
     plan = simple_placement_plan(P_STAR, **PLAN_KW)
@@ -102,7 +102,8 @@ async def test_placement_on_sitl_truth_mocap(px4, px4_executor):
     i = int(np.argmin(np.abs(t_s - t_rel)))
     body_world = np.array([ned[i, 1], ned[i, 0], -ned[i, 2]])
     err = np.linalg.norm(body_world + np.array([0, 0, -0.35]) - plan.release_p_world)
-    assert err <= 0.25, f"released {err * 100:.1f} cm from the plan by the ground truth"
+    # the gate (15 cm of the estimate) plus what SIH's hover drifts in the ~1.07 s the gripper takes
+    assert err <= 0.35, f"released {err * 100:.1f} cm from the plan by the ground truth"
 
 
 async def test_abort_during_descent_holds(px4, px4_executor):
