@@ -108,7 +108,7 @@ def main() -> int:
             page.get_by_role("combobox", name="Localizer", exact=True).select_option("click")
             img = page.get_by_role("img", name="Scene image")
             img.wait_for()
-            page.wait_for_function("document.getElementById('scene-img').naturalWidth > 0")
+            page.wait_for_function(f"document.getElementById('scene-img').dataset.loadedScene === '{sid}'")
             view = None
             if not args.no_view3d:
                 page.wait_for_timeout(4000)   # viser connects and draws the scene

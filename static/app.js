@@ -139,7 +139,11 @@ async function showSceneImages(sceneId, job) {
   const d = await sceneDetail(sceneId);
   const img = $("scene-img");
   const src = d.images.color;
-  if (img.dataset.src !== src) { img.dataset.src = src; img.src = src; }
+  if (img.dataset.src !== src) {
+    img.dataset.src = src; img.dataset.loadedScene = "";
+    img.onload = () => { if (img.dataset.src === src) img.dataset.loadedScene = sceneId; drawSceneOverlay(S.job); };
+    img.src = src;
+  }
   const obj = $("object-card");
   obj.hidden = !d.has_object;
   if (d.has_object) {
@@ -492,6 +496,7 @@ function imagePixel(img, ev) {
 async function onSceneClick(ev) {
   const img = $("scene-img");
   if (!img.naturalWidth || !S.token) return;
+  if (img.dataset.loadedScene !== $("scene").value) { showAlert("The scene image is still loading: click again in a moment."); return; }
   const px = imagePixel(img, ev);
   const job = S.job;
   try {
@@ -612,7 +617,6 @@ function bindControls() {
   $("scene").addEventListener("change", () => { if (S.job && S.job.scene_id !== $("scene").value) { if (S.jobES) S.jobES.close(); renderJob(null); writeHash(null); } onSceneChange(); });
   $("localizer").addEventListener("change", updateLocalizerNote);
   $("scene-img").addEventListener("click", onSceneClick);
-  $("scene-img").addEventListener("load", () => drawSceneOverlay(S.job));
   $("abort").addEventListener("click", doAbort);
   document.addEventListener("keydown", (ev) => {
     if (ev.key === "Escape") { ev.preventDefault(); doAbort(); }

@@ -21,6 +21,8 @@ def _pick(page, scene: str, localizer: str, instruction: str | None = None):
     page.get_by_role("combobox", name="Localizer", exact=True).select_option(localizer)
     if instruction is not None:
         page.get_by_role("textbox", name="Instruction").fill(instruction)
+    # the page ignores clicks until the chosen scene's image has loaded (its pixels would be wrong)
+    page.wait_for_function(f"document.getElementById('scene-img').dataset.loadedScene === {scene!r}")
 
 
 def _click_flow_to_done(page, console, name: str):
