@@ -4,6 +4,7 @@ back as the scene point under the cursor, and the "Collision geometry" checkbox 
 Screenshots: build/test-artifacts/view3d/."""
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -17,7 +18,6 @@ pytest.importorskip("playwright")
 if chromium_path() is None:
     pytest.skip("no chromium binary (scripts/system-deps.sh --test installs it)", allow_module_level=True)
 
-from playwright.sync_api import sync_playwright  # noqa: E402
 
 from pipeline.bench.sample import make_sample_task  # noqa: E402
 from pipeline.place import place_task  # noqa: E402
@@ -50,7 +50,7 @@ def project_to_screen(p_world, client_camera, width, height) -> tuple[float, flo
     return width / 2 + f * p_cam[0] / p_cam[2], height / 2 + f * p_cam[1] / p_cam[2]
 
 
-def test_view3d_renders_scene_and_plan_and_clicks_come_back():
+def test_view3d_renders_scene_and_plan_and_clicks_come_back(playwright_instance):
     OUT.mkdir(parents=True, exist_ok=True)
     task = make_sample_task()
     res = place_task(task, pixel=RIM_PIXEL)
@@ -62,7 +62,8 @@ def test_view3d_renders_scene_and_plan_and_clicks_come_back():
     try:
         view.show_scene("sample", task.scene, res.scene_model)
         view.show_plan(PlanView.from_result("job-e2e", 1, res))
-        with sync_playwright() as pw:
+        # one Playwright per session (conftest's playwright_instance): two sync ones cannot nest
+        with contextlib.nullcontext(playwright_instance) as pw:
             browser = launch_chromium(pw)
             print("chromium", browser.version)
             page, errors = new_page(browser, 1280, 720)
