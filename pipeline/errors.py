@@ -14,6 +14,7 @@ class Status(str, Enum):
     FAINT_MARKER = "faint_marker"
     SCENE_DISTORTED = "scene_distorted"
     OBJECT_HALLUCINATED = "object_hallucinated"
+    MARKER_OUT_OF_VIEW = "marker_out_of_view"   # the edit was re-framed and its dot lies where it shows no input
     # model backends
     EDITOR_ERROR = "editor_error"
     EDITOR_BLOCKED = "editor_blocked"
@@ -40,6 +41,7 @@ STAGE_OF_STATUS: dict[Status, str] = {
     Status.FAINT_MARKER: "localization",
     Status.SCENE_DISTORTED: "localization",
     Status.OBJECT_HALLUCINATED: "localization",
+    Status.MARKER_OUT_OF_VIEW: "localization",
     Status.EDITOR_ERROR: "localization",
     Status.EDITOR_BLOCKED: "localization",
     Status.EDITOR_TIMEOUT: "localization",

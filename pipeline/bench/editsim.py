@@ -53,7 +53,20 @@ ARTIFACTS: dict[str, tuple[str, str]] = {
     "two_dots": ("failure", "ambiguous_marker"),
     "hallucinated_object": ("failure", "object_hallucinated"),
     "distorted_region": ("failure", "scene_distorted"),
+    # re-framings (the editor answered with another framing), each with JPEG or WebP and a colour shift
+    "crop_square": ("visible", "ok"),
+    "pad_square": ("visible", "ok"),
+    "reframe_3_2": ("visible", "ok"),
+    "zoom_in": ("visible", "ok"),
+    "rotate": ("visible", "ok"),
+    "dot_in_margin": ("failure", "marker_out_of_view"),
+    "reframed_no_dot": ("failure", "no_marker"),
+    "reframed_two_dots": ("failure", "ambiguous_marker"),
+    "reframed_hallucinated": ("failure", "object_hallucinated"),
+    "reframed_distorted": ("failure", "scene_distorted"),
 }
+
+REFRAMINGS = ("crop_square", "pad_square", "reframe_3_2", "zoom_in", "rotate")
 
 # provider-native output sizes by aspect (editor-apis.md section 1, 5)
 NATIVE_SIZES = {
@@ -160,6 +173,97 @@ def _distort(img: np.ndarray, uv, rng) -> tuple[np.ndarray, dict]:
     return out, {"bbox": [int(x0), int(y0), rw, rh], "amplitude_px": round(amp, 1)}
 
 
+def _window(extent: int, size: int, keep: list[float], margin: float, centre: float | None = None) -> int:
+    """Start of a window of `size` in [0, extent) as close to centred as possible that keeps every
+    coordinate of `keep` at least `margin` inside (editors' crops are not always centred)."""
+    x0 = (extent - size) / 2 if centre is None else centre - size / 2
+    lo = max(k for k in keep) + margin - size   # the window must start at or after this...
+    hi = min(k for k in keep) - margin          # ...and at or before this
+    if lo <= hi:
+        x0 = min(max(x0, lo), hi)
+    return int(round(min(max(x0, 0), extent - size)))
+
+
+def _affine_out(img: np.ndarray, M: np.ndarray, size: tuple[int, int], border=cv2.BORDER_REFLECT_101,
+                value=(0, 0, 0)) -> np.ndarray:
+    """img seen through M (2x3, input px -> output px) at `size`; area-filtered when shrinking."""
+    scale = float(np.sqrt(abs(np.linalg.det(M[:, :2]))))
+    src = img
+    if scale < 0.999:  # shrink with an area filter first (as a resizer does), so the warp does not alias
+        k = scale
+        src = cv2.resize(img, (max(1, int(round(img.shape[1] * k))), max(1, int(round(img.shape[0] * k)))),
+                         interpolation=cv2.INTER_AREA)
+        S = np.array([[img.shape[1] / src.shape[1], 0, 0], [0, img.shape[0] / src.shape[0], 0], [0, 0, 1]])
+        M = (np.vstack([M, [0, 0, 1]]) @ S)[:2]
+    return cv2.warpAffine(src, M, size, flags=cv2.INTER_CUBIC, borderMode=border, borderValue=value)
+
+
+def reframe(img: np.ndarray, kind: str, rng: np.random.Generator, keep: list[tuple[float, float]]
+            ) -> tuple[np.ndarray, dict]:
+    """One re-framing an editor may answer with. Returns the image and {kind, M (input px -> output
+    px), size}; crops keep the points of `keep` (the dot(s), an added object) in view."""
+    h, w = img.shape[:2]
+    ku, kv = [p[0] for p in keep], [p[1] for p in keep]
+    info: dict[str, Any] = {"kind": kind}
+    border, value = cv2.BORDER_REFLECT_101, (0, 0, 0)
+    if kind == "crop_square":        # an editor asked for 1:1, or one that only answers in 1024x1024
+        side = min(w, h)
+        x0, y0 = _window(w, side, ku, 0.06 * side), _window(h, side, kv, 0.06 * side)
+        s = 1024 / side
+        M, size = np.array([[s, 0, -x0 * s], [0, s, -y0 * s]]), (1024, 1024)
+    elif kind == "pad_square":       # letterboxed to a square
+        side = max(w, h)
+        s = 1024 / side
+        M, size = np.array([[s, 0, (side - w) / 2 * s], [0, s, (side - h) / 2 * s]]), (1024, 1024)
+        border = cv2.BORDER_CONSTANT
+        value = (0, 0, 0) if rng.random() < 0.5 else (255, 255, 255)
+        info["pad"] = list(value)
+    elif kind == "reframe_3_2":      # a 4:3 or 16:9 input re-framed to 3:2 (1248x832)
+        if w / h > 1.5:
+            cw, ch = int(round(1.5 * h)), h
+        else:
+            cw, ch = w, int(round(w / 1.5))
+        x0, y0 = _window(w, cw, ku, 0.05 * cw), _window(h, ch, kv, 0.05 * ch)
+        s = 1248 / cw
+        M, size = np.array([[s, 0, -x0 * s], [0, s, -y0 * s]]), (1248, 832)
+    elif kind == "zoom_in":          # zoomed by 6-10 %
+        z = float(rng.uniform(1.06, 1.10))
+        cw, ch = w / z, h / z
+        x0 = _window(w, int(cw), ku, 0.04 * w, w / 2 + float(rng.uniform(-0.02, 0.02)) * w)
+        y0 = _window(h, int(ch), kv, 0.04 * h, h / 2 + float(rng.uniform(-0.02, 0.02)) * h)
+        M, size = np.array([[z, 0, -x0 * z], [0, z, -y0 * z]]), (w, h)
+        info["zoom"] = round(z, 4)
+    elif kind == "rotate":           # slightly rotated (2-3 degrees)
+        ang = float(rng.uniform(2.0, 3.0)) * (1 if rng.random() < 0.5 else -1)
+        M, size = cv2.getRotationMatrix2D((w / 2, h / 2), ang, 1.0), (w, h)
+        info["angle_deg"] = round(ang, 3)
+    else:
+        raise ValueError(f"unknown re-framing {kind!r}")
+    info["M"] = np.round(M, 6).tolist()
+    info["size"] = list(size)
+    return _affine_out(img, M, size, border, value), info
+
+
+def _fits(kind: str, w: int, h: int, keep: list[tuple[float, float]]) -> bool:
+    """Whether a cropping re-framing can keep all of `keep` in view."""
+    if kind == "crop_square":
+        side = min(w, h)
+        return all(np.ptp([p[i] for p in keep]) < side * 0.85 for i in (0, 1))
+    if kind == "reframe_3_2":
+        cw, ch = (1.5 * h, h) if w / h > 1.5 else (w, w / 1.5)
+        return np.ptp([p[0] for p in keep]) < 0.85 * cw and np.ptp([p[1] for p in keep]) < 0.85 * ch
+    return True
+
+
+def _reframed(img: np.ndarray, kind: str, rng, keep) -> tuple[np.ndarray, dict]:
+    """A re-framing with the colour shift and codec a provider adds on the way."""
+    img, colour = _colour(img, rng)
+    out, info = reframe(img, kind, rng, keep)
+    ext, q = (".jpg", int(rng.integers(70, 90))) if rng.random() < 0.5 else (".webp", int(rng.integers(65, 85)))
+    info.update(colour=colour, codec=ext[1:], quality=q)
+    return _codec(out, ext, q), info
+
+
 DOT_AT = ("click", "gt")
 
 
@@ -184,7 +288,7 @@ def simulate(task: PlacementTask, artifact: str, seed: int = 0, dot_at: str = "c
     r = 0.0055 * w
     info: dict[str, Any] = {}
     group, expected = ARTIFACTS[artifact]
-    if artifact == "no_dot":
+    if artifact in ("no_dot", "reframed_no_dot", "dot_in_margin"):
         out = img.copy()
     elif artifact == "tiny_dot":
         out = draw_dot(img, uv, max(2.2, 0.0022 * w))
@@ -221,6 +325,35 @@ def simulate(task: PlacementTask, artifact: str, seed: int = 0, dot_at: str = "c
         size = _native("gemini", w, h)
         out = cv2.resize(out, size, interpolation=cv2.INTER_CUBIC)
         info["size"] = list(size)
+    elif artifact in REFRAMINGS:
+        out, info["reframe"] = _reframed(out, artifact, rng, [uv])
+    elif artifact == "dot_in_margin":
+        # letterboxed, and the model drew its marker in the padding: no input pixel is under it
+        out, info["reframe"] = _reframed(img, "pad_square", rng, [uv])
+        M = np.array(info["reframe"]["M"])
+        top = float(M[1, 2])                     # height of the top bar (output px)
+        left = float(M[0, 2])
+        e_uv = (512.0, top / 2) if top >= left else (left / 2, 512.0)
+        out = draw_dot(out, e_uv, r * 1024 / max(w, h))   # the usual dot, at the output's scale
+        info["dot_edit_px"] = [round(e_uv[0], 1), round(e_uv[1], 1)]
+    elif artifact.startswith("reframed_"):
+        keep = [uv]
+        if artifact == "reframed_two_dots":
+            uv2 = _far_pixel(task, uv, rng, 0.15 * w)
+            out = draw_dot(out, uv2, r)
+            info["second_dot"] = [round(uv2[0], 1), round(uv2[1], 1)]
+            keep.append(uv2)
+        elif artifact == "reframed_hallucinated":
+            out, info["object"] = _hallucinate(out, uv, rng)
+            x, y, bw, bh = info["object"]["bbox"]
+            keep += [(x, y), (x + bw, y + bh)]
+        elif artifact == "reframed_distorted":
+            out, info["region"] = _distort(out, uv, rng)
+            x, y, bw, bh = info["region"]["bbox"]
+            keep += [(x + bw / 4, y + bh / 4), (x + 3 * bw / 4, y + 3 * bh / 4)]
+        kinds = [k for k in REFRAMINGS if _fits(k, w, h, keep)]
+        kind = kinds[int(rng.integers(len(kinds)))]
+        out, info["reframe"] = _reframed(out, kind, rng, keep)
     elif artifact == "combo_qwen":
         out, info["warp"] = _shift_zoom(out, rng)
         size = _native("qwen", w, h)
@@ -228,7 +361,7 @@ def simulate(task: PlacementTask, artifact: str, seed: int = 0, dot_at: str = "c
         info["size"], info["quality"] = list(size), 80
     label = {"task_id": task.task_id, "category": task.category, "artifact": artifact, "group": group,
              "expected_status": expected, "dot_at": dot_at,
-             "dot_pixel": None if artifact == "no_dot" else [round(uv[0], 2), round(uv[1], 2)],
+             "dot_pixel": None if artifact in ("no_dot", "reframed_no_dot", "dot_in_margin") else [round(uv[0], 2), round(uv[1], 2)],
              "out_size": [int(out.shape[1]), int(out.shape[0])], **info}
     return out, label
 

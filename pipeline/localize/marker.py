@@ -1,7 +1,10 @@
 """Find the neon-green placement dot that an image-editing model added, and judge the edit.
 
-Steps: (1) map the edited image onto the input pixel grid (per-axis resize, then an affine ECC
-registration that absorbs the few-pixel shift/zoom editors introduce); (2) normalise global
+Steps: (1) map the edited image onto the input pixel grid (registration.py: per-axis resize + an
+affine ECC for the few-pixel shift/zoom editors introduce; keypoints + RANSAC similarity + ECC when
+the edit was re-framed - cropped, padded, zoomed, rotated); input pixels the edit does not show are
+masked out of every later test, and a dot the model drew where the edit shows no input (padding,
+an out-painted margin) is `marker_out_of_view`; (2) normalise global
 colour/lighting with a per-channel gain/offset fit; (3) a pixel is a marker candidate when it is
 neon green *and* became greener than the original there (so green things already in the scene are
 never taken for the marker); (4) connected components -> plausible dots, minus green objects of
@@ -22,6 +25,8 @@ import cv2
 import numpy as np
 
 from ..errors import InputError, Status
+from .registration import (Registration, RegistrationConfig, apply_warp, coverage_mask, map_to_input_grid,  # noqa: F401
+                           register_affine, register_edit)
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,8 @@ class MarkerConfig:
     structure_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST  # MEDIUM: as good on the editsim set, 3x slower
     register: bool = True
     max_register_px: int = 320          # ECC works on a copy at most this wide
+    registration: RegistrationConfig = RegistrationConfig()
+    out_of_view_margin_frac: float = 0.004  # a dot this close (x diagonal) to what the edit does not show is cut off
 
 
 @dataclass
@@ -67,11 +74,20 @@ class MarkerDetection:
     marker_mask: np.ndarray | None = None
     change_mask: np.ndarray | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
+    registration: Registration | None = None
+    covered_mask: np.ndarray | None = None  # input pixels the edit shows (bool, input grid)
+    margin_blobs: list[dict[str, Any]] = field(default_factory=list)  # dots where the edit shows no input (input-grid px)
 
     def summary(self) -> dict[str, Any]:
+        reg = self.registration
         return {"status": str(self.status), "pixel": None if self.pixel is None else [round(self.pixel[0], 2), round(self.pixel[1], 2)],
                 "message": self.message, "blobs": self.blobs, "changed_frac": round(self.changed_frac, 5),
-                "regions": self.regions, "warp": None if self.warp is None else np.round(self.warp, 5).tolist()}
+                "regions": self.regions, "warp": None if self.warp is None else np.round(self.warp, 5).tolist(),
+                "registration": None if reg is None else reg.summary(),
+                "registration_kind": None if reg is None else reg.kind,
+                "registration_residual": None if reg is None or not np.isfinite(reg.residual) else round(float(reg.residual), 4),
+                "coverage": None if reg is None else round(float(reg.coverage), 4),
+                "margin_blobs": self.margin_blobs}
 
 
 def _check_image(img, name: str) -> np.ndarray:
@@ -84,42 +100,6 @@ def _check_image(img, name: str) -> np.ndarray:
     return img[..., :3]
 
 
-def map_to_input_grid(edited: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Resize an editor's output to the input size, per axis (editors change size and aspect)."""
-    if edited.shape[1] == width and edited.shape[0] == height:
-        return edited
-    shrink = edited.shape[1] * edited.shape[0] > width * height
-    return cv2.resize(edited, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-
-
-def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
-    """ECC affine warp W (2x3) with edited(W x) ~ original(x), or None if it does not converge.
-
-    ECC maximises a zero-mean normalised correlation, so global lighting changes do not bias it."""
-    h, w = original.shape[:2]
-    s = min(1.0, max_px / w)
-    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
-    a = cv2.resize(cv2.cvtColor(original, cv2.COLOR_RGB2GRAY), size, interpolation=cv2.INTER_AREA).astype(np.float32)
-    b = cv2.resize(cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY), size, interpolation=cv2.INTER_AREA).astype(np.float32)
-    warp = np.eye(2, 3, dtype=np.float32)
-    try:
-        _, warp = cv2.findTransformECC(a, b, warp, cv2.MOTION_AFFINE,
-                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-5), None, 3)
-    except cv2.error:
-        return None
-    warp = warp.astype(np.float64)
-    sx, sy = size[0] / w, size[1] / h
-    warp[0, 2] /= sx
-    warp[1, 2] /= sy
-    warp[0, 1] *= sy / sx
-    warp[1, 0] *= sx / sy
-    # Editors shift/zoom by a few percent at most; a wild warp means ECC locked onto nonsense.
-    A = warp[:, :2]
-    if (np.abs(A - np.eye(2)).max() > 0.15 or abs(warp[0, 2]) > 0.1 * w or abs(warp[1, 2]) > 0.1 * h):
-        return None
-    return warp
-
-
 def _warp_reach_px(warp: np.ndarray | None, w: int, h: int) -> float:
     """How far the registration moves the image corners (px): the band it fills from outside."""
     if warp is None:
@@ -129,7 +109,8 @@ def _warp_reach_px(warp: np.ndarray | None, w: int, h: int) -> float:
 
 
 def _fit_colour(original: np.ndarray, edited: np.ndarray, exclude: np.ndarray) -> np.ndarray:
-    """Per-channel gain/offset mapping edited -> original (global lighting/colour shift), robust."""
+    """Per-channel gain/offset (3x4, for cv2.transform) mapping edited -> original colours (a global
+    lighting/colour shift), robust to the edited regions."""
     keep = ~exclude
     step = max(1, int(np.sqrt(keep.size / 12000)))
     sel = keep[::step, ::step]
@@ -152,7 +133,7 @@ def _fit_colour(original: np.ndarray, edited: np.ndarray, exclude: np.ndarray) -
         if not (0.3 < gain < 3.0):
             gain, off = 1.0, 0.0
         M[c, c], M[c, 3] = gain, off
-    return cv2.transform(edited, M)  # saturates to uint8
+    return M
 
 
 def _max_channel(x: np.ndarray) -> np.ndarray:
@@ -208,6 +189,12 @@ def _drop_moved_green(dots: list[dict], original: np.ndarray, neon_edited: np.nd
     green_o = _neon(cv2.cvtColor(original, cv2.COLOR_RGB2HSV), cfg) > 0
     if not green_o.any():
         return dots  # the usual case: nothing green in the scene to move
+    # a candidate that was neon green in the original already is that green thing, made greener by
+    # a global colour shift (a dot drawn on neon green would not show)
+    def was_green(b: dict) -> bool:
+        x, y, bw, bh = b["bbox"]
+        return int(np.count_nonzero(green_o[y:y + bh, x:x + bw] & neon_edited[y:y + bh, x:x + bw])) >= 0.5 * b["area_px"]
+    dots = [b for b in dots if not was_green(b)]
     lost = green_o & ~neon_edited
     if not lost.any():
         return dots
@@ -248,29 +235,51 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     area_total = h * w
     timings: dict[str, float] = {}
 
-    resized = map_to_input_grid(edited, w, h)
-    warp = register_affine(original, resized, cfg.max_register_px) if cfg.register else None
-    if warp is not None:
-        registered = cv2.warpAffine(resized, warp, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                    borderMode=cv2.BORDER_REPLICATE)
-    else:
-        registered = resized
+    rcfg = cfg.registration
+    if not cfg.register or cfg.max_register_px != rcfg.max_px:
+        from dataclasses import replace
+        rcfg = replace(rcfg, ecc=cfg.register, max_px=cfg.max_register_px)
+    resized, reg = register_edit(original, edited, rcfg)
+    warp = reg.warp
+    registered = apply_warp(resized, warp, reframed=reg.reframed, edited=edited)
+    # what the edit shows of the input: the part the warp maps onto the edit (on the fast path all
+    # but a band that replicated edge pixels fill; a zoom of 10 % makes that band ~60 px wide)
+    covered = coverage_mask(warp, w, h) if reg.reframed or _warp_reach_px(warp, w, h) > 1.0 else None
     t1 = time.perf_counter()
     timings["register"] = (t1 - t0) * 1e3
 
+    # Global colour/lighting first (analysis size, <= 640 px wide; the edit's neon pixels and what it
+    # does not show left out of the fit): "became greener" is then judged against the original's
+    # colours, so a green-tinted colour shift does not turn yellow or lime things into markers.
+    s = min(1.0, 640.0 / w)
+    aw, ah = max(16, int(round(w * s))), max(16, int(round(h * s)))
+    small = (lambda im: cv2.resize(im, (aw, ah), interpolation=cv2.INTER_AREA)) if s < 1.0 else (lambda im: im)
+    o_s, r_s = small(original), small(registered)
     hsv = cv2.cvtColor(registered, cv2.COLOR_RGB2HSV)
-    gain = _greenness(registered) - _greenness(original)   # int16, >0 where it became greener
-    gain_u8 = np.clip(gain, 0, 255).astype(np.uint8)
     neon_e = _neon(hsv, cfg)
+    cov_s = None
+    if covered is not None and reg.reframed:
+        # not shown by the edit: neither "changed" nor "marker"; eroded for the edge's interpolation
+        cov_s = cv2.erode(small(covered.astype(np.uint8) * 255), np.ones((5, 5), np.uint8)) > 127
+    excl = cv2.dilate(small(neon_e), np.ones((5, 5), np.uint8)) > 0
+    colour_M = _fit_colour(o_s, r_s, excl if cov_s is None else excl | ~cov_s)
+    normalised = cv2.transform(r_s, colour_M)  # saturates to uint8
+    registered_n = cv2.transform(registered, colour_M)
+    gain = _greenness(registered_n) - _greenness(original)   # int16, >0 where it became greener
+    gain_u8 = np.clip(gain, 0, 255).astype(np.uint8)
     strong = cv2.bitwise_and(neon_e, cv2.inRange(gain_u8, cfg.min_green_gain, 255))
     # Faint: a dot blended into its background need not look green (neon at 30 % over red is
     # orange), but the change points towards green: G rose, and more than R and B did.
-    delta = registered.astype(np.int16) - original.astype(np.int16)
+    delta = registered_n.astype(np.int16) - original.astype(np.int16)
     dg = delta[..., 1]
     faint = ((gain >= cfg.faint_green_gain) & (dg >= cfg.faint_green_gain) & (dg > delta[..., 0])
              & (dg > delta[..., 2])).astype(np.uint8) * 255
     faint = cv2.bitwise_or(faint, strong)
     k3 = np.ones((3, 3), np.uint8)
+    if covered is not None:
+        off = ~covered
+        strong[off] = 0
+        faint[off] = 0
     strong = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, k3) > 0
     faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
 
@@ -282,12 +291,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     timings["threshold"] = (t2 - t1) * 1e3
 
     # --- what changed outside the dot(s), judged at <= 640 px wide (coarse decisions) --------
-    s = min(1.0, 640.0 / w)
-    aw, ah = max(16, int(round(w * s))), max(16, int(round(h * s)))
-    small = (lambda im: cv2.resize(im, (aw, ah), interpolation=cv2.INTER_AREA)) if s < 1.0 else (lambda im: im)
-    o_s, r_s = small(original), small(registered)
     faint_s = small(faint.astype(np.uint8)) > 0
-    normalised = _fit_colour(o_s, r_s, faint_s)
     lo = cv2.erode(o_s, k3).astype(np.int16)
     hi = cv2.dilate(o_s, k3).astype(np.int16)
     e = cv2.GaussianBlur(normalised, (3, 3), 0).astype(np.int16)
@@ -302,14 +306,19 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     dot_zone |= faint_s & (cv2.dilate(dot_zone.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0)
     changed &= ~dot_zone
     # Near the border a shift/zoom brings in content the original never showed: not an edit.
-    border = int(np.ceil(_warp_reach_px(warp, w, h) * s)) + 2 + int(0.01 * max(aw, ah))
+    # (on a re-framing the coverage mask already excludes what the edit does not show)
+    border = int(np.ceil((0.0 if reg.reframed else _warp_reach_px(warp, w, h)) * s)) + 2 + int(0.01 * max(aw, ah))
     changed[:border, :] = changed[-border:, :] = False
     changed[:, :border] = changed[:, -border:] = False
+    if cov_s is not None:
+        changed &= cov_s
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
-    moved = (_structure_changed(o_s, normalised, dot_zone, border, cfg, cfg.region_min_frac * aw * ah)
+    moved = (_structure_changed(o_s, normalised, dot_zone if cov_s is None else dot_zone | ~cov_s, border, cfg,
+                                cfg.region_min_frac * aw * ah)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved
-    changed_frac = float(changed.mean())
+    # share of what the edit shows (a crop that shows half the input must not halve the figure)
+    changed_frac = float(changed.mean()) if cov_s is None else float(changed.sum() / max(1, cov_s.sum()))
     regions = _changed_regions(changed, moved, o_s, r_s, cfg, aw * ah)
     for r in regions:  # report in input pixels
         r["bbox"] = [int(round(v / s)) for v in r["bbox"]]
@@ -318,15 +327,27 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     t3 = time.perf_counter()
     timings["change"] = (t3 - t2) * 1e3
 
+    margin = _margin_dots(edited, warp, w, h, cfg, area_total) if reg.reframed and reg.coverage is not None else []
     best = dots[0] if dots else None
     det = MarkerDetection(status=Status.OK, pixel=None, message="", blobs=[_pub(b) for b in dots],
                           changed_frac=changed_frac, regions=regions, warp=warp, registered=registered,
-                          marker_mask=strong, change_mask=changed, timings_ms=timings)
+                          marker_mask=strong, change_mask=changed, timings_ms=timings, registration=reg,
+                          covered_mask=covered, margin_blobs=margin)
     suggestion = tuple(best["pixel"]) if best else None
+    cut = best is not None and covered is not None and _near_uncovered(best, covered, cfg.out_of_view_margin_frac * diag)
+    framing = (f" (the edit was re-framed: registered by {reg.kind}, residual {reg.residual:.3f}, "
+               f"showing {reg.coverage:.0%} of the input)") if reg.reframed else ""
 
-    if changed_frac > cfg.distorted_frac:
+    if (margin and not dots) or cut:
+        det.status, det.pixel = Status.MARKER_OUT_OF_VIEW, None
+        where = (f"at ({margin[0]['pixel'][0]:.0f}, {margin[0]['pixel'][1]:.0f}) on the input grid, outside the part of "
+                 "the scene the edit shows" if not cut else
+                 f"at ({best['pixel'][0]:.0f}, {best['pixel'][1]:.0f}), cut off by the edge of what the edit shows")
+        det.message = (f"the model cropped or padded the view and drew its marker {where}{framing}; that point has no "
+                       "depth to ground it - retry asking for the input's framing and aspect ratio, or click the point")
+    elif changed_frac > cfg.distorted_frac:
         det.status, det.pixel = Status.SCENE_DISTORTED, suggestion
-        det.message = (f"the edit changed {changed_frac:.0%} of the scene outside the marker; the model did not "
+        det.message = (f"the edit changed {changed_frac:.0%} of the scene outside the marker{framing}; the model did not "
                        "keep the scene unchanged, so its marker cannot be trusted - retry or click the point")
     elif big_green or (regions and sum(r["area_px"] for r in regions if r["kind"] == "new_object")
                        >= cfg.new_object_share * sum(r["area_px"] for r in regions)):
@@ -344,7 +365,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
                        + "; pick one by clicking, or retry")
     elif best is not None:
         det.status, det.pixel = Status.OK, suggestion
-        det.message = f"marker at ({best['pixel'][0]:.1f}, {best['pixel'][1]:.1f})"
+        det.message = f"marker at ({best['pixel'][0]:.1f}, {best['pixel'][1]:.1f}){framing}"
     else:
         fdots, _ = _blobs(faint, gain, cfg, area_total)
         fdots = _merge_close(fdots, cfg.merge_radius_frac * diag)
@@ -358,6 +379,47 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
             det.message = "no neon-green marker found in the edited image; retry the model or click the point"
     det.timings_ms["total"] = (time.perf_counter() - t0) * 1e3
     return det
+
+
+def _near_uncovered(b: dict, covered: np.ndarray, margin_px: float) -> bool:
+    """Whether a dot's disk (plus a margin) reaches input pixels the edit does not show: it was cut
+    by the edit's edge, so its centre is not where the model meant it."""
+    H, W = covered.shape
+    r = np.sqrt(b["area_px"] / np.pi) + margin_px
+    u, v = b["pixel"]
+    x0, x1 = int(max(0, np.floor(u - r))), int(min(W, np.ceil(u + r) + 1))
+    y0, y1 = int(max(0, np.floor(v - r))), int(min(H, np.ceil(v + r) + 1))
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    disk = (xx - u) ** 2 + (yy - v) ** 2 <= r * r
+    return bool((~covered[y0:y1, x0:x1] & disk).any())
+
+
+def _margin_dots(edited: np.ndarray, warp: np.ndarray, w: int, h: int, cfg: MarkerConfig, area_total: int) -> list[dict]:
+    """Neon dots in the part of the edited image that shows no input pixel (padding, an out-painted
+    margin), in input-grid pixels. There is no original to compare with, so colour and shape only."""
+    he, we = edited.shape[:2]
+    s = min(1.0, 640.0 / we)
+    sz = (max(16, int(round(we * s))), max(16, int(round(he * s))))
+    e = cv2.resize(edited, sz, interpolation=cv2.INTER_AREA) if s < 1.0 else edited
+    # input-grid warp -> edit pixels at this size: x_e = S (warp x) with S = (edit size / input size)
+    G = np.diag([sz[0] / w, sz[1] / h]) @ warp
+    inside = cv2.warpAffine(np.full((h, w), 255, np.uint8), G, sz, flags=cv2.INTER_NEAREST,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
+    outside = cv2.erode((~inside).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    if not outside.any():
+        return []
+    neon = (_neon(cv2.cvtColor(e, cv2.COLOR_RGB2HSV), cfg) > 0) & outside
+    if not neon.any():
+        return []
+    # blob sizes judged as fractions of the edit's own area at this size
+    dots, _ = _blobs(neon, np.full(neon.shape, 100, np.int16), cfg, sz[0] * sz[1])
+    Gi = cv2.invertAffineTransform(G)
+    out = []
+    for b in dots:
+        x, y = Gi @ np.array([b["pixel"][0], b["pixel"][1], 1.0])
+        out.append({"pixel": [round(float(x), 1), round(float(y), 1)], "edit_pixel": [round(b["pixel"][0] / s, 1), round(b["pixel"][1] / s, 1)],
+                    "area_px": int(round(b["area_px"] / (s * s)))})
+    return out
 
 
 def _pub(b: dict) -> dict:

@@ -1,0 +1,346 @@
+"""Map an editor's output onto the input's pixel grid without assuming how it was framed.
+
+Fast path (what nearly every edit needs): resize per axis to the input size, then an affine ECC
+registration for the few-pixel shift/zoom editors add. Its residual is 1 - ECC's correlation
+coefficient (zero-mean, normalised, so a global lighting change does not raise it). When the fast
+path does not converge, leaves a wild warp or a residual above `max_fast_residual`, the edit was
+re-framed (centre-cropped to a square, padded/letterboxed, re-framed to 3:2 or 16:9, zoomed,
+slightly rotated): keypoints matched between the input and the raw edited image give a
+RANSAC similarity (crop, pad, zoom and rotation are all similarities: editors keep square pixels),
+which ECC then refines. Which one was used, its residual and how much of the input the edit covers
+are reported (`Registration`).
+
+Feature backends are a registry (`FEATURES`): ORB (default: the fastest, see docs/registration.md
+for the measured comparison) and SIFT. AKAZE is not in OpenCV 5's main modules (it moved to
+opencv_contrib), so it is not offered.
+
+Convention: `warp` (2x3) maps input-grid pixels x to pixels of the edited image resized per axis
+to the input size (the "resized grid"), as `registered(x) = resized(warp @ [x, 1])`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    ecc: bool = True
+    max_px: int = 320                 # ECC works on copies at most this wide
+    max_fast_residual: float = 0.12   # 1 - ECC cc above this: try the feature path (clean edits: < 0.05)
+    features: str = "orb"             # key of FEATURES; "" disables the feature path
+    feature_px: int = 640             # keypoints on copies at most this wide
+    n_features: int = 2000
+    ratio: float = 0.8                # Lowe's ratio test
+    ransac_px: float = 3.0            # at the feature scale
+    min_inliers: int = 12
+    min_coverage: float = 0.25        # of the input: less than this shown by the edit is no registration
+    better_by: float = 0.02           # the feature path must lower the residual by this much to win
+    min_coarse_ncc: float = 0.7       # below this at 64 px wide the per-axis resize is far off: skip the fast ECC
+    refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
+    refine_min_inliers: int = 10 ** 6 # ECC refines the keypoint estimate only below this many inliers (off: see docs)
+
+
+@dataclass
+class Registration:
+    kind: str                               # "identity", "resize", "resize+ecc", "orb+ecc", "sift+ecc", "orb"...
+    warp: np.ndarray | None                 # 2x3, input grid -> resized grid (None = identity)
+    residual: float                         # 1 - ECC correlation at the final warp (nan when not measured)
+    coverage: float = 1.0                   # share of the input grid the edit shows
+    n_inliers: int | None = None            # feature path only
+    fast_residual: float | None = None      # the fast path's residual, when the feature path ran
+    ms: float = 0.0
+    tried: list[str] = field(default_factory=list)
+
+    @property
+    def reframed(self) -> bool:
+        return self.kind.split("+")[0] in FEATURES
+
+    def summary(self) -> dict:
+        r = lambda v: None if v is None or not np.isfinite(v) else round(float(v), 4)  # noqa: E731
+        return {"kind": self.kind, "residual": r(self.residual), "coverage": r(self.coverage),
+                "n_inliers": self.n_inliers, "fast_residual": r(self.fast_residual), "ms": round(self.ms, 2),
+                "tried": list(self.tried)}
+
+
+def _grey_small(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    g = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    return cv2.resize(g, size, interpolation=cv2.INTER_AREA) if (g.shape[1], g.shape[0]) != size else g
+
+
+def map_to_input_grid(edited: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resize an editor's output to the input size, per axis (editors change size and aspect)."""
+    if edited.shape[1] == width and edited.shape[0] == height:
+        return edited
+    shrink = edited.shape[1] * edited.shape[0] > width * height
+    return cv2.resize(edited, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def _scale_warp(warp: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """A warp on a copy scaled by (sx, sy) -> the same warp at full size (and back with 1/s)."""
+    w = warp.astype(np.float64).copy()
+    w[0, 2] /= sx
+    w[1, 2] /= sy
+    w[0, 1] *= sy / sx
+    w[1, 0] *= sx / sy
+    return w
+
+
+def ecc_affine(original: np.ndarray, resized: np.ndarray, init: np.ndarray | None = None, max_px: int = 320,
+               mask: np.ndarray | None = None, iterations: int = 60) -> tuple[np.ndarray | None, float]:
+    """ECC affine warp W (2x3, full-size pixels) with resized(W x) ~ original(x), and its correlation
+    coefficient (-1..1); (None, nan) if it does not converge."""
+    h, w = original.shape[:2]
+    s = min(1.0, max_px / w)
+    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
+    a = _grey_small(original, size).astype(np.float32)
+    b = _grey_small(resized, size).astype(np.float32)
+    sx, sy = size[0] / w, size[1] / h
+    w0 = np.eye(2, 3, dtype=np.float32) if init is None else _scale_warp(init, 1 / sx, 1 / sy).astype(np.float32)
+    m = None if mask is None else cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+    try:
+        cc, warp = cv2.findTransformECC(a, b, w0, cv2.MOTION_AFFINE,
+                                        (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, iterations, 1e-5), m, 3)
+    except cv2.error:
+        return None, float("nan")
+    return _scale_warp(warp, sx, sy), float(cc)
+
+
+def ecc_refine_raw(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 320,
+                   iterations: int = 30) -> tuple[np.ndarray | None, float]:
+    """ECC affine refinement of A (input px -> raw edit px) against the raw edit, each side at about
+    the same content scale (the per-axis resized grid would squash a re-framed edit's rows)."""
+    h, w = original.shape[:2]
+    he, we = edited.shape[:2]
+    so = min(1.0, max_px / w)
+    c = float(np.sqrt(abs(np.linalg.det(A[:, :2]))))        # edit px per input px
+    se = min(1.0, so / max(c, 1e-6))
+    a = _grey_small(original, (max(16, int(round(w * so))), max(16, int(round(h * so))))).astype(np.float32)
+    b = _grey_small(edited, (max(16, int(round(we * se))), max(16, int(round(he * se))))).astype(np.float32)
+    Ss = np.diag([b.shape[1] / we, b.shape[0] / he])
+    Wsmall = Ss @ A @ np.diag([w / a.shape[1], h / a.shape[0], 1.0])
+    try:
+        cc, Wr = cv2.findTransformECC(a, b, Wsmall.astype(np.float32), cv2.MOTION_AFFINE,
+                                      (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, iterations, 1e-5), None, 3)
+    except cv2.error:
+        return None, float("nan")
+    Af = np.linalg.inv(Ss) @ Wr.astype(np.float64) @ np.diag([a.shape[1] / w, a.shape[0] / h, 1.0])
+    return Af, float(cc)
+
+
+def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
+    """The fast path's ECC from identity, with its sanity bound (kept for callers of the old API)."""
+    warp, _ = ecc_affine(original, edited, None, max_px)
+    return warp if warp is not None and _plausible_small(warp, *original.shape[1::-1]) else None
+
+
+def _plausible_small(warp: np.ndarray, w: int, h: int) -> bool:
+    # Editors shift/zoom by a few percent at most on the fast path; a wild warp means ECC locked onto nonsense.
+    A = warp[:, :2]
+    return not (np.abs(A - np.eye(2)).max() > 0.15 or abs(warp[0, 2]) > 0.1 * w or abs(warp[1, 2]) > 0.1 * h)
+
+
+def coverage_mask(warp: np.ndarray | None, w: int, h: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """bool mask (at `size`, default (w, h)) of input pixels whose warped position lies on the edit."""
+    size = size or (w, h)
+    if warp is None:
+        return np.ones((size[1], size[0]), bool)
+    sx, sy = size[0] / w, size[1] / h
+    ws = _scale_warp(warp, 1 / sx, 1 / sy)
+    ones = np.full((size[1], size[0]), 255, np.uint8)
+    return cv2.warpAffine(ones, ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
+
+
+def coarse_ncc(a: np.ndarray, b: np.ndarray, warp: np.ndarray | None = None, width: int = 64) -> float:
+    """Normalised correlation of blurred 64-px-wide grey copies (under `warp`): a 1-2 ms look at
+    whether two framings agree at all (a few-% shift/zoom is about a pixel here)."""
+    h, w = a.shape[:2]
+    size = (width, max(8, int(round(width * h / w))))
+    x = cv2.GaussianBlur(_grey_small(a, size).astype(np.float32), (0, 0), 1.0)
+    y = _grey_small(b, size).astype(np.float32)
+    m = np.ones(size[::-1], bool)
+    if warp is not None:
+        ws = _scale_warp(warp, w / size[0], h / size[1])
+        y = cv2.warpAffine(y, ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1)
+        m = y >= 0
+    y = cv2.GaussianBlur(y, (0, 0), 1.0)
+    x, y = x[m] - x[m].mean(), y[m] - y[m].mean()
+    return float((x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
+
+
+def _coverage_frac(warp: np.ndarray | None, w: int, h: int) -> float:
+    return float(coverage_mask(warp, w, h, (64, max(2, int(round(64 * h / w))))).mean()) if warp is not None else 1.0
+
+
+# --- feature backends ------------------------------------------------------------------------------
+def _orb(cfg: RegistrationConfig):
+    # a lower FAST threshold than the default 20: flat-shaded indoor scenes have few strong corners
+    return cv2.ORB_create(nfeatures=cfg.n_features, fastThreshold=7, scaleFactor=1.2, nlevels=8), cv2.NORM_HAMMING
+
+
+def _sift(cfg: RegistrationConfig):
+    return cv2.SIFT_create(nfeatures=cfg.n_features), cv2.NORM_L2
+
+
+FEATURES: dict[str, Callable[[RegistrationConfig], tuple]] = {"orb": _orb, "sift": _sift}
+
+
+def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: RegistrationConfig = RegistrationConfig(),
+                       kind: str | None = None) -> tuple[np.ndarray | None, int]:
+    """RANSAC similarity M (2x3) mapping input pixels to raw edited-image pixels, and its inlier count."""
+    kind = kind or cfg.features
+    det, norm = FEATURES[kind](cfg)
+    h, w = original.shape[:2]
+    he, we = edited.shape[:2]
+    so = min(1.0, cfg.feature_px / w)
+    # the edit at about the same pixel count as the input's copy: its content scale is then within
+    # the pyramid's reach for the framings editors produce
+    se = min(1.0, np.sqrt((w * so) * (h * so) / (we * he)))
+    a = _grey_small(original, (max(16, int(round(w * so))), max(16, int(round(h * so)))))
+    b = _grey_small(edited, (max(16, int(round(we * se))), max(16, int(round(he * se)))))
+    ka, da = det.detectAndCompute(a, None)
+    kb, db = det.detectAndCompute(b, None)
+    if da is None or db is None or len(ka) < cfg.min_inliers or len(kb) < cfg.min_inliers:
+        return None, 0
+    matches = cv2.BFMatcher(norm).knnMatch(da, db, k=2)
+    good = [m[0] for m in matches if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance]
+    if len(good) < cfg.min_inliers:
+        return None, 0
+    pa = np.float32([ka[m.queryIdx].pt for m in good])
+    pb = np.float32([kb[m.trainIdx].pt for m in good])
+    M, inl = cv2.estimateAffinePartial2D(pa, pb, method=cv2.RANSAC, ransacReprojThreshold=cfg.ransac_px,
+                                         maxIters=2000, confidence=0.995)
+    n_in = int(inl.sum()) if inl is not None else 0
+    if M is None or n_in < cfg.min_inliers:
+        return None, n_in
+    # back to full-size pixels: x_e = (M @ [x * so, 1]) / se
+    M = M.astype(np.float64)
+    M[:, :2] *= so / se
+    M[:, 2] /= se
+    return M, n_in
+
+
+def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()
+                  ) -> tuple[np.ndarray, Registration]:
+    """(edited image resized per axis to the input grid, Registration). Apply `Registration.warp`
+    with `apply_warp` to get the edit on the input grid."""
+    t0 = time.perf_counter()
+    h, w = original.shape[:2]
+    resized = map_to_input_grid(edited, w, h)
+    kind0 = "identity" if edited.shape[:2] == original.shape[:2] else "resize"
+    if not cfg.ecc:
+        return resized, Registration(kind0, None, float("nan"), ms=(time.perf_counter() - t0) * 1e3, tried=[kind0])
+    # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
+    coarse = coarse_ncc(original, resized) if cfg.features else 1.0
+    if coarse >= cfg.min_coarse_ncc:
+        warp, cc = ecc_affine(original, resized, None, cfg.max_px)
+    else:
+        warp, cc = None, float("nan")
+    fast_ok = warp is not None and _plausible_small(warp, w, h)
+    fast = Registration(f"{kind0}+ecc", warp if fast_ok else None, 1 - cc if fast_ok else float("nan"),
+                        tried=[f"{kind0}+ecc" if coarse >= cfg.min_coarse_ncc else f"{kind0}(coarse ncc {coarse:.2f})"])
+    if fast_ok and fast.residual <= cfg.max_fast_residual or not cfg.features:
+        fast.coverage = _coverage_frac(fast.warp, w, h)
+        fast.ms = (time.perf_counter() - t0) * 1e3
+        if not fast_ok:
+            fast.kind = kind0
+        return resized, fast
+    # --- the edit was re-framed (or re-rendered): keypoints, then ECC from their estimate ---------
+    best = fast
+    M, n_in = feature_similarity(original, edited, cfg)
+    tried = fast.tried + [cfg.features]
+    if M is not None:
+        he, we = edited.shape[:2]
+        init = np.diag([w / we, h / he]) @ M          # input grid -> resized grid
+        if _coverage_frac(init, w, h) >= cfg.min_coverage:
+            if n_in < cfg.refine_min_inliers:
+                Ar, cc2 = ecc_refine_raw(original, edited, M, cfg.max_px, cfg.refine_iterations)
+            else:
+                Ar, cc2 = None, float("nan")
+            refined = None if Ar is None else np.diag([w / we, h / he]) @ Ar
+            # ECC on a flat, weakly textured scene can drift where the keypoints were exact: keep the
+            # refinement only when edges agree better under it (gradient correlation at <= 640 px)
+            cand = Registration(cfg.features, init, float("nan"), n_inliers=n_in)
+            if refined is not None and _corner_shift_px(refined, init, w, h) < 0.02 * w:
+                g0 = _edge_residual(original, edited, M)
+                g1 = _edge_residual(original, edited, np.diag([we / w, he / h]) @ refined)
+                if g1 < g0:
+                    cand = Registration(f"{cfg.features}+ecc", refined, float("nan"), n_inliers=n_in)
+            cand.residual = _residual(original, resized, cand.warp, cfg.max_px)
+            if not np.isfinite(best.residual) or cand.residual < best.residual - cfg.better_by:
+                best = cand
+                best.fast_residual = fast.residual
+    best.tried = tried
+    if best.warp is None:
+        best.kind = kind0
+    best.coverage = _coverage_frac(best.warp, w, h)
+    best.ms = (time.perf_counter() - t0) * 1e3
+    return resized, best
+
+
+def _corner_shift_px(a: np.ndarray, b: np.ndarray, w: int, h: int) -> float:
+    c = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], float)
+    return float(np.abs(c @ a.T - c @ b.T).max())
+
+
+def _residual(original: np.ndarray, resized: np.ndarray, warp: np.ndarray, max_px: int) -> float:
+    """1 - normalised correlation of the grey images under `warp`, over the covered part."""
+    h, w = original.shape[:2]
+    s = min(1.0, max_px / w)
+    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
+    a = _grey_small(original, size).astype(np.float32)
+    b = _grey_small(resized, size).astype(np.float32)
+    ws = _scale_warp(warp, 1 / (size[0] / w), 1 / (size[1] / h))
+    bw = cv2.warpAffine(b, ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=np.nan)
+    m = np.isfinite(bw)
+    if m.sum() < 100:
+        return float("nan")
+    x, y = a[m] - a[m].mean(), bw[m] - bw[m].mean()
+    return float(1 - (x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
+
+
+def _edge_residual(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 640) -> float:
+    """1 - correlation of gradient magnitudes under A (input px -> raw edit px): sharper than grey
+    correlation on scenes of flat surfaces, where a 1 % scale error hardly changes the grey values."""
+    h, w = original.shape[:2]
+    s = min(1.0, max_px / w)
+    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
+    a = _grey_small(original, size).astype(np.float32)
+    Ws = A @ np.diag([1 / s, 1 / s, 1.0])
+    b = cv2.warpAffine(cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY).astype(np.float32), Ws, size,
+                       flags=cv2.INTER_AREA | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
+    m = cv2.erode((b >= 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    g = lambda x: cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))  # noqa: E731
+    x, y = g(cv2.GaussianBlur(a, (0, 0), 1.0))[m], g(cv2.GaussianBlur(np.maximum(b, 0), (0, 0), 1.0))[m]
+    if x.size < 100:
+        return float("inf")
+    x, y = x - x.mean(), y - y.mean()
+    return float(1 - (x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
+
+
+def apply_warp(resized: np.ndarray, warp: np.ndarray | None, reframed: bool = False,
+               edited: np.ndarray | None = None) -> np.ndarray:
+    """The edit on the input grid. Fast path: the per-axis resized edit warped by `warp`, edge pixels
+    replicated into the few-px band it leaves. Re-framing (`edited` given): straight from the raw
+    edit - going through the per-axis resize would squash a square crop of a 16:9 input to 56 % of
+    its rows and blur every edge - black where the edit shows no input (masked out of every test)."""
+    if warp is None:
+        return resized
+    h, w = resized.shape[:2]
+    if not reframed or edited is None:
+        return cv2.warpAffine(resized, warp, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE)
+    he, we = edited.shape[:2]
+    A = np.diag([we / w, he / h]) @ warp            # input grid -> raw edit pixels
+    c = float(np.sqrt(abs(np.linalg.det(A[:, :2]))))
+    src = edited
+    if c > 1.25:  # the edit shows the input magnified: shrink it uniformly first (no aliasing)
+        src = cv2.resize(edited, (max(16, int(round(we / c))), max(16, int(round(he / c)))), interpolation=cv2.INTER_AREA)
+        A = np.diag([src.shape[1] / we, src.shape[0] / he]) @ A
+    return cv2.warpAffine(src, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
