@@ -48,6 +48,11 @@ class RefineConfig:
     max_support_offset: float = 0.4  # touching cells' centroid within this share of the half-footprint
     footprint_margin_m: float = 0.005
     noise_sigmas: float = 4.0        # tolerances >= this many measured noise sigmas
+    # visibility: space the scene camera did not see free is an obstacle for the object's column
+    visibility: bool = True
+    free_column_m: float = 0.5       # the column must be seen free this far above the marker's surface (= plan h_offset)
+    unseen_margin_m: float = 0.03    # ...except within this much (or noise_sigmas sigma) above each cell's observed surface
+    visibility_step_m: float = 0.02  # column samples
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +111,32 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     lift_tol = max(cfg.lift_tol_m, cfg.noise_sigmas * sigma)
     contact_tol = max(cfg.contact_tol_m, cfg.noise_sigmas * sigma)
     Hf = np.where(known, H, _NEG).astype(np.float32)
+    z_init = p_init[2]
+    # Visibility: the highest space in each column (up to free_column_m above the marker's surface)
+    # that the camera did not see free acts as an obstacle, so "lift until free" also lifts out of
+    # shadows. Cells within a margin above their observed surface are exempt (depth noise, and a
+    # ray grazing a surface sees little just above it).
+    top = None
+    if cfg.visibility and getattr(hmap, "has_visibility", False):
+        margin = max(cfg.unseen_margin_m, cfg.noise_sigmas * sigma)
+        lowest = float(np.nanmin(H)) if known.any() else z_init
+        # an empty cell's surface: its seen neighbours' (most empty cells are gaps between the
+        # sub-sampled depth points), else the lowest seen nearby, else the lowest in the crop
+        big = np.where(known, H, np.float32(1e6)).astype(np.float32)
+        near = cv2.erode(big, np.ones((5, 5), np.uint8))
+        r_f = max(1, int(round(cfg.fill_radius_m / c)))
+        wide = cv2.erode(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_f + 1, 2 * r_f + 1)))
+        base = np.where(known, H, np.where(near < 1e5, near, np.where(wide < 1e5, wide, min(lowest, z_init - cfg.max_drop_m))))
+        # the exemption follows the highest surface seen in the cell or next to it: a cell whose
+        # one sub-sampled reading is the floor, seen past a crate's open side, is still at the crate's top
+        base = np.maximum(base, cv2.dilate(np.where(known, H, _NEG).astype(np.float32), np.ones((3, 3), np.uint8)))
+        base = base.astype(np.float64) + margin
+        rows, cols = np.mgrid[0:H.shape[0], 0:H.shape[1]]
+        top = hmap.unseen_top(cols.ravel() + sx0, rows.ravel() + sy0, base.ravel(),
+                              z_init + lift_tol + cfg.free_column_m, cfg.visibility_step_m).reshape(H.shape)
+        Hv = np.where(np.isnan(top), Hf, np.maximum(Hf, top.astype(np.float32))).astype(np.float32)
+    else:
+        Hv = Hf
     # Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
     # continue the lower neighbouring surface. For *support* only, fill unseen cells within
     # fill_radius_m of seen ones with the lowest seen height nearby; collision uses seen cells only,
@@ -114,12 +145,22 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     if r_fill > 0:
         k_fill = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_fill + 1, 2 * r_fill + 1))
         low = cv2.erode(np.where(known, H, np.float32(1e6)).astype(np.float32), k_fill)
-        Hs = np.where(known, H, np.where(low < 1e5, low, np.nan)).astype(np.float32)
+        fill = (low < 1e5) & ~known
+        if top is not None and fill.any():
+            # ...but not where the camera saw through that height (a point just below it is seen
+            # free): beyond a table's edge nothing is there; behind a box or between the sub-sampled
+            # depth points the ray ended on a surface instead
+            fy_, fx_ = np.nonzero(fill)
+            cxs, cys = hmap.cell_center(fx_ + sx0, fy_ + sy0)
+            below = low[fy_, fx_].astype(np.float64) - max(cfg.unseen_margin_m, cfg.noise_sigmas * sigma)
+            seen_through, _ = hmap.observed_free(np.stack([cxs, cys, below], 1))
+            fill[fy_[seen_through], fx_[seen_through]] = False
+        Hs = np.where(known, H, np.where(fill, low, np.nan)).astype(np.float32)
     else:
         Hs = H
     known_s = ~np.isnan(Hs)
     k8 = kernel.astype(np.uint8)
-    rest = cv2.dilate(Hf, k8, anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT, borderValue=float(_NEG))
+    rest = cv2.dilate(Hv, k8, anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT, borderValue=float(_NEG))
     known_cnt = cv2.filter2D(known_s.astype(np.float32), -1, kernel.astype(np.float32), anchor=(ax, ay),
                              borderType=cv2.BORDER_CONSTANT)
     n_fp = float(kernel.sum())
@@ -152,13 +193,34 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         cym = (touch * fy[None, :]).sum(1) / np.maximum(1, nt)
         return np.where(np.hypot(cxm, cym) <= cfg.max_support_offset * half_ext, frac, 0.0)
 
+    rest_seen_cache: list = []
+
+    def rest_seen_at(i) -> np.ndarray:
+        """Rest height from the observed surfaces alone (what the map said before visibility)."""
+        if not rest_seen_cache:
+            rest_seen_cache.append(cv2.dilate(Hf, k8, anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT,
+                                              borderValue=float(_NEG))[ri, rj].astype(np.float64))
+        return rest_seen_cache[0][i]
+
+    def _hidden_candidate() -> str:
+        """Why the search found nothing, when spots that look free were all in unseen space."""
+        rs = rest_seen_at(slice(None))
+        cand = np.nonzero((rs <= z_init + lift_tol) & (rest_c > z_init + lift_tol) & (known_frac >= cfg.min_known_frac)
+                          & (rs > float(_NEG) / 2))[0]
+        if not len(cand):
+            return ""
+        i = int(cand[0])
+        dz = (rs[i] - z_init) * 100
+        return (f"; the nearest spot that looks free, {np.hypot(ox[i], oy[i]) * c * 100:.1f} cm away and "
+                f"{abs(dz):.0f} cm {'below' if dz < 0 else 'above'} the marker's surface, is where the scene camera could "
+                "not see (hidden behind something nearer), so the space above it is unknown")
+
     def contact_z(i: int) -> float:
         """Median height of the seen cells the object touches at candidate i (robust to noise)."""
         vals = H[ri[i] + fy, rj[i] + fx]
         t = ~np.isnan(vals) & (vals >= rest_c[i] - contact_tol)
         return float(np.median(vals[t])) if t.any() else float(rest_c[i])
 
-    z_init = p_init[2]
     sup0 = support(np.array([0]))
     rest0, kn0 = rest_c[0], known_frac[0]
     if kn0 < cfg.min_known_frac or rest0 <= float(_NEG) / 2:
@@ -185,10 +247,13 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
                 break
         if best is None:
             why = "lifted" if rest0 > z_init + lift_tol else "unsupported"
+            if top is not None and rest0 > z_init + lift_tol and rest_seen_at(0) <= z_init + lift_tol:
+                why = "lifted out of space the camera did not see"
+            hidden = "" if top is None else _hidden_candidate()
             raise StageFailure(Status.NO_COLLISION_FREE_POINT,
                                f"no collision-free, supported spot for the object within {cfg.search_radius_m * 100:.0f} cm "
                                f"of the marker (at the marker it would be {why}: resting "
-                               f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0[0]:.0%} supported) - "
+                               f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0[0]:.0%} supported){hidden} - "
                                "choose another point")
         searched = True
     dx, dy = ox[best] * c, oy[best] * c
@@ -200,5 +265,15 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     t = p_star - obj.base_point_world
     msg = ("placed at the marker" if not searched else
            f"moved {np.hypot(dx, dy) * 100:.1f} cm sideways to the nearest collision-free, supported spot")
+    if abs(z_star - z_init) > obj.height_m:
+        # another surface: allowed only because the column down to it was seen free (unseen space
+        # lifts the rest height); say so, it is not where the marker was
+        msg += (f", on another surface {abs(z_star - z_init) * 100:.0f} cm {'below' if z_star < z_init else 'above'} the "
+                "marker's (the camera saw the space down to it free)")
+        if top is None:
+            raise StageFailure(Status.NO_COLLISION_FREE_POINT,
+                               f"the nearest free, supported spot is on another surface {abs(z_star - z_init) * 100:.0f} cm "
+                               f"{'below' if z_star < z_init else 'above'} the marker's, and the scene model has no "
+                               "visibility to tell whether the column down to it is free - choose another point")
     return Refinement(p_star_world=p_star, offset_m=offset, support_frac=float(frac), known_frac=float(known_frac[best]),
                       searched=searched, n_candidates=int(len(rest_c)), message=msg, p_object_world=obj.p_world + t)

@@ -9,6 +9,17 @@ cross-check its verdicts against python-fcl on the triangulated depth mesh.
 
 Unknown cells (never observed) are NaN: refinement treats them as unsupported, the planner as free
 (the clearance margin covers small gaps).
+
+Visibility (what the map alone gets wrong): the highest observed z per cell takes "not seen" for
+"free" - the table top hidden behind a box reads as the floor seen through the gap under the table's
+edge. So the model also keeps the camera and a conservative copy of its depth image, and answers
+"was this point observed free?" by projection: a point is free when it projects into the image in
+front of the first surface there (the ray to that pixel passed through it); behind the first
+surface it is unseen, and so is anything where the camera has no reading. That is a single-view
+occupancy test (exact for one depth image, no voxel grid to fill: a VoxelBlockGrid/TSDF marks only
+a band around surfaces, and a ray-marched grid costs tens of ms per frame). Points outside the
+image are outside the camera's view and are not counted as unseen (see docs/scene-model.md).
+Refinement asks it for the columns above every footprint cell it considers (`unseen_top`).
 """
 from __future__ import annotations
 
@@ -18,7 +29,7 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .geometry import RGBDFrame, depth_to_points_cam, transform_points
+from .geometry import RGBDFrame, depth_to_points_cam, invert_pose, transform_points
 
 
 @dataclass(frozen=True)
@@ -30,6 +41,10 @@ class SceneModelConfig:
     edge_jump_rel: float = 0.03    # flying pixels at depth edges would fill the space between surfaces
     min_count: int = 1
     max_cells: int = 4_000_000     # ~20 m x 20 m at 1 cm
+    visibility: bool = True        # keep the camera + depth for the free-space test (unseen_top)
+    free_pool_px: int = 640        # the free-space test's depth copy is at most this wide (min-pooled)
+    free_margin_m: float = 0.005   # a point is free when it lies this much (+ free_margin_rel * depth)
+    free_margin_rel: float = 0.005 # in front of the nearest surface in its (pooled) pixel: ~3 noise sigmas at 2.5 m
 
 
 @dataclass(eq=False)
@@ -42,6 +57,81 @@ class HeightMap:
     height: np.ndarray     # float32 (ny, nx), NaN = unknown
     count: np.ndarray      # int32 (ny, nx)
     _dilated: dict = field(default_factory=dict, repr=False)
+    # visibility (None when built without a camera: every unobserved point then counts as free)
+    T_cam_world: np.ndarray | None = None   # 4x4
+    K_free: np.ndarray | None = None        # 3x3 intrinsics of free_depth_m's resolution
+    free_depth_m: np.ndarray | None = None  # float32, nearest valid depth around each (pooled) pixel; inf = no reading
+    free_margin_m: float = 0.005
+    free_margin_rel: float = 0.005
+    _unknown: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def has_visibility(self) -> bool:
+        return self.free_depth_m is not None
+
+    def observed_free(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(free, in_view) per world point (N, 3): in_view = projects into the image; free = in view
+        and in front of the first surface there (the camera's ray passed through it)."""
+        p = np.asarray(p_world, np.float64).reshape(-1, 3)
+        if not self.has_visibility:
+            n = len(p)
+            return np.ones(n, bool), np.zeros(n, bool)
+        R, t = self.T_cam_world[:3, :3], self.T_cam_world[:3, 3]
+        pc = p @ R.T + t
+        z = pc[:, 2]
+        K = self.K_free
+        H, W = self.free_depth_m.shape
+        zs = np.where(z > 1e-6, z, 1.0)
+        u = np.floor(K[0, 0] * pc[:, 0] / zs + K[0, 2] + 0.5).astype(np.int64)
+        v = np.floor(K[1, 1] * pc[:, 1] / zs + K[1, 2] + 0.5).astype(np.int64)
+        in_view = (z > 1e-6) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        d = np.full(len(p), -np.inf)
+        d[in_view] = self.free_depth_m[v[in_view], u[in_view]]
+        free = in_view & (z < d - (self.free_margin_m + self.free_margin_rel * np.where(np.isfinite(d), d, 0.0)))
+        return free, in_view
+
+    def unseen_top(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
+                   step_m: float = 0.02) -> np.ndarray:
+        """Highest z in [z_lo, z_hi] (sampled every step_m) of the column over each cell (ix, iy)
+        that the camera did not see free, NaN where the whole range was seen free (or lies outside
+        the view). A point behind the first surface along its ray, or where the camera has no
+        reading, is unseen."""
+        ix, iy = np.asarray(ix).ravel(), np.asarray(iy).ravel()
+        z_lo = np.broadcast_to(np.asarray(z_lo, np.float64), ix.shape).ravel()
+        out = np.full(ix.shape, np.nan)
+        if not self.has_visibility or len(ix) == 0:
+            return out
+        zmin = float(np.nanmin(z_lo)) if np.isfinite(z_lo).any() else z_hi
+        levels = np.arange(z_hi, zmin - 1e-9, -step_m)[::-1]            # ascending, ending at z_hi
+        if len(levels) == 0:
+            return out
+        x, y = self.cell_center(ix, iy)
+        take = levels[None, :] >= z_lo[:, None]                          # (cells, levels)
+        ci, li = np.nonzero(take)
+        pts = np.stack([x[ci], y[ci], levels[li]], axis=1)
+        free, in_view = self.observed_free(pts)
+        unseen = in_view & ~free
+        if unseen.any():
+            # highest unseen level per cell
+            np.fmax.at(out, ci[unseen], levels[li[unseen]])
+        return out
+
+    @property
+    def unknown(self) -> np.ndarray:
+        """bool (ny, nx): cells with no observed surface, or whose space just above the observed
+        surface (2-10 cm) the camera did not see free - the shadows behind objects. For display;
+        refinement asks unseen_top for exactly the columns and heights it needs."""
+        if self._unknown is None:
+            unk = np.isnan(self.height)
+            if self.has_visibility:
+                iy, ix = np.nonzero(~unk)
+                hz = self.height[iy, ix].astype(np.float64)
+                pts = np.concatenate([np.stack([*self.cell_center(ix, iy), hz + dz], 1) for dz in (0.03, 0.06, 0.10)])
+                free, in_view = self.observed_free(pts)
+                bad = (in_view & ~free).reshape(3, -1).any(axis=0)
+                unk[iy[bad], ix[bad]] = True
+            self._unknown = unk
+        return self._unknown
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -138,5 +228,25 @@ def build_scene_model(frame: RGBDFrame, cfg: SceneModelConfig = SceneModelConfig
     count = np.bincount(flat, minlength=n[0] * n[1]).astype(np.int32)
     height[count < cfg.min_count] = np.nan
     height[~np.isfinite(height)] = np.nan
-    return HeightMap(x0=float(lo[0]), y0=float(lo[1]), cell_m=c, height=height.reshape(n[1], n[0]),
-                     count=count.reshape(n[1], n[0]))
+    hm = HeightMap(x0=float(lo[0]), y0=float(lo[1]), cell_m=c, height=height.reshape(n[1], n[0]),
+                   count=count.reshape(n[1], n[0]))
+    if cfg.visibility:
+        hm.T_cam_world = invert_pose(frame.T_world_cam)
+        hm.K_free, hm.free_depth_m = free_space_depth(frame.depth_m, keep, frame.intrinsics, cfg.free_pool_px)
+        hm.free_margin_m, hm.free_margin_rel = cfg.free_margin_m, cfg.free_margin_rel
+    return hm
+
+
+def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """A conservative small copy of the depth image for the free-space test: each pixel holds the
+    nearest valid reading of its k x k block (so a point beside a silhouette counts as behind the
+    nearer surface, and sparse holes do not open the view), inf where the block has no reading."""
+    h, w = depth_m.shape
+    k = max(1, int(np.ceil(w / max_px)))
+    d = np.where(valid, depth_m, np.inf).astype(np.float32)
+    ph, pw = -h % k, -w % k
+    if ph or pw:
+        d = np.pad(d, ((0, ph), (0, pw)), constant_values=np.inf)
+    d = d.reshape(d.shape[0] // k, k, d.shape[1] // k, k).min(axis=(1, 3))
+    K = np.array([[intr.fx / k, 0, (intr.cx + 0.5) / k - 0.5], [0, intr.fy / k, (intr.cy + 0.5) / k - 0.5], [0, 0, 1.0]])
+    return K, d
