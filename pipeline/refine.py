@@ -210,6 +210,9 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         if not len(cand):
             return ""
         i = int(cand[0])
+        if i == 0:
+            return ("; the space above the object at the marker is where the scene camera could not see (hidden "
+                    "behind something nearer), so the descent there is not known to be free")
         dz = (rs[i] - z_init) * 100
         return (f"; the nearest spot that looks free, {np.hypot(ox[i], oy[i]) * c * 100:.1f} cm away and "
                 f"{abs(dz):.0f} cm {'below' if dz < 0 else 'above'} the marker's surface, is where the scene camera could "

@@ -60,7 +60,7 @@ class HeightMap:
     # visibility (None when built without a camera: every unobserved point then counts as free)
     T_cam_world: np.ndarray | None = None   # 4x4
     K_free: np.ndarray | None = None        # 3x3 intrinsics of free_depth_m's resolution
-    free_depth_m: np.ndarray | None = None  # float32, nearest valid depth around each (pooled) pixel; inf = no reading
+    free_depth_m: np.ndarray | None = None  # float32, nearest depth in each pooled pixel; NaN = no reading (unseen), inf = beyond range
     free_margin_m: float = 0.005
     free_margin_rel: float = 0.005
     _unknown: np.ndarray | None = field(default=None, repr=False)
@@ -87,7 +87,9 @@ class HeightMap:
         in_view = (z > 1e-6) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
         d = np.full(len(p), -np.inf)
         d[in_view] = self.free_depth_m[v[in_view], u[in_view]]
-        free = in_view & (z < d - (self.free_margin_m + self.free_margin_rel * np.where(np.isfinite(d), d, 0.0)))
+        # NaN: no reading inside the scene (a dark or specular surface): nothing along that ray is
+        # seen free. inf: no reading in a region open to the image border (beyond range, sky)
+        free = in_view & ~np.isnan(d) & (z < d - (self.free_margin_m + self.free_margin_rel * np.where(np.isfinite(d), d, 0.0)))
         return free, in_view
 
     def unseen_top(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
@@ -118,17 +120,22 @@ class HeightMap:
 
     @property
     def unknown(self) -> np.ndarray:
-        """bool (ny, nx): cells with no observed surface, or whose space just above the observed
-        surface (2-10 cm) the camera did not see free - the shadows behind objects. For display;
+        """bool (ny, nx): cells with no observed surface, or whose column above the observed surface
+        (from 3 cm up to 5 cm above the highest surface within 15 cm) the camera did not see free -
+        the shadows behind objects, a floor seen under a table whose top was hidden. For display;
         refinement asks unseen_top for exactly the columns and heights it needs."""
         if self._unknown is None:
             unk = np.isnan(self.height)
             if self.has_visibility:
                 iy, ix = np.nonzero(~unk)
                 hz = self.height[iy, ix].astype(np.float64)
-                pts = np.concatenate([np.stack([*self.cell_center(ix, iy), hz + dz], 1) for dz in (0.03, 0.06, 0.10)])
+                x, y = self.cell_center(ix, iy)
+                top = np.maximum(hz + 0.10, np.nan_to_num(self.max_within(0.15, x, y), nan=-1e6) + 0.05)
+                f = np.linspace(0.0, 1.0, 6)
+                zs = (hz + 0.03)[None, :] + f[:, None] * (top - hz - 0.03)[None, :]
+                pts = np.stack([np.broadcast_to(x, zs.shape), np.broadcast_to(y, zs.shape), zs], -1).reshape(-1, 3)
                 free, in_view = self.observed_free(pts)
-                bad = (in_view & ~free).reshape(3, -1).any(axis=0)
+                bad = (in_view & ~free).reshape(len(f), -1).any(axis=0)
                 unk[iy[bad], ix[bad]] = True
             self._unknown = unk
         return self._unknown
@@ -240,7 +247,8 @@ def build_scene_model(frame: RGBDFrame, cfg: SceneModelConfig = SceneModelConfig
 def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int) -> tuple[np.ndarray, np.ndarray]:
     """A conservative small copy of the depth image for the free-space test: each pixel holds the
     nearest valid reading of its k x k block (so a point beside a silhouette counts as behind the
-    nearer surface, and sparse holes do not open the view), inf where the block has no reading."""
+    nearer surface, and sparse holes do not open the view); blocks without a reading are NaN
+    (unseen) or inf (beyond range), see below."""
     h, w = depth_m.shape
     k = max(1, int(np.ceil(w / max_px)))
     d = np.where(valid, depth_m, np.inf).astype(np.float32)
@@ -248,5 +256,19 @@ def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int) 
     if ph or pw:
         d = np.pad(d, ((0, ph), (0, pw)), constant_values=np.inf)
     d = d.reshape(d.shape[0] // k, k, d.shape[1] // k, k).min(axis=(1, 3))
+    # Where there is no reading: enclosed by readings, it is a surface that returned none (a black
+    # board, a screen) - unseen (NaN); open to the image border, the rays went beyond range - free
+    holes = ~np.isfinite(d)
+    if holes.any():
+        # thin gaps (depth-edge pixels the flying-pixel filter dropped, stereo occlusion borders)
+        # take the nearest reading beside them
+        near = cv2.erode(d, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE)
+        d = np.where(holes, near, d)
+        holes = ~np.isfinite(d)
+    if holes.any():
+        n, lab = cv2.connectedComponents(holes.astype(np.uint8), connectivity=4)
+        edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+        enclosed = holes & ~np.isin(lab, edge[edge > 0])
+        d[enclosed] = np.nan
     K = np.array([[intr.fx / k, 0, (intr.cx + 0.5) / k - 0.5], [0, intr.fy / k, (intr.cy + 0.5) / k - 0.5], [0, 0, 1.0]])
     return K, d
