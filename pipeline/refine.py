@@ -52,7 +52,8 @@ class RefineConfig:
     visibility: bool = True
     free_column_m: float = 0.5       # the column must be seen free this far above the marker's surface (= plan h_offset)
     unseen_margin_m: float = 0.03    # ...except within this much (or noise_sigmas sigma) above each cell's observed surface
-    visibility_step_m: float = 0.02  # column samples
+    visibility_step_m: float = 0.02  # column samples up to fine_column_m above the marker's surface...
+    fine_column_m: float = 0.15      # ...and every 5 cm above
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,7 +134,9 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         base = base.astype(np.float64) + margin
         rows, cols = np.mgrid[0:H.shape[0], 0:H.shape[1]]
         top = hmap.unseen_top(cols.ravel() + sx0, rows.ravel() + sy0, base.ravel(),
-                              z_init + lift_tol + cfg.free_column_m, cfg.visibility_step_m).reshape(H.shape)
+                              z_init + lift_tol + cfg.free_column_m, cfg.visibility_step_m,
+                              z_fine=z_init + lift_tol + cfg.fine_column_m,
+                              fine_band_m=cfg.fine_column_m).reshape(H.shape)
         Hv = np.where(np.isnan(top), Hf, np.maximum(Hf, top.astype(np.float32))).astype(np.float32)
     else:
         Hv = Hf

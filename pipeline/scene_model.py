@@ -93,29 +93,53 @@ class HeightMap:
         return free, in_view
 
     def unseen_top(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
-                   step_m: float = 0.02) -> np.ndarray:
-        """Highest z in [z_lo, z_hi] (sampled every step_m) of the column over each cell (ix, iy)
-        that the camera did not see free, NaN where the whole range was seen free (or lies outside
-        the view). A point behind the first surface along its ray, or where the camera has no
-        reading, is unseen."""
+                   step_m: float = 0.02, z_fine: float | None = None, coarse_m: float = 0.05,
+                   fine_band_m: float | None = None) -> np.ndarray:
+        """Highest z in [z_lo, z_hi] of the column over each cell (ix, iy) that the camera did not
+        see free, NaN where the whole range was seen free (or lies outside the view). A point behind
+        the first surface along its ray, or where the camera has no reading, is unseen. Sampled every
+        step_m up to z_fine (default z_hi; from z_fine - 2 fine_band_m when that is given) and every
+        coarse_m elsewhere: what must be resolved finely is near the marker's surface; far above or
+        below it an unseen region is a volume (the shadow of something tall, a hidden table top)."""
         ix, iy = np.asarray(ix).ravel(), np.asarray(iy).ravel()
         z_lo = np.broadcast_to(np.asarray(z_lo, np.float64), ix.shape).ravel()
         out = np.full(ix.shape, np.nan)
-        if not self.has_visibility or len(ix) == 0:
+        if not self.has_visibility or len(ix) == 0 or not np.isfinite(z_lo).any():
             return out
-        zmin = float(np.nanmin(z_lo)) if np.isfinite(z_lo).any() else z_hi
-        levels = np.arange(z_hi, zmin - 1e-9, -step_m)[::-1]            # ascending, ending at z_hi
-        if len(levels) == 0:
-            return out
-        x, y = self.cell_center(ix, iy)
-        take = levels[None, :] >= z_lo[:, None]                          # (cells, levels)
-        ci, li = np.nonzero(take)
-        pts = np.stack([x[ci], y[ci], levels[li]], axis=1)
-        free, in_view = self.observed_free(pts)
-        unseen = in_view & ~free
-        if unseen.any():
-            # highest unseen level per cell
-            np.fmax.at(out, ci[unseen], levels[li[unseen]])
+        zmin = float(np.nanmin(z_lo))
+        z_fine = z_hi if z_fine is None else min(z_fine, z_hi)
+        # fine within fine_below_m under z_fine's band too (the marker's surface), coarse further down
+        lo_fine = max(zmin, z_fine - 2 * fine_band_m) if fine_band_m else zmin
+        below = np.arange(lo_fine - coarse_m, zmin - 1e-9, -coarse_m)[::-1] if lo_fine > zmin else np.zeros(0)
+        fine = np.arange(lo_fine, z_fine, step_m) if z_fine > lo_fine else np.zeros(0)
+        start = fine[-1] + step_m if len(fine) else lo_fine
+        levels = np.concatenate([below, fine, np.arange(start, z_hi, coarse_m), [z_hi]]).astype(np.float32)
+        # camera coordinates of each cell's column: p_cam(z) = b + z * r3 (dense cells x levels,
+        # float32: ~10x quicker than gathering the points first)
+        R, t = self.T_cam_world[:3, :3].astype(np.float32), self.T_cam_world[:3, 3].astype(np.float32)
+        x, y = (v.astype(np.float32) for v in self.cell_center(ix, iy))
+        bx = R[0, 0] * x + R[0, 1] * y + t[0]
+        by = R[1, 0] * x + R[1, 1] * y + t[1]
+        bz = R[2, 0] * x + R[2, 1] * y + t[2]
+        zc = bz[:, None] + levels[None, :] * R[2, 2]
+        xc = bx[:, None] + levels[None, :] * R[0, 2]
+        yc = by[:, None] + levels[None, :] * R[1, 2]
+        K = self.K_free
+        H, W = self.free_depth_m.shape
+        pos = zc > 1e-6
+        inv = np.where(pos, 1.0 / np.where(pos, zc, 1.0), 0.0).astype(np.float32)
+        u = np.floor(xc * inv * np.float32(K[0, 0]) + np.float32(K[0, 2] + 0.5)).astype(np.int32)
+        v = np.floor(yc * inv * np.float32(K[1, 1]) + np.float32(K[1, 2] + 0.5)).astype(np.int32)
+        in_view = pos & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        d = self.free_depth_m[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)]
+        margin = np.float32(self.free_margin_m) + np.float32(self.free_margin_rel) * np.where(np.isfinite(d), d, 0).astype(np.float32)
+        with np.errstate(invalid="ignore"):
+            free = zc < d - margin                                        # NaN d -> False (unseen)
+        unseen = in_view & ~free & (levels[None, :] >= z_lo[:, None])
+        any_u = unseen.any(axis=1)
+        if any_u.any():
+            top = np.where(unseen[any_u], levels[None, :], -np.inf).max(axis=1)
+            out[any_u] = top
         return out
 
     @property
