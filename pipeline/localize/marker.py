@@ -18,7 +18,7 @@ returned so the console can show why.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
@@ -37,6 +37,7 @@ class MarkerConfig:
     min_value: int = 80
     min_green_gain: int = 45      # (G - max(R, B)) must grow by this much vs the original
     faint_green_gain: int = 30
+    faint_min_area_frac: float = 4e-5   # a faint mark's least area (~12 px at 640x480; the simulated faint dot is ~38)
     min_dot_area_frac: float = 8e-6     # of the image area (~2.5 px at 640x480, ~7 px at 1280x720)
     max_dot_area_frac: float = 0.012    # a "small dot" larger than this is no dot
     min_fill: float = 0.35              # area / bbox area; a disk is 0.785
@@ -52,6 +53,7 @@ class MarkerConfig:
     moved_green_frac: float = 0.3       # original green lost next to a candidate (of its area) -> a moved object
     structure_check: bool = True        # residual optical flow catches warps the intensity test misses
     structure_min: float = 1.5          # residual flow (analysis px, image <= 640 px wide) counted as a local warp
+    structure_min_reframed: float = 2.5 # ...after a re-framing (resampled twice: edges ring and shift by ~1 px more)
     structure_texture: float = 12.0     # ...where the original's grey gradient exceeds this
     structure_diff_grey: float = 6.0    # ...and where the pixels themselves differ by more than this
     structure_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST  # MEDIUM: as good on the editsim set, 3x slower
@@ -237,7 +239,6 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
 
     rcfg = cfg.registration
     if not cfg.register or cfg.max_register_px != rcfg.max_px:
-        from dataclasses import replace
         rcfg = replace(rcfg, ecc=cfg.register, max_px=cfg.max_register_px)
     resized, reg = register_edit(original, edited, rcfg)
     warp = reg.warp
@@ -257,10 +258,13 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     o_s, r_s = small(original), small(registered)
     hsv = cv2.cvtColor(registered, cv2.COLOR_RGB2HSV)
     neon_e = _neon(hsv, cfg)
-    cov_s = None
-    if covered is not None and reg.reframed:
-        # not shown by the edit: neither "changed" nor "marker"; eroded for the edge's interpolation
-        cov_s = cv2.erode(small(covered.astype(np.uint8) * 255), np.ones((5, 5), np.uint8)) > 127
+    cov_s = cov_any = None
+    if covered is not None:
+        # not shown by the edit: neither "changed" nor "marker"; eroded for the edge's interpolation.
+        # (On the fast path the intensity test keeps its border band; the flow test, whose patches
+        # reach past it into replicated rows, uses this too.)
+        cov_any = cv2.erode(small(covered.astype(np.uint8) * 255), np.ones((9, 9), np.uint8)) > 127
+        cov_s = cov_any if reg.reframed else None
     excl = cv2.dilate(small(neon_e), np.ones((5, 5), np.uint8)) > 0
     colour_M = _fit_colour(o_s, r_s, excl if cov_s is None else excl | ~cov_s)
     normalised = cv2.transform(r_s, colour_M)  # saturates to uint8
@@ -313,7 +317,8 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     if cov_s is not None:
         changed &= cov_s
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
-    moved = (_structure_changed(o_s, normalised, dot_zone if cov_s is None else dot_zone | ~cov_s, border, cfg,
+    scfg = cfg if not reg.reframed else replace(cfg, structure_min=cfg.structure_min_reframed)
+    moved = (_structure_changed(o_s, normalised, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
                                 cfg.region_min_frac * aw * ah)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved
@@ -367,7 +372,9 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
         det.status, det.pixel = Status.OK, suggestion
         det.message = f"marker at ({best['pixel'][0]:.1f}, {best['pixel'][1]:.1f}){framing}"
     else:
+        # a faint mark must be dot-sized: 3-px specks of interpolation/JPEG ringing at an edge are not
         fdots, _ = _blobs(faint, gain, cfg, area_total)
+        fdots = [b for b in fdots if b["area_px"] >= cfg.faint_min_area_frac * area_total]
         fdots = _merge_close(fdots, cfg.merge_radius_frac * diag)
         if fdots:
             det.status, det.pixel = Status.FAINT_MARKER, tuple(fdots[0]["pixel"])

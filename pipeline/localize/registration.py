@@ -42,7 +42,8 @@ class RegistrationConfig:
     better_by: float = 0.02           # the feature path must lower the residual by this much to win
     min_coarse_ncc: float = 0.7       # below this at 64 px wide the per-axis resize is far off: skip the fast ECC
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
-    refine_min_inliers: int = 10 ** 6 # ECC refines the keypoint estimate only below this many inliers (off: see docs)
+    flow_px: int = 640                # the dense-flow refinement of the keypoint estimate works at this width
+    flow_passes: int = 2
 
 
 @dataclass
@@ -130,6 +131,55 @@ def ecc_refine_raw(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_
         return None, float("nan")
     Af = np.linalg.inv(Ss) @ Wr.astype(np.float64) @ np.diag([a.shape[1] / w, a.shape[0] / h, 1.0])
     return Af, float(cc)
+
+
+def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 640) -> np.ndarray | None:
+    """Refine A (input px -> raw edit px) by an affine fitted to the DIS optical flow between the
+    input and the edit warped by A (robust: two passes dropping residuals above 1 px; textured
+    pixels only). Local edits are outliers of a global fit."""
+    h, w = original.shape[:2]
+    s = min(1.0, max_px / w)
+    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
+    a = _grey_small(original, size)
+    Ws = A @ np.diag([1 / s, 1 / s, 1.0])
+    ge = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
+    c = float(np.sqrt(abs(np.linalg.det(Ws[:, :2]))))
+    if c > 1.25:  # the edit is magnified: shrink it first
+        k = 1 / c
+        ge = cv2.resize(ge, (max(16, int(round(ge.shape[1] * k))), max(16, int(round(ge.shape[0] * k)))), interpolation=cv2.INTER_AREA)
+        Ws = np.diag([ge.shape[1] / edited.shape[1], ge.shape[0] / edited.shape[0]]) @ Ws
+    else:
+        k = 1.0
+    b = cv2.warpAffine(ge, Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
+    valid = cv2.warpAffine(np.full(ge.shape, 255, np.uint8), Ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                           borderValue=0) > 0
+    flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(a, b, None)
+    af = cv2.GaussianBlur(a, (0, 0), 1.0).astype(np.float32)
+    g2 = cv2.Sobel(af, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1) ** 2
+    keep = cv2.erode(valid.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0
+    keep &= g2 > 20.0 ** 2
+    ys, xs = np.nonzero(keep)
+    if len(xs) < 200:
+        return None
+    step = max(1, len(xs) // 20000)
+    xs, ys = xs[::step].astype(np.float64), ys[::step].astype(np.float64)
+    fx, fy = flow[ys.astype(int), xs.astype(int), 0], flow[ys.astype(int), xs.astype(int), 1]
+    X = np.stack([xs, ys, np.ones_like(xs)], 1)
+    T = np.stack([xs + fx, ys + fy], 1)
+    m = np.ones(len(xs), bool)
+    D = None
+    for _ in range(3):
+        if m.sum() < 100:
+            return None
+        D, *_ = np.linalg.lstsq(X[m], T[m], rcond=None)       # (3, 2): [x, y, 1] -> x + f
+        r = np.hypot(*(X @ D - T).T)
+        m = r < max(1.0, float(np.percentile(r[m], 80)))
+    D3 = np.vstack([D.T, [0, 0, 1]])                            # small input px -> small warped px
+    Ws3 = np.vstack([Ws, [0, 0, 1]])
+    A_new = (Ws3 @ D3 @ np.diag([s, s, 1.0]))[:2]               # full input px -> (shrunk) edit px
+    if k != 1.0:
+        A_new = np.diag([edited.shape[1] / ge.shape[1], edited.shape[0] / ge.shape[0]]) @ A_new
+    return A_new
 
 
 def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
@@ -258,19 +308,24 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
         he, we = edited.shape[:2]
         init = np.diag([w / we, h / he]) @ M          # input grid -> resized grid
         if _coverage_frac(init, w, h) >= cfg.min_coverage:
-            if n_in < cfg.refine_min_inliers:
-                Ar, cc2 = ecc_refine_raw(original, edited, M, cfg.max_px, cfg.refine_iterations)
-            else:
-                Ar, cc2 = None, float("nan")
+            # the flow is measured after warping by the current estimate: a second pass removes
+            # what the first left (a keypoint estimate can be off by a few px at the far corners)
+            Ar = None
+            for _ in range(cfg.flow_passes):
+                nxt = flow_refine(original, edited, M if Ar is None else Ar, cfg.flow_px)
+                if nxt is None:
+                    break
+                Ar = nxt
             refined = None if Ar is None else np.diag([w / we, h / he]) @ Ar
-            # ECC on a flat, weakly textured scene can drift where the keypoints were exact: keep the
-            # refinement only when edges agree better under it (gradient correlation at <= 640 px)
+            # refine with the dense flow left after the keypoint estimate (an affine fitted to it);
+            # keep it only when edges agree better under it (gradient correlation at <= 640 px).
+            # ECC from the keypoint estimate drifted by ~1 % in scale on flat-shaded scenes.
             cand = Registration(cfg.features, init, float("nan"), n_inliers=n_in)
             if refined is not None and _corner_shift_px(refined, init, w, h) < 0.02 * w:
                 g0 = _edge_residual(original, edited, M)
                 g1 = _edge_residual(original, edited, np.diag([we / w, he / h]) @ refined)
                 if g1 < g0:
-                    cand = Registration(f"{cfg.features}+ecc", refined, float("nan"), n_inliers=n_in)
+                    cand = Registration(f"{cfg.features}+flow", refined, float("nan"), n_inliers=n_in)
             cand.residual = _residual(original, resized, cand.warp, cfg.max_px)
             if not np.isfinite(best.residual) or cand.residual < best.residual - cfg.better_by:
                 best = cand

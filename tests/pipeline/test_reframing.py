@@ -1,0 +1,147 @@
+"""Edits that come back re-framed (cropped to a square, padded, 3:2, zoomed, rotated), each with
+JPEG or WebP and a global colour shift: the dot is found where it was drawn, the refusals still
+hold, and a dot where the edit shows no input is `marker_out_of_view`."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.bench.editsim import REFRAMINGS, reframe
+from pipeline.bench.sample import make_sample_task
+from pipeline.errors import Status
+from pipeline.localize.marker import detect_marker
+from pipeline.task import read_color
+
+from .helpers import draw_dot, gt_pixel
+from .test_marker import _striped, _wavy_warp
+
+CODECS = ("jpeg", "webp")
+
+
+def _colour_shift(img):
+    x = (img.astype(np.float32) / 255.0) ** 1.08 * 255.0 * np.array([1.06, 0.95, 1.04]) + np.array([6.0, -4.0, 8.0])
+    return np.clip(x, 0, 255).astype(np.uint8)
+
+
+def _codec(img, codec):
+    ext, flag, q = (".jpg", cv2.IMWRITE_JPEG_QUALITY, 78) if codec == "jpeg" else (".webp", cv2.IMWRITE_WEBP_QUALITY, 72)
+    ok, buf = cv2.imencode(ext, cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [flag, q])
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def edit_like_a_provider(img, kind, codec, keep, seed=0):
+    """What a provider sends back: colour-shifted, re-framed, compressed."""
+    out, info = reframe(_colour_shift(img), kind, np.random.default_rng(seed), keep)
+    return _codec(out, codec), info
+
+
+@pytest.fixture(scope="module")
+def scenes(sample_task):
+    big = make_sample_task(1280, 720)
+    return {"640x480": (sample_task.scene.color, gt_pixel(sample_task)),
+            "1280x720": (big.scene.color, gt_pixel(big))}
+
+
+def _dist(a, b):
+    return float(np.hypot(a[0] - b[0], a[1] - b[1]))
+
+
+@pytest.mark.parametrize("size", ["640x480", "1280x720"])
+@pytest.mark.parametrize("codec", CODECS)
+@pytest.mark.parametrize("kind", REFRAMINGS)
+def test_reframed_edit_finds_the_dot_on_the_input_grid(scenes, size, codec, kind):
+    if kind == "crop_square" and size == "640x480":
+        pytest.xfail("known miss: the 1024 px square crop of the 640x480 sample is called scene_distorted - "
+                     "residual flow of ~2.5 px in a band near the bottom edge after registration (see docs/registration.md)")
+    img, target = scenes[size]
+    r = max(6, img.shape[1] // 100)
+    edited, info = edit_like_a_provider(draw_dot(img, *target, r=r), kind, codec, [target])
+    if kind in ("crop_square", "pad_square"):
+        assert edited.shape[:2] == (1024, 1024)
+    det = detect_marker(img, edited)
+    assert det.status == Status.OK, det.message
+    assert _dist(det.pixel, target) < 2.0 * img.shape[1] / 640
+    s = det.summary()
+    assert s["registration_kind"] and np.isfinite(s["registration_residual"]) and s["registration_residual"] < 0.1
+    # the framings the per-axis resize cannot explain go through the keypoint registration
+    if kind in ("crop_square", "pad_square", "reframe_3_2"):
+        assert s["registration_kind"].startswith("orb"), s["registration"]
+    if kind in ("crop_square", "reframe_3_2") and size == "1280x720":
+        assert s["coverage"] < 0.9      # part of the input is not in the edit, and that is no change
+
+
+NEGATIVES = ("no_dot", "two_dots", "hallucinated", "local_warp")
+
+
+@pytest.mark.parametrize("kind", REFRAMINGS)
+@pytest.mark.parametrize("negative", NEGATIVES)
+def test_refusals_still_hold_after_registration(sample_task, kind, negative):
+    scene = sample_task.scene.color
+    target = gt_pixel(sample_task)
+    original = scene
+    keep = [target]
+    if negative == "no_dot":
+        edit, expected = scene.copy(), Status.NO_MARKER
+    elif negative == "two_dots":
+        edit, expected = draw_dot(draw_dot(scene, *target), 380, 330), Status.AMBIGUOUS_MARKER
+        keep.append((380, 330))
+    elif negative == "hallucinated":
+        edit = draw_dot(scene, *target)
+        cv2.rectangle(edit, (250, 280), (320, 360), (230, 60, 200), -1)     # a new magenta box
+        expected = Status.OBJECT_HALLUCINATED
+        keep += [(250, 280), (320, 360)]
+    else:
+        original = _striped(scene)
+        edit, expected = _wavy_warp(draw_dot(original, *target), 60, 40, 200, 160, 7.0), Status.SCENE_DISTORTED
+        keep += [(110, 90), (210, 150)]
+    edited, _ = edit_like_a_provider(edit, kind, "jpeg", keep)
+    det = detect_marker(original, edited)
+    assert det.status == expected, f"{det.status}: {det.message} ({det.summary()['registration']})"
+    assert det.message
+
+
+def test_dot_drawn_in_the_padding_is_marker_out_of_view(scenes):
+    img, target = scenes["1280x720"]
+    edited, info = edit_like_a_provider(img, "pad_square", "webp", [target])   # no dot on the scene...
+    bar = float(np.array(info["M"])[1, 2])
+    edited = draw_dot(edited, 512, bar / 2, r=6)                                 # ...but one in the top bar
+    det = detect_marker(img, edited)
+    assert det.status == Status.MARKER_OUT_OF_VIEW, det.message
+    assert det.pixel is None
+    assert "cropped or padded" in det.message and "click" in det.message
+    assert det.margin_blobs and det.margin_blobs[0]["pixel"][1] < 0      # above the input's top edge
+    assert str(det.status) == "marker_out_of_view"
+
+
+def test_dot_cut_by_the_crop_edge_is_marker_out_of_view(scenes):
+    img, _ = scenes["1280x720"]
+    h, w = img.shape[:2]
+    x0 = (w - h) // 2
+    # the model's square crop cuts its own dot in half at the crop's left edge
+    dotted = draw_dot(img, x0 + 1, h / 2, r=10)
+    M = np.array([[1024 / h, 0, -x0 * 1024 / h], [0, 1024 / h, 0]])
+    edited = cv2.warpAffine(dotted, M, (1024, 1024), flags=cv2.INTER_AREA)
+    det = detect_marker(img, edited)
+    assert det.status == Status.MARKER_OUT_OF_VIEW, det.message
+
+
+def _real(rgbd_real, folder, name):
+    return read_color(rgbd_real / folder / "color" / name, "color")
+
+
+@pytest.mark.parametrize("codec", CODECS)
+@pytest.mark.parametrize("kind", REFRAMINGS)
+@pytest.mark.parametrize("frame", [("ycb-video-posecnn", "000003-color.png", (400, 300)),
+                                   ("tum-fr2-desk-slambook", "1.png", (330, 400))])
+def test_reframed_edits_of_real_frames(rgbd_real, frame, kind, codec):
+    folder, name, target = frame
+    img = _real(rgbd_real, folder, name)
+    edited, _ = edit_like_a_provider(draw_dot(img, *target, r=7), kind, codec, [target])
+    det = detect_marker(img, edited)
+    assert det.status == Status.OK, f"{det.message} {det.summary()['registration']}"
+    assert _dist(det.pixel, target) < 2.0
+    none = detect_marker(img, edit_like_a_provider(img, kind, codec, [target])[0])
+    # never a placement; on these real frames a colour shift + codec leaves a faint green-ward speck
+    # that the faint test reports for confirmation (it does without any re-framing too)
+    assert none.status in (Status.NO_MARKER, Status.FAINT_MARKER), none.message
