@@ -133,7 +133,8 @@ def ecc_refine_raw(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_
     return Af, float(cc)
 
 
-def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 640) -> np.ndarray | None:
+def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 640,
+                edited_grey: np.ndarray | None = None, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST) -> np.ndarray | None:
     """Refine A (input px -> raw edit px) by an affine fitted to the DIS optical flow between the
     input and the edit warped by A (robust: two passes dropping residuals above 1 px; textured
     pixels only). Local edits are outliers of a global fit."""
@@ -142,7 +143,8 @@ def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px:
     size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
     a = _grey_small(original, size)
     Ws = A @ np.diag([1 / s, 1 / s, 1.0])
-    ge = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
+    ge = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY) if edited_grey is None else edited_grey
+    edited = ge
     c = float(np.sqrt(abs(np.linalg.det(Ws[:, :2]))))
     if c > 1.25:  # the edit is magnified: shrink it first
         k = 1 / c
@@ -153,7 +155,7 @@ def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px:
     b = cv2.warpAffine(ge, Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
     valid = cv2.warpAffine(np.full(ge.shape, 255, np.uint8), Ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                            borderValue=0) > 0
-    flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(a, b, None)
+    flow = cv2.DISOpticalFlow_create(preset).calc(a, b, None)
     af = cv2.GaussianBlur(a, (0, 0), 1.0).astype(np.float32)
     g2 = cv2.Sobel(af, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1) ** 2
     keep = cv2.erode(valid.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0
@@ -310,20 +312,29 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
         if _coverage_frac(init, w, h) >= cfg.min_coverage:
             # the flow is measured after warping by the current estimate: a second pass removes
             # what the first left (a keypoint estimate can be off by a few px at the far corners)
+            # one grey copy of the edit at about the analysis scale for every pass below (the
+            # resizes of a 1024x1024 edit were a third of this path's time)
+            eg = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
+            c0 = float(np.sqrt(abs(np.linalg.det(M[:, :2])))) * min(1.0, cfg.flow_px / w) ** -1
+            Se = np.eye(2)
+            if c0 > 1.25:
+                eg = cv2.resize(eg, (max(16, int(round(we / c0))), max(16, int(round(he / c0)))), interpolation=cv2.INTER_AREA)
+                Se = np.diag([eg.shape[1] / we, eg.shape[0] / he])
+            Ms = Se @ M
             Ar = None
             for _ in range(cfg.flow_passes):
-                nxt = flow_refine(original, edited, M if Ar is None else Ar, cfg.flow_px)
+                nxt = flow_refine(original, eg, Ms if Ar is None else Ar, cfg.flow_px, eg, cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
                 if nxt is None:
                     break
                 Ar = nxt
-            refined = None if Ar is None else np.diag([w / we, h / he]) @ Ar
+            refined = None if Ar is None else np.diag([w / we, h / he]) @ np.linalg.inv(Se) @ Ar
             # refine with the dense flow left after the keypoint estimate (an affine fitted to it);
             # keep it only when edges agree better under it (gradient correlation at <= 640 px).
             # ECC from the keypoint estimate drifted by ~1 % in scale on flat-shaded scenes.
             cand = Registration(cfg.features, init, float("nan"), n_inliers=n_in)
             if refined is not None and _corner_shift_px(refined, init, w, h) < 0.02 * w:
-                g0 = _edge_residual(original, edited, M)
-                g1 = _edge_residual(original, edited, np.diag([we / w, he / h]) @ refined)
+                g0 = _edge_residual(original, eg, Ms, edited_grey=eg)
+                g1 = _edge_residual(original, eg, Ar, edited_grey=eg)
                 if g1 < g0:
                     cand = Registration(f"{cfg.features}+flow", refined, float("nan"), n_inliers=n_in)
             cand.residual = _residual(original, resized, cand.warp, cfg.max_px)
@@ -359,7 +370,8 @@ def _residual(original: np.ndarray, resized: np.ndarray, warp: np.ndarray, max_p
     return float(1 - (x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
 
 
-def _edge_residual(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 640) -> float:
+def _edge_residual(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 480,
+                   edited_grey: np.ndarray | None = None) -> float:
     """1 - correlation of gradient magnitudes under A (input px -> raw edit px): sharper than grey
     correlation on scenes of flat surfaces, where a 1 % scale error hardly changes the grey values."""
     h, w = original.shape[:2]
@@ -367,8 +379,8 @@ def _edge_residual(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_
     size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
     a = _grey_small(original, size).astype(np.float32)
     Ws = A @ np.diag([1 / s, 1 / s, 1.0])
-    b = cv2.warpAffine(cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY).astype(np.float32), Ws, size,
-                       flags=cv2.INTER_AREA | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
+    eg = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY) if edited_grey is None else edited_grey
+    b = cv2.warpAffine(eg.astype(np.float32), Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
     m = cv2.erode((b >= 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     g = lambda x: cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))  # noqa: E731
     x, y = g(cv2.GaussianBlur(a, (0, 0), 1.0))[m], g(cv2.GaussianBlur(np.maximum(b, 0), (0, 0), 1.0))[m]

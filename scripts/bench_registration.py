@@ -1,0 +1,96 @@
+#!/usr/bin/env python
+"""Marker detection latency on clean and re-framed edits, and the feature backends compared.
+
+1. detect_marker p50 at 640x480 and 1280x720 on the generated sample task: a clean edit (resized to
+   the provider's size, as Nano Banana returns it) and each re-framing (square crop / pad to
+   1024x1024, 3:2, 6-10 % zoom, 2-3 degree rotation; each with a colour shift and JPEG).
+2. The registration backends on the re-framings that need keypoints (crop, pad, 3:2) over the first
+   N benchmark tasks: error of the dot's position (input px), failures, ms per registration.
+
+Usage: python scripts/bench_registration.py [--runs 20] [--tasks /tmp/b100 --n 20]
+The clean-edit part runs on older checkouts too (PYTHONPATH=<checkout>), for before/after figures.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import time
+
+import cv2
+import numpy as np
+
+
+def _p50(f, runs: int) -> float:
+    ts = []
+    for _ in range(runs + 2):
+        t0 = time.perf_counter()
+        f()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(ts[2:]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--tasks", default=None, help="benchmark task set for the backend comparison")
+    ap.add_argument("--n", type=int, default=20)
+    args = ap.parse_args()
+    from pipeline.bench.sample import make_sample_task
+    from pipeline.geometry import project_world
+    from pipeline.localize.marker import detect_marker
+    try:
+        from pipeline.bench.editsim import REFRAMINGS, _codec, _colour, reframe
+    except ImportError:  # an older checkout: clean edits only
+        REFRAMINGS = ()
+    from pipeline.bench.editsim import draw_dot
+
+    for w, h in ((640, 480), (1280, 720)):
+        task = make_sample_task(w, h)
+        img = task.scene.color
+        uv, _ = project_world(task.p_gt_world, task.scene.intrinsics, task.scene.T_world_cam)
+        uv = (float(uv[0, 0]), float(uv[0, 1]))
+        dotted = draw_dot(img, uv, 0.0055 * w)
+        clean = cv2.resize(dotted, (1184, 864) if w == 640 else (1376, 768))
+        row = [f"clean {_p50(lambda: detect_marker(img, clean), args.runs):.1f}"]
+        for kind in REFRAMINGS:
+            rng = np.random.default_rng(0)
+            shifted, _ = _colour(dotted, rng)
+            out, _ = reframe(shifted, kind, rng, [uv])
+            out = _codec(out, ".jpg", 80)
+            det = detect_marker(img, out)
+            tag = "" if str(det.status) == "ok" else f" [{det.status}]"
+            row.append(f"{kind} {_p50(lambda: detect_marker(img, out), args.runs):.1f}"
+                       f" ({det.registration.kind}){tag}")
+        print(f"detect_marker p50 ms {w}x{h}: " + ", ".join(row))
+
+    if not REFRAMINGS or not args.tasks:
+        return
+    from pipeline.localize import registration as R
+    from pipeline.task import load_task
+    tasks = [load_task(d) for d in sorted(glob.glob(f"{args.tasks}/[0-9]*"))[: args.n]]
+    for kind in ("crop_square", "pad_square", "reframe_3_2"):
+        for feat in R.FEATURES:
+            cfg = R.RegistrationConfig(features=feat)
+            errs, ts, fails = [], [], 0
+            for i, t in enumerate(tasks):
+                img = t.scene.color
+                uv = (img.shape[1] * 0.5, img.shape[0] * 0.55)
+                rng = np.random.default_rng(i)
+                out, info = reframe(_colour(img, rng)[0], kind, rng, [uv])
+                out = _codec(out, ".jpg", 80)
+                t0 = time.perf_counter()
+                M, _ = R.feature_similarity(img, out, cfg)
+                ts.append((time.perf_counter() - t0) * 1e3)
+                if M is None:
+                    fails += 1
+                    continue
+                Mt = np.array(info["M"])
+                p = np.array([uv[0], uv[1], 1.0])
+                errs.append(float(np.hypot(*(M @ p - Mt @ p)) / np.sqrt(abs(np.linalg.det(Mt[:, :2])))))
+            print(f"{kind:12s} {feat}: keypoint similarity error at the dot (input px) median "
+                  f"{np.median(errs) if errs else float('nan'):.2f}, p90 {np.percentile(errs, 90) if errs else float('nan'):.2f}; "
+                  f"failed {fails}/{len(tasks)}; {np.median(ts):.1f} ms p50")
+
+
+if __name__ == "__main__":
+    main()
