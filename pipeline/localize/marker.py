@@ -191,12 +191,6 @@ def _drop_moved_green(dots: list[dict], original: np.ndarray, neon_edited: np.nd
     green_o = _neon(cv2.cvtColor(original, cv2.COLOR_RGB2HSV), cfg) > 0
     if not green_o.any():
         return dots  # the usual case: nothing green in the scene to move
-    # a candidate that was neon green in the original already is that green thing, made greener by
-    # a global colour shift (a dot drawn on neon green would not show)
-    def was_green(b: dict) -> bool:
-        x, y, bw, bh = b["bbox"]
-        return int(np.count_nonzero(green_o[y:y + bh, x:x + bw] & neon_edited[y:y + bh, x:x + bw])) >= 0.5 * b["area_px"]
-    dots = [b for b in dots if not was_green(b)]
     lost = green_o & ~neon_edited
     if not lost.any():
         return dots
