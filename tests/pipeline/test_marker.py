@@ -163,3 +163,13 @@ def test_warped_green_object_is_not_taken_for_a_marker(scene, target):
     assert det.status == Status.SCENE_DISTORTED, det.message
     # the box's new green bulges are not dots: the one candidate is the real dot, as a suggestion
     assert len(det.blobs) == 1 and _dist(det.pixel, target) < 1.0
+
+
+def test_dot_on_a_dark_green_surface_is_found(scene, target):
+    """A dark green target (inside the marker's HSV box itself) still shows a neon dot drawn on it."""
+    original = scene.copy()
+    u, v = (int(round(x)) for x in target)
+    cv2.rectangle(original, (u - 40, v - 30), (u + 40, v + 30), (35, 118, 47), -1)
+    det = detect_marker(original, draw_dot(original, *target))
+    assert det.status == Status.OK, det.message
+    assert _dist(det.pixel, target) < 1.0
