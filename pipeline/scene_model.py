@@ -275,11 +275,13 @@ def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int) 
     (unseen) or inf (beyond range), see below."""
     h, w = depth_m.shape
     k = max(1, int(np.ceil(w / max_px)))
-    d = np.where(valid, depth_m, np.inf).astype(np.float32)
+    d = np.where(valid, depth_m, np.float32(np.inf)).astype(np.float32, copy=False)
     ph, pw = -h % k, -w % k
     if ph or pw:
         d = np.pad(d, ((0, ph), (0, pw)), constant_values=np.inf)
-    d = d.reshape(d.shape[0] // k, k, d.shape[1] // k, k).min(axis=(1, 3))
+    if k > 1:  # block minimum: erode with a k x k box anchored at its corner, keep every k-th pixel
+        d = np.ascontiguousarray(cv2.erode(d, np.ones((k, k), np.uint8), anchor=(0, 0),
+                                           borderType=cv2.BORDER_CONSTANT, borderValue=float("inf"))[::k, ::k])
     # Where there is no reading: enclosed by readings, it is a surface that returned none (a black
     # board, a screen) - unseen (NaN); open to the image border, the rays went beyond range - free
     holes = ~np.isfinite(d)
