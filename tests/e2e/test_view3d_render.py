@@ -30,7 +30,13 @@ PLAN_KEYS = ("p_init", "p_star", "transit", "descent", "release", "retract")
 
 def classify_changed(with_plan: np.ndarray, without: np.ndarray) -> dict[str, int]:
     """Pixels that the plan changed, by nearest plan colour (lines are shaded a little, so exact
-    matches are not expected; a changed pixel within 70 of a palette colour counts for it)."""
+    matches are not expected; a changed pixel within 70 of a palette colour counts for it).
+
+    viser lowers its canvas resolution when frames are slow (software WebGL on a loaded host), so
+    the two grabs may differ in size: compare them at the first one's size."""
+    if without.shape != with_plan.shape:
+        import cv2
+        without = cv2.resize(without, (with_plan.shape[1], with_plan.shape[0]), interpolation=cv2.INTER_NEAREST)
     changed = np.abs(with_plan.astype(np.int16) - without.astype(np.int16)).max(axis=-1) > 30
     px = with_plan[changed].astype(np.int16)
     pal = np.array([COLOURS[k] for k in PLAN_KEYS], np.int16)
