@@ -18,25 +18,30 @@ fi
 JOBS=${AERMANI_TEST_JOBS:-3}
 t0=$(date +%s)
 pids=(); names=()
-run_group() {  # name paths...
+rm -f "$OUT"/*.rc
+run_group() {  # name paths...; leaves its exit code in $OUT/name.rc
   local name=$1; shift
-  local paths=()
+  local paths=() rc=0
   for p in "$@"; do [ -e "${p%%::*}" ] && paths+=("$p"); done
-  if [ ${#paths[@]} -eq 0 ]; then echo "no tests collected (group $name absent)" > "$OUT/$name.log"; return 0; fi
-  "$PY" -m pytest -q -p no:cacheprovider "${paths[@]}" > "$OUT/$name.log" 2>&1
+  if [ ${#paths[@]} -eq 0 ]; then echo "no tests collected (group $name absent)" > "$OUT/$name.log"; echo 5 > "$OUT/$name.rc"; return; fi
+  "$PY" -m pytest -q -p no:cacheprovider "${paths[@]}" > "$OUT/$name.log" 2>&1 || rc=$?
+  echo "$rc" > "$OUT/$name.rc"
 }
+started=0
 for g in "${GROUPS_[@]}"; do
   name=${g%%:*}; paths=${g#*:}
-  while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do sleep 1; done
+  # at most JOBS groups at once: started minus finished (their .rc files)
+  while [ $((started - $(ls "$OUT"/*.rc 2>/dev/null | wc -l))) -ge "$JOBS" ]; do sleep 1; done
   echo "[test.sh] start $name: $paths"
   # shellcheck disable=SC2086
   run_group "$name" $paths &
-  pids+=($!); names+=("$name")
+  pids+=($!); names+=("$name"); started=$((started + 1))
 done
+wait
 fail=0
 for i in "${!pids[@]}"; do
-  wait "${pids[$i]}"; rc=$?
   n=${names[$i]}
+  rc=$(cat "$OUT/$n.rc" 2>/dev/null || echo 1)
   # pytest exit 5 = no tests collected in that group: not a failure of the suite
   if [ $rc -ne 0 ] && [ $rc -ne 5 ]; then fail=1; echo "[test.sh] FAILED group $n (exit $rc); its log:"; tail -n 80 "$OUT/$n.log"; fi
 done

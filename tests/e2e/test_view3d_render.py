@@ -28,15 +28,20 @@ RIM_PIXEL = (204.6, 192.0)   # refinement moves this point 4 cm into the red bin
 PLAN_KEYS = ("p_init", "p_star", "transit", "descent", "release", "retract")
 
 
+def _same_size(img: np.ndarray, like: np.ndarray) -> np.ndarray:
+    if img.shape == like.shape:
+        return img
+    import cv2
+    return cv2.resize(img, (like.shape[1], like.shape[0]), interpolation=cv2.INTER_NEAREST)
+
+
 def classify_changed(with_plan: np.ndarray, without: np.ndarray) -> dict[str, int]:
     """Pixels that the plan changed, by nearest plan colour (lines are shaded a little, so exact
     matches are not expected; a changed pixel within 70 of a palette colour counts for it).
 
     viser lowers its canvas resolution when frames are slow (software WebGL on a loaded host), so
     the two grabs may differ in size: compare them at the first one's size."""
-    if without.shape != with_plan.shape:
-        import cv2
-        without = cv2.resize(without, (with_plan.shape[1], with_plan.shape[0]), interpolation=cv2.INTER_NEAREST)
+    without = _same_size(without, with_plan)
     changed = np.abs(with_plan.astype(np.int16) - without.astype(np.int16)).max(axis=-1) > 30
     px = with_plan[changed].astype(np.int16)
     pal = np.array([COLOURS[k] for k in PLAN_KEYS], np.int16)
@@ -125,6 +130,7 @@ def test_view3d_renders_scene_and_plan_and_clicks_come_back(playwright_instance)
             page.wait_for_timeout(2000)
             coll = canvas_rgb(page)
             page.screenshot(path=str(OUT / "collision.png"), timeout=120_000)   # ~20k instanced columns: slow on a CPU
+            coll = _same_size(coll, with_plan)     # viser may have lowered its resolution meanwhile
             assert np.abs(coll.astype(int) - with_plan.astype(int)).max(axis=-1).__gt__(30).mean() > 0.1
             errors.assert_none()
             browser.close()

@@ -76,7 +76,8 @@ def test_demo_click_and_replay_jobs_fly_to_done(serve_factory, scenes_dir):
     gt = gt_pixel(scenes_dir / "demo-direct-surface")
     j = c.post("/api/v1/jobs", json={"scene_id": "demo-direct-surface", "localizer": {"name": "click"}}).json()
     assert j["state"] == "created"
-    late = SSE(sp.base, f"/api/v1/jobs/{j['id']}/events")           # connects before anything happens
+    late = SSE(sp.base, f"/api/v1/jobs/{j['id']}/events")           # connected before anything happens
+    late.wait(lambda e: e[0] == "snapshot")
     j = c.post(f"/api/v1/jobs/{j['id']}/override", json={"pixel": gt}).json()
     assert j["state"] == "awaiting_confirmation", j["message"]
     r1 = c.post(f"/api/v1/jobs/{j['id']}/confirm", json={"plan_revision": j["revision"]})
