@@ -126,6 +126,12 @@ class Console:
     async def start(self) -> None:
         s = self.settings
         self.loop = asyncio.get_running_loop()
+        # One small pool for every CPU-bound thread (backends' image decoding and marker detection
+        # via to_thread, and the engine's ground..plan stages): more threads than cores only
+        # queue the event loop behind them for the GIL, and the API must answer while jobs compute.
+        from concurrent.futures import ThreadPoolExecutor
+        self.cpu_pool = ThreadPoolExecutor(max_workers=s.cpu_workers, thread_name_prefix="cpu")
+        self.loop.set_default_executor(self.cpu_pool)
         self.hub.bind(self.loop)
         s.data_dir.mkdir(parents=True, exist_ok=True)
         if s.demo:
@@ -142,7 +148,7 @@ class Console:
                 log.warning("3D view disabled: %s", e)
                 self.view = None
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
-                                s.cpu_workers, simulated_drop=s.demo)
+                                s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool)
         if self.view is not None:
             self.bridge = ViewBridge(self, self.view)
             self.engine.view = self.bridge

@@ -121,16 +121,17 @@ def _r(a, nd: int = 5):
 class JobEngine:
     def __init__(self, store: AsyncStore, scenes: SceneLibrary, vehicle: VehicleManager, hub: EventHub,
                  data_dir: Path, model_concurrency: int = 32, cpu_workers: int = 2, view=None,
-                 simulated_drop: bool = False):
+                 simulated_drop: bool = False, cpu_pool: ThreadPoolExecutor | None = None):
         self.store, self.scenes, self.vehicle, self.hub = store, scenes, vehicle, hub
         self.data_dir = Path(data_dir)
         self.jobs_dir = self.data_dir / "jobs"
         self.jobs_dir.mkdir(parents=True, exist_ok=True)
         self._model_sem = asyncio.Semaphore(model_concurrency)
-        self._cpu = ThreadPoolExecutor(max_workers=cpu_workers, thread_name_prefix="cpu")
+        self._cpu = cpu_pool or ThreadPoolExecutor(max_workers=cpu_workers, thread_name_prefix="cpu")
         self._tasks: dict[str, asyncio.Task] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._flights: dict[str, dict[str, Any]] = {}
+        self._localizers: dict[tuple, Any] = {}
         self.view = view
         self.simulated_drop = simulated_drop
         vehicle.add_listener(self._on_vehicle_event)
@@ -198,6 +199,20 @@ class JobEngine:
         return cfg
 
     def _make_localizer(self, name: str, config: dict[str, Any], scene_id: str):
+        """The backend for (name, config), built once and reused by every job that asks for the
+        same: a backend owns an HTTP client (connection pool, TLS context), and building one costs
+        tens of ms of CPU on the event loop (loading the CA bundle) - per job, that stalled the API."""
+        key = (name, json.dumps(config, sort_keys=True, default=str), scene_id if name == "replay" else None)
+        hit = self._localizers.get(key)
+        if hit is not None:
+            return hit
+        loc = self._build_localizer(name, config, scene_id)
+        self._localizers[key] = loc
+        while len(self._localizers) > 64:
+            self._localizers.pop(next(iter(self._localizers)))
+        return loc
+
+    def _build_localizer(self, name: str, config: dict[str, Any], scene_id: str):
         if name not in available_localizers():
             raise ApiError(422, "invalid_input", f"unknown localizer {name!r}; available: {', '.join(available_localizers())}",
                            field="localizer.name")

@@ -12,6 +12,7 @@ import json
 import logging
 import random
 import re
+import threading
 import time
 import weakref
 from dataclasses import dataclass, field
@@ -204,6 +205,20 @@ class Reply:
                                 http_status=self.status_code) from None
 
 
+_SSL: list = []
+_SSL_LOCK = threading.Lock()
+
+
+def _ssl_context():
+    """One TLS context for every call: building one loads the CA bundle (~30 ms of CPU), which a
+    client per call did on the event loop - twenty concurrent jobs stalled a server for 0.5 s."""
+    if not _SSL:
+        with _SSL_LOCK:
+            if not _SSL:
+                _SSL.append(httpx.create_ssl_context())
+    return _SSL[0]
+
+
 @dataclass
 class ProviderClient:
     """One localize() call's HTTP session: shares a deadline, a retry budget and a redactor.
@@ -228,7 +243,7 @@ class ProviderClient:
     _client: httpx.AsyncClient | None = None
 
     async def __aenter__(self) -> "ProviderClient":
-        self._client = httpx.AsyncClient(transport=self.transport, follow_redirects=True,
+        self._client = httpx.AsyncClient(transport=self.transport, follow_redirects=True, verify=_ssl_context(),
                                          limits=httpx.Limits(max_connections=64, max_keepalive_connections=16),
                                          headers={"User-Agent": "aermani-place/0.1"})
         return self
