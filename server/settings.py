@@ -30,7 +30,7 @@ class ServerSettings(BaseSettings):
     view3d: bool = True                               # the viser 3D view on its own port
     view3d_port: int = 0                              # 0: a free port
     view3d_host: str | None = None                    # default: same as host
-    view3d_max_points: int = 60_000                   # scene cloud budget (software WebGL draws ~100k points slowly)
+    view3d_max_points: int = 30_000                   # scene cloud budget: software WebGL draws 100k points in ~1 s, 30k in ~0.4 s
 
     @property
     def scenes_path(self) -> Path:

@@ -195,7 +195,11 @@ function followJob(id) {
   const onJob = (ev) => { const d = JSON.parse(ev.data); const job = d.job || d; if (job.id === id) mergeJob(job); };
   es.addEventListener("snapshot", onJob);
   es.addEventListener("state", (ev) => { onJob(ev); refreshHistory(); });
-  es.addEventListener("stage", (ev) => { const d = JSON.parse(ev.data); S.stages[d.stage] = d; renderStages(); });
+  es.addEventListener("stage", (ev) => {
+    const d = JSON.parse(ev.data);
+    if (d.state === "running" && S.job && S.job.state !== "localizing") return;   // a late event of work already done
+    S.stages[d.stage] = d; renderStages();
+  });
   es.addEventListener("vehicle", (ev) => onFlightEvent(JSON.parse(ev.data)));
   es.addEventListener("abort_requested", (ev) => { const d = JSON.parse(ev.data); setStatusBox("aborting", `Abort sent: the vehicle will ${d.action}.`, "", false); });
   es.addEventListener("notice", (ev) => showAlert(JSON.parse(ev.data).message));
@@ -222,8 +226,10 @@ function renderJob(job) {
   badge.textContent = job.state.replace(/_/g, " ");
   badge.className = `state-badge st-${job.state}`;
   badge.dataset.state = job.state;
-  for (const [k, v] of Object.entries(job.stages || {})) if (!S.stages[k] || S.stages[k].state !== "running") S.stages[k] = v;
-  if (job.state === "localizing" && !S.stages.localize) S.stages.localize = { state: "running" };
+  // the stored record of the current revision is the truth; live stage events only fill in while
+  // a localization runs (before any record of it exists)
+  if (job.state === "localizing") { if (!S.stages.localize) S.stages.localize = { state: "running" }; }
+  else if (job.revision > 0) S.stages = { ...(job.stages || {}) };
   renderStages();
   showSceneImages(job.scene_id, job);
   renderEdit(job);
