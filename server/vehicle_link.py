@@ -25,7 +25,8 @@ from .hub import VEHICLE, EventHub
 log = logging.getLogger("aermani.console.vehicle")
 
 # executor events worth keeping in a job's history (telemetry is streamed, not stored)
-PERSISTED_KINDS = {"phase", "release", "outcome", "link", "armed", "flight_mode"}
+PERSISTED_KINDS = {"phase", "release", "outcome", "link", "armed", "flight_mode", "gripper", "gates", "position_quality",
+                   "setpoint_stall"}
 
 
 def _free_udp_port() -> int:
