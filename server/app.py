@@ -39,38 +39,44 @@ class ViewBridge:
     def __init__(self, console: "Console", view):
         self.c, self.view = console, view
         self.job_id: str | None = None
-        self.shown: tuple[str, int] | None = None
+        self.shown: tuple[str, int] | None = None    # (job, revision) drawn now
+        import threading
+        self._lock = threading.Lock()                  # the loop and the routes' threads both draw
 
     def _frame(self, scene_id: str):
         return self.c.scenes.task(scene_id).scene
 
     def show_job(self, job: dict[str, Any]) -> None:
+        """The page asks the view to show this job (any thread)."""
         from .view3d import PlanView
-        if self.shown == (job["id"], job["revision"]):
-            return   # drawn already when it was planned
-        self.job_id = job["id"]
-        self.shown = (job["id"], job["revision"])
-        task = self.c.scenes.task(job["scene_id"])
-        self.view.show_scene(job["scene_id"], task.scene, self.c.scenes.scene_model(job["scene_id"], _scene_cfg()))
-        obj = None
-        if job.get("result") and task.object is not None:
-            from pipeline.objects import object_geometry
-            obj = object_geometry(task.object).p_world
-        pv = PlanView.from_json(job["id"], job["revision"], job["result"], obj) if job.get("result") else None
-        self.view.show_plan(pv)
+        with self._lock:
+            if self.shown is not None and self.shown[0] == job["id"] and self.shown[1] >= job["revision"]:
+                self.job_id = job["id"]
+                return   # drawn already (when it was planned), or a newer revision is
+            task = self.c.scenes.task(job["scene_id"])
+            self.view.show_scene(job["scene_id"], task.scene, self.c.scenes.scene_model(job["scene_id"], _scene_cfg()))
+            obj = None
+            if job.get("result") and task.object is not None:
+                from pipeline.objects import object_geometry
+                obj = object_geometry(task.object).p_world
+            pv = PlanView.from_json(job["id"], job["revision"], job["result"], obj) if job.get("result") else None
+            self.view.show_plan(pv)
+            self.job_id, self.shown = job["id"], (job["id"], job["revision"])
 
     def job_planned(self, job: dict[str, Any], result) -> None:
-        if self.job_id not in (None, job["id"]):
-            return
+        """A new plan revision (event loop): drawn at once, so the 3D view never lags the page;
+        the view follows the job planned last (the page re-asserts its own with POST /view)."""
         from .view3d import PlanView
-        self.job_id = job["id"]
-        try:
-            task = self.c.scenes.task(job["scene_id"])
-            self.view.show_scene(job["scene_id"], task.scene, result.scene_model)
-            self.view.show_plan(PlanView.from_result(job["id"], job["revision"], result))
-            self.shown = (job["id"], job["revision"])
-        except Exception:  # noqa: BLE001 - the 3D view must never break planning
-            log.exception("3D view update failed")
+        with self._lock:
+            if self.shown is not None and self.shown[0] == job["id"] and self.shown[1] >= job["revision"]:
+                return
+            try:
+                task = self.c.scenes.task(job["scene_id"])
+                self.view.show_scene(job["scene_id"], task.scene, result.scene_model)
+                self.view.show_plan(PlanView.from_result(job["id"], job["revision"], result))
+                self.job_id, self.shown = job["id"], (job["id"], job["revision"])
+            except Exception:  # noqa: BLE001 - the 3D view must never break planning
+                log.exception("3D view update failed")
 
     def flight_started(self, job_id: str) -> None:
         if self.job_id == job_id:

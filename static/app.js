@@ -8,7 +8,7 @@ const $ = (id) => document.getElementById(id);
 const HOLD_MS = 1500;
 const S = { token: null, info: null, scenes: [], sceneDetail: {}, localizers: [], job: null, jobES: null,
             vehicle: null, lastPos: null, lastPosT: 0, flight: { phase: null, seen: [], track: null, rate: null },
-            stages: {}, viewShown: null };
+            stages: {}, viewShown: null, sceneReq: 0 };
 
 // ------------------------------------------------------------------------------------ api
 function headers(json = true) {
@@ -136,7 +136,9 @@ async function sceneDetail(id) {
 }
 
 async function showSceneImages(sceneId, job) {
+  const want = ++S.sceneReq;
   const d = await sceneDetail(sceneId);
+  if (want !== S.sceneReq) return;   // a later call (another scene or job) owns the images now
   const img = $("scene-img");
   const src = d.images.color;
   if (img.dataset.src !== src) {
