@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .args import key_values
+
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmark: generate tasks, run localizers, report")
@@ -66,16 +68,6 @@ def register(sub) -> None:
     sg.set_defaults(func=_segment)
 
 
-def _parse_config(items: list[str]) -> dict:
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise SystemExit(f"--config expects KEY=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        out[k.strip()] = v
-    return out
-
-
 def _generate(args) -> int:
     from pipeline.bench.generate import GenConfig, generate_tasks
     from pipeline.bench.noise import StereoNoiseModel
@@ -94,7 +86,7 @@ def _run(args) -> int:
     labels = args.label or []
     if labels and len(labels) != len(args.localizer):
         raise SystemExit("give one --label per --localizer")
-    base_cfg = _parse_config(args.config)
+    base_cfg = key_values(args.config)
     for i, name in enumerate(args.localizer):
         cfg = dict(base_cfg)
         if name == "replay":
@@ -144,7 +136,7 @@ def _segment(args) -> int:
     from pathlib import Path
     from pipeline.bench.segbench import evaluate_segmenter, markdown
     doc = evaluate_segmenter(args.tasks_dir, args.backend, modes=tuple(args.mode or ("click", "box")),
-                             config=_parse_config(args.config), limit=args.limit, placement=not args.no_placement,
+                             config=key_values(args.config), limit=args.limit, placement=not args.no_placement,
                              progress=True)
     md = markdown(doc)
     if args.out:

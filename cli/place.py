@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from .args import floats
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("place", help="run the placement pipeline on a task directory",
@@ -29,16 +31,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=_sample_task)
 
 
-def _floats(text: str, n: int, name: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.split(",")]
-    except ValueError:
-        vals = []
-    if len(vals) != n:
-        raise SystemExit(f"error: --{name} needs {n} comma-separated numbers, got {text!r}")
-    return vals
-
-
 def _fail(msg: str, as_json: bool, status: str = "invalid_input") -> int:
     if as_json:
         print(json.dumps({"status": status, "message": msg, "trajectory": []}))
@@ -52,8 +44,8 @@ def _place(args) -> int:
     from pipeline.place import place_task
     from pipeline.task import load_task, read_color
 
-    pixel = _floats(args.pixel, 2, "pixel") if args.pixel else None
-    start = _floats(args.start, 3, "start") if args.start else None
+    pixel = floats(args.pixel, 2, "pixel") if args.pixel else None
+    start = floats(args.start, 3, "start") if args.start else None
     try:
         task = load_task(args.task_dir)
         edited = read_color(args.edited, "edited") if args.edited else None

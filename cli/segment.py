@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from .args import floats, key_values
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("segment", help="segment the held object in a task's object view (click, box or name)",
@@ -24,16 +26,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_segment)
 
 
-def _numbers(text: str, n: int, name: str) -> list[float]:
-    try:
-        vals = [float(x) for x in text.split(",")]
-    except ValueError:
-        vals = []
-    if len(vals) != n:
-        raise SystemExit(f"error: --{name} needs {n} comma-separated numbers, got {text!r}")
-    return vals
-
-
 def _fail(msg: str, as_json: bool, status: str, code: int) -> int:
     if as_json:
         print(json.dumps({"status": status, "message": msg}))
@@ -48,26 +40,17 @@ def _segment(args) -> int:
     import cv2
     import numpy as np
 
-    from pipeline.errors import AermaniError, InputError
+    from pipeline.errors import AermaniError
     from pipeline.segment import SegmentPrompt, draw_prompt, get_segmenter, mask_overlay
-    from pipeline.task import TASK_FILE, _load_frame, write_color
+    from pipeline.task import TASK_FILE, load_frame, read_task_doc, write_color
 
     backend = args.backend or os.environ.get("AERMANI_SEGMENTER") or "tabletop"
     try:
-        prompt = SegmentPrompt(points=[tuple(_numbers(c, 2, "click")) for c in args.click or []],
-                               box=tuple(_numbers(args.box, 4, "box")) if args.box else None, text=args.text)
+        prompt = SegmentPrompt(points=[tuple(floats(c, 2, "click")) for c in args.click or []],
+                               box=tuple(floats(args.box, 4, "box")) if args.box else None, text=args.text)
         root = args.task_dir
-        path = root / TASK_FILE
-        if not path.is_file():
-            raise InputError(TASK_FILE, f"not found in {root}: is this a task directory?")
-        try:
-            doc = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise InputError(TASK_FILE, f"is not valid JSON ({e})") from None
-        if not isinstance(doc, dict) or not isinstance(doc.get("object"), dict):
-            raise InputError("object", "is missing: the task has no object view to segment")
-        frame, _ = _load_frame(root, doc["object"], "object")
-        seg = get_segmenter(backend, **_config(args.config))
+        frame = load_frame(root, "object")
+        seg = get_segmenter(backend, **key_values(args.config))
         import asyncio
         res = asyncio.run(seg.segment(frame, prompt))
     except AermaniError as e:
@@ -85,10 +68,11 @@ def _segment(args) -> int:
             out["overlay"] = str(args.overlay)
         if args.save:
             cv2.imwrite(str(root / "object_mask.png"), m8)
+            doc = read_task_doc(root)
             doc["object"]["mask"] = "object_mask.png"
             doc["object"]["mask_source"] = {"segmenter": backend, "prompt": prompt.to_json(), "from": "cli",
                                             "score": out["score"]}
-            path.write_text(json.dumps(doc, indent=1))
+            (root / TASK_FILE).write_text(json.dumps(doc, indent=1))
             out["saved"] = str(root / "object_mask.png")
     if args.json:
         print(json.dumps(out))
@@ -100,13 +84,3 @@ def _segment(args) -> int:
         if out["timings_ms"]:
             print("timings (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in out["timings_ms"].items()))
     return 0 if res.ok else 1
-
-
-def _config(items: list[str]) -> dict:
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise SystemExit(f"--config expects KEY=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        out[k.strip()] = v
-    return out

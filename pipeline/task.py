@@ -150,10 +150,8 @@ def _load_frame(root: Path, d: Any, where: str) -> tuple[RGBDFrame, dict]:
     return frame, d
 
 
-def load_task(task_dir: str | Path, segmenter: str | None = None) -> PlacementTask:
-    """Read and validate a task directory. Raises InputError naming the bad field.
-
-    segmenter: the backend for an object view without a mask (see the module docstring)."""
+def read_task_doc(task_dir: str | Path) -> dict[str, Any]:
+    """task.json of a task directory as a dict. Raises InputError naming what is wrong."""
     root = Path(task_dir)
     path = root / TASK_FILE
     if not path.is_file():
@@ -164,6 +162,26 @@ def load_task(task_dir: str | Path, segmenter: str | None = None) -> PlacementTa
         raise InputError(TASK_FILE, f"is not valid JSON ({e})") from None
     if not isinstance(doc, dict):
         raise InputError(TASK_FILE, "must hold a JSON object")
+    return doc
+
+
+def load_frame(task_dir: str | Path, part: str) -> RGBDFrame:
+    """One validated RGB-D view of a task ("scene" or "object"), without the rest of the task:
+    an object view can be read (to segment it) before it has a mask."""
+    root = Path(task_dir)
+    doc = read_task_doc(root)
+    if not isinstance(doc.get(part), dict):
+        raise InputError(part, f"is missing: the task has no {part} view")
+    frame, _ = _load_frame(root, doc[part], part)
+    return frame
+
+
+def load_task(task_dir: str | Path, segmenter: str | None = None) -> PlacementTask:
+    """Read and validate a task directory. Raises InputError naming the bad field.
+
+    segmenter: the backend for an object view without a mask (see the module docstring)."""
+    root = Path(task_dir)
+    doc = read_task_doc(root)
     scene, _ = _load_frame(root, _require(doc, "scene", ""), "scene")
     obj = None
     if doc.get("object") is not None:

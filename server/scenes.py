@@ -22,7 +22,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.scene_model import build_scene_model
-from pipeline.task import TASK_FILE, PlacementTask, load_task
+from pipeline.task import TASK_FILE, PlacementTask, load_frame, load_task
 
 from .errors import ApiError
 
@@ -173,7 +173,7 @@ class SceneLibrary:
                 doc = json.loads((staging / TASK_FILE).read_text())
                 if e.field != "object.mask" or not isinstance(doc.get("object"), dict) or doc["object"].get("mask"):
                     raise
-                self._object_frame_of(staging, doc)
+                load_frame(staging, "object")
                 shadow = staging / ".validate"
                 shadow.mkdir()
                 (shadow / TASK_FILE).write_text(json.dumps({**{k: v for k, v in doc.items() if k != "object"},
@@ -290,21 +290,14 @@ class SceneLibrary:
             raise ApiError(422, "invalid_input", f"cannot unpack the task: {e}", field="task_zip") from None
         return self._commit(st, sid, label)
 
-    @staticmethod
-    def _object_frame_of(root: Path, doc: dict):
-        from pipeline.task import _load_frame
-        frame, _ = _load_frame(root, doc["object"], "object")
-        return frame
-
     def object_frame(self, scene_id: str):
         """The held object's RGB-D view, with or without a mask (for segmenting it)."""
         p = self.path(scene_id)
-        doc = json.loads((p / TASK_FILE).read_text())
-        if not isinstance(doc.get("object"), dict):
+        if not isinstance(json.loads((p / TASK_FILE).read_text()).get("object"), dict):
             raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to segment: upload object_color and "
                                             "object_depth with the scene")
         try:
-            return self._object_frame_of(p, doc)
+            return load_frame(p, "object")
         except InputError as e:
             raise ApiError(422, "invalid_scene", f"scene {scene_id!r}: {e}", field=e.field) from None
 

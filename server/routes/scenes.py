@@ -33,7 +33,8 @@ async def get_scene(scene_id: str, c: ConsoleDep) -> Any:
         task = None   # an object view still to be segmented: the scene is shown, jobs are refused until then
     if task is None:
         obj_frame = await asyncio.to_thread(c.scenes.object_frame, scene_id)
-        scene_frame = await asyncio.to_thread(_scene_frame, c, scene_id)
+        from pipeline.task import load_frame
+        scene_frame = await asyncio.to_thread(load_frame, c.scenes.path(scene_id), "scene")
         images = {k: f"/api/v1/scenes/{scene_id}/images/{k}.png" for k in ("color", "depth", "object_color", "object_depth",
                                                                             "object_mask_overlay")}
         if info["has_edit"]:
@@ -65,15 +66,6 @@ async def scene_image(scene_id: str, name: str, c: ConsoleDep) -> Any:
         png = await asyncio.to_thread(_to_png, path)
         return Response(png, media_type="image/png")
     return FileResponse(path, media_type="image/png", headers={"Cache-Control": "no-cache"})
-
-
-def _scene_frame(c, scene_id: str):
-    import json as _json
-
-    from pipeline.task import _load_frame
-    p = c.scenes.path(scene_id)
-    frame, _ = _load_frame(p, _json.loads((p / "task.json").read_text())["scene"], "scene")
-    return frame
 
 
 def _to_png(path) -> bytes:
