@@ -174,15 +174,10 @@ class SceneLibrary:
                 if e.field != "object.mask" or not isinstance(doc.get("object"), dict) or doc["object"].get("mask"):
                     raise
                 load_frame(staging, "object")
-                shadow = staging / ".validate"
-                shadow.mkdir()
-                (shadow / TASK_FILE).write_text(json.dumps({**{k: v for k, v in doc.items() if k != "object"},
-                                                            "scene": {**doc["scene"], "color": f"../{doc['scene']['color']}",
-                                                                      "depth": f"../{doc['scene']['depth']}"}}))
-                try:
-                    load_task(shadow)
-                finally:
-                    shutil.rmtree(shadow, ignore_errors=True)
+                gt = doc.get("ground_truth")
+                if gt is not None and not isinstance(gt, dict):
+                    raise InputError("ground_truth", "must be an object") from None
+                PlacementTask(instruction=doc.get("instruction", ""), scene=load_frame(staging, "scene"), ground_truth=gt)
         except InputError as e:
             shutil.rmtree(staging, ignore_errors=True)
             raise ApiError(422, "invalid_input", str(e), field=e.field) from None
