@@ -117,11 +117,12 @@ class _Clock:
 def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: np.ndarray | None = None,
           config: PlaceConfig = PlaceConfig(), scene_model: HeightMap | None = None,
           start_p_world=None, localization: LocalizationResult | None = None,
-          on_stage=None) -> PlacementResult:
+          on_stage=None, object_geom: ObjectGeometry | None = None) -> PlacementResult:
     """Stages 2-6. Give exactly one of `pixel` (User-Click path), `edited` (marker path) or
     `localization` (a backend's result). Never raises for a stage failure: the result's status and
     message say what happened; bad input raises InputError. `on_stage(stage, ms)` is called as
-    each stage ends (the console's progress), on the calling thread."""
+    each stage ends (the console's progress), on the calling thread. `object_geom` is `obj`'s
+    geometry when the caller keeps it (the console: once per scene), else it is computed here."""
     given = sum(x is not None for x in (pixel, edited, localization))
     if given != 1:
         raise InputError("pixel/edited", "give exactly one of a pixel, an edited image or a localization result")
@@ -152,7 +153,10 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         res.grounding, res.p_init_world = g, g.p_init_world
         clock.lap("ground")
         # 4. object
-        og = object_geometry(obj, config.object) if obj is not None else _default_object(config.default_object_size_m)
+        if object_geom is not None:
+            og = object_geom
+        else:
+            og = object_geometry(obj, config.object) if obj is not None else _default_object(config.default_object_size_m)
         res.object = og
         clock.lap("object")
         # 5. scene geometry + refinement

@@ -21,6 +21,7 @@ from . import artefacts
 from .errors import ApiError, Problem, responses
 from .hub import EventHub
 from .jobs import JobEngine
+from .procs import CpuProcesses
 from .scenes import SceneLibrary
 from .schemas import Info
 from .settings import ServerSettings
@@ -138,6 +139,12 @@ class Console:
         from concurrent.futures import ThreadPoolExecutor
         self.cpu_pool = ThreadPoolExecutor(max_workers=s.cpu_workers, thread_name_prefix="cpu")
         self.loop.set_default_executor(self.cpu_pool)
+        # The backends' answers (decode + marker detection, the largest CPU cost of a model job) go to
+        # worker processes: in threads, 20 answers at once held the GIL against the event loop
+        # (GET p99 90-160 ms); warmed now so the first job does not pay the imports.
+        self.cpu_procs = CpuProcesses(s.cpu_workers) if s.cpu_processes else None
+        if self.cpu_procs is not None:
+            await asyncio.to_thread(self.cpu_procs.warm)
         self.hub.bind(self.loop)
         s.data_dir.mkdir(parents=True, exist_ok=True)
         if s.demo:
@@ -154,7 +161,7 @@ class Console:
                 log.warning("3D view disabled: %s", e)
                 self.view = None
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
-                                s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool)
+                                s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
         if self.view is not None:
             self.bridge = ViewBridge(self, self.view)
             self.engine.view = self.bridge
@@ -188,6 +195,9 @@ class Console:
             except Exception:  # noqa: BLE001
                 pass
         self.store.close()
+        if self.cpu_procs is not None:
+            self.cpu_procs.shutdown()
+        self.cpu_pool.shutdown(wait=False, cancel_futures=True)
 
     def view_url(self) -> str | None:
         return None if self.view is None else self.view.url()

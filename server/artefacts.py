@@ -21,6 +21,13 @@ def write_png(path: Path, rgb: np.ndarray) -> None:
     tmp.replace(path)
 
 
+def write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
 def marker_overlay(image_rgb: np.ndarray, pixel, status: str, candidates: list | None = None) -> np.ndarray:
     """The image with the localized pixel circled (magenta ring, visible on green and on wood),
     candidate blobs of a failed detection in orange, and the status written in the corner."""

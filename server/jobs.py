@@ -121,13 +121,15 @@ def _r(a, nd: int = 5):
 class JobEngine:
     def __init__(self, store: AsyncStore, scenes: SceneLibrary, vehicle: VehicleManager, hub: EventHub,
                  data_dir: Path, model_concurrency: int = 32, cpu_workers: int = 2, view=None,
-                 simulated_drop: bool = False, cpu_pool: ThreadPoolExecutor | None = None):
+                 simulated_drop: bool = False, cpu_pool: ThreadPoolExecutor | None = None, cpu_procs=None):
         self.store, self.scenes, self.vehicle, self.hub = store, scenes, vehicle, hub
         self.data_dir = Path(data_dir)
         self.jobs_dir = self.data_dir / "jobs"
         self.jobs_dir.mkdir(parents=True, exist_ok=True)
         self._model_sem = asyncio.Semaphore(model_concurrency)
+        self._own_cpu = cpu_pool is None  # the console's pool is the loop's default executor: it closes it
         self._cpu = cpu_pool or ThreadPoolExecutor(max_workers=cpu_workers, thread_name_prefix="cpu")
+        self.cpu_procs = cpu_procs  # a process pool for the backends' decode + detection (None: threads)
         self._tasks: dict[str, asyncio.Task] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._flights: dict[str, dict[str, Any]] = {}
@@ -155,6 +157,15 @@ class JobEngine:
         if job is None:
             raise ApiError(404, "not_found", f"no job {job_id!r}: list jobs with GET /api/v1/jobs")
         return job
+
+    async def job_view(self, job_id: str) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
+        """The job, its transitions and its revisions' summaries, read in one store call."""
+        if not isinstance(job_id, str) or not job_id or len(job_id) > 64:
+            raise ApiError(404, "not_found", f"no job {job_id!r}")
+        job, history, revisions = await self.store.call("job_view", job_id)
+        if job is None:
+            raise ApiError(404, "not_found", f"no job {job_id!r}: list jobs with GET /api/v1/jobs")
+        return job, history, revisions
 
     async def emit(self, job_id: str, kind: str, data: dict[str, Any], persist: bool = True) -> None:
         ev_id = await self.store.call("add_event", job_id, kind, data) if persist else None
@@ -207,6 +218,8 @@ class JobEngine:
         if hit is not None:
             return hit
         loc = self._build_localizer(name, config, scene_id)
+        if self.cpu_procs is not None and hasattr(loc, "cpu_executor"):
+            loc.cpu_executor = self.cpu_procs  # decode + marker detection in the worker processes
         self._localizers[key] = loc
         while len(self._localizers) > 64:
             self._localizers.pop(next(iter(self._localizers)))
@@ -331,8 +344,10 @@ class JobEngine:
             async with self._model_sem:
                 res: LocalizationResult = await loc.localize(task.scene.color, job["instruction"], **ctx)
             ms = (time.perf_counter() - t0) * 1e3
-            edited = res.evidence.get("edited_image")
-            if isinstance(edited, np.ndarray):
+            edited, png = res.evidence.get("edited_image"), res.evidence.get("edited_png")
+            if isinstance(png, bytes):  # the provider's own PNG is the edit as detected: stored as it came
+                await self._cpu_call(artefacts.write_bytes, self.job_dir(job_id) / "edited.png", png)
+            elif isinstance(edited, np.ndarray):
                 await self._cpu_call(artefacts.write_png, self.job_dir(job_id) / "edited.png", edited)
             async with self._lock(job_id):
                 job = await self.get(job_id)
@@ -373,26 +388,29 @@ class JobEngine:
                 loop.call_soon_threadsafe(self.hub.publish, job_id,
                                           {"id": None, "kind": "stage", "data": {"stage": stage, "state": "done", "ms": round(ms, 2)}})
 
-        def run():
+        revision = int(job["revision"]) + 1
+        rd = self.job_dir(job_id) / f"rev-{revision}"
+
+        def run():  # everything CPU-bound here, off the event loop (the plan's JSON included)
             sm = self.scenes.scene_model(job["scene_id"], cfg.scene)
-            return place(task.scene, task.object, pixel=pixel, localization=localization, config=cfg,
-                         scene_model=sm, start_p_world=start, on_stage=on_stage)
+            og = self.scenes.object_geometry(job["scene_id"], cfg.object)
+            result = place(task.scene, task.object, pixel=pixel, localization=localization, config=cfg,
+                           scene_model=sm, start_p_world=start, on_stage=on_stage, object_geom=og)
+            doc = result.to_json()
+            if localize_ms is not None:
+                doc["timings_ms"]["localize"] = round(localize_ms, 1)
+            if localization is not None and localization.evidence.get("detection") is not None:
+                doc["detection"] = localization.evidence["detection"]
+            doc["source"] = source
+            if task.p_gt_world is not None and result.p_star_world is not None:
+                doc["pe_cm"] = round(float(np.linalg.norm(result.p_star_world - task.p_gt_world) * 100), 3)
+            self._write_revision_files(rd, result, doc, task)
+            return result, doc
 
         try:
-            result = await self._cpu_call(run)
+            result, doc = await self._cpu_call(run)
         except InputError as e:
             raise ApiError(422, "invalid_input", str(e), field=e.field) from None
-        revision = int(job["revision"]) + 1
-        doc = result.to_json()
-        if localize_ms is not None:
-            doc["timings_ms"]["localize"] = round(localize_ms, 1)
-        if localization is not None and localization.evidence.get("detection") is not None:
-            doc["detection"] = localization.evidence["detection"]
-        doc["source"] = source
-        if task.p_gt_world is not None and result.p_star_world is not None:
-            doc["pe_cm"] = round(float(np.linalg.norm(result.p_star_world - task.p_gt_world) * 100), 3)
-        rd = self.job_dir(job_id) / f"rev-{revision}"
-        await self._cpu_call(self._write_revision_files, rd, result, doc, task)
         await self.store.call("add_revision", job_id, revision, source, doc)
         stages = {s: {"state": "done", "ms": round(doc["timings_ms"][s], 2)} for s in STAGES if s in doc["timings_ms"]}
         if result.stage is not None:
@@ -627,4 +645,5 @@ class JobEngine:
         for jid, t in list(self._tasks.items()):
             t.cancel()
         await asyncio.gather(*self._tasks.values(), return_exceptions=True)
-        self._cpu.shutdown(wait=False, cancel_futures=True)
+        if self._own_cpu:
+            self._cpu.shutdown(wait=False, cancel_futures=True)

@@ -45,6 +45,7 @@ class SceneLibrary:
         self.max_pixels = int(max_image_megapixels * 1e6)
         self._tasks: OrderedDict[str, tuple[float, PlacementTask]] = OrderedDict()
         self._models: OrderedDict[tuple, tuple[float, Any]] = OrderedDict()
+        self._objects: OrderedDict[tuple, tuple[PlacementTask, Any]] = OrderedDict()
         self._cache_size = cache_size
         self._lock = threading.Lock()
 
@@ -129,6 +130,25 @@ class SceneLibrary:
             while len(self._models) > self._cache_size:
                 self._models.popitem(last=False)
         return model
+
+    def object_geometry(self, scene_id: str, object_cfg) -> Any:
+        """The held object's geometry (None without an object view), once per loaded task and config:
+        its cloud, normals and lowest points cost ~10 ms a job otherwise. A new mask reloads the task."""
+        from pipeline.objects import object_geometry
+        task = self.task(scene_id)
+        if task.object is None:
+            return None
+        key = (scene_id, repr(object_cfg))
+        with self._lock:
+            hit = self._objects.get(key)
+            if hit is not None and hit[0] is task:
+                return hit[1]
+        og = object_geometry(task.object, object_cfg)
+        with self._lock:
+            self._objects[key] = (task, og)
+            while len(self._objects) > self._cache_size:
+                self._objects.popitem(last=False)
+        return og
 
     def image_png(self, scene_id: str, which: str) -> Path:
         p = self.path(scene_id)

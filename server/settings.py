@@ -25,7 +25,8 @@ class ServerSettings(BaseSettings):
     max_upload_mb: float = 40.0
     max_image_megapixels: float = 12.0
     model_concurrency: int = 32                       # model calls in flight at once (async)
-    cpu_workers: int = 2                              # threads for the CPU stages (ground..plan)
+    cpu_workers: int = 2                              # threads for the CPU stages (ground..plan), and as many processes
+    cpu_processes: bool = True                        # the backends' decode + marker detection in worker processes
     abort_action: str = "hold"                        # what an abort during a flight does: hold | climb
     view3d: bool = True                               # the viser 3D view on its own port
     view3d_port: int = 0                              # 0: a free port

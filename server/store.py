@@ -85,6 +85,8 @@ class JobStore(Protocol):
     def get_revision(self, job_id: str, revision: int) -> dict[str, Any] | None: ...
     def list_revisions(self, job_id: str) -> list[dict[str, Any]]: ...
     def transitions(self, job_id: str) -> list[dict[str, Any]]: ...
+    def job_view(self, job_id: str) -> tuple[dict[str, Any] | None, list[dict[str, Any]], list[dict[str, Any]]]:
+        """get_job + transitions + list_revisions in one call (one hop to the store's thread)."""
     def add_event(self, job_id: str, kind: str, data: dict[str, Any]) -> int: ...
     def events_after(self, job_id: str, after_id: int) -> list[dict[str, Any]]: ...
     def jobs_in_states(self, states: list[str]) -> list[dict[str, Any]]: ...
@@ -212,14 +214,19 @@ class SQLiteStore:
         return {"revision": r["revision"], "created_at": r["created_at"], "source": r["source"], **json.loads(r["doc"])}
 
     def list_revisions(self, job_id):
-        rows = self.db.execute("SELECT revision, created_at, source, doc FROM revisions WHERE job_id = ? ORDER BY revision",
-                               (job_id,)).fetchall()
-        out = []
-        for r in rows:
-            d = json.loads(r["doc"])
-            out.append({"revision": r["revision"], "created_at": r["created_at"], "source": r["source"],
-                        "pixel": d.get("pixel"), "status": d.get("status"), "message": d.get("message")})
-        return out
+        # the summary fields only: SQLite reads them out of the stored plan, which is not parsed here
+        rows = self.db.execute("SELECT revision, created_at, source, json_extract(doc, '$.pixel') AS pixel, "
+                               "json_extract(doc, '$.status') AS status, json_extract(doc, '$.message') AS message "
+                               "FROM revisions WHERE job_id = ? ORDER BY revision", (job_id,)).fetchall()
+        return [{"revision": r["revision"], "created_at": r["created_at"], "source": r["source"],
+                 "pixel": None if r["pixel"] is None else json.loads(r["pixel"]), "status": r["status"],
+                 "message": r["message"]} for r in rows]
+
+    def job_view(self, job_id):
+        job = self.get_job(job_id)
+        if job is None:
+            return None, [], []
+        return job, self.transitions(job_id), self.list_revisions(job_id)
 
     # -- history
     def transitions(self, job_id):

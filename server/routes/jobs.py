@@ -23,10 +23,8 @@ ARTEFACTS = {
 
 
 async def _full(c, job: dict) -> dict:
-    out = c.engine.public(job)
-    out["history"] = await c.store.call("transitions", job["id"])
-    out["revisions"] = await c.store.call("list_revisions", job["id"])
-    return out
+    _, history, revisions = await c.store.call("job_view", job["id"])
+    return {**c.engine.public(job), "history": history, "revisions": revisions}
 
 
 @router.post("", response_model=Job, status_code=202, dependencies=Auth, responses=responses(401, 404, 409, 422),
@@ -51,7 +49,8 @@ async def list_jobs(c: ConsoleDep, state: Annotated[list[JobState] | None, Query
 
 @router.get("/{job_id}", response_model=Job, responses=responses(404), summary="One job with its history")
 async def get_job(job_id: str, c: ConsoleDep) -> Any:
-    return await _full(c, await c.engine.get(job_id))
+    job, history, revisions = await c.engine.job_view(job_id)
+    return {**c.engine.public(job), "history": history, "revisions": revisions}
 
 
 @router.post("/{job_id}/override", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),

@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import functools
 import binascii
+import hashlib
 import io
 import logging
+import threading
 import time
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -52,8 +56,29 @@ def encode_image(rgb: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
     return buf.tobytes()
 
 
+_ENCODED: OrderedDict[tuple, bytes] = OrderedDict()  # (digest, shape, fmt) -> bytes; the last few inputs
+_ENCODED_LOCK = threading.Lock()
+
+
+def _encode_cached(rgb: np.ndarray, fmt: str) -> bytes:
+    """A console sends the same scene image with every job on it: hashing it (~1 ms) costs a tenth
+    of encoding it again."""
+    key = (hashlib.blake2b(rgb.data, digest_size=16).digest(), rgb.shape, fmt)
+    with _ENCODED_LOCK:
+        hit = _ENCODED.get(key)
+        if hit is not None:
+            _ENCODED.move_to_end(key)
+            return hit
+    data = encode_image(rgb, fmt)
+    with _ENCODED_LOCK:
+        _ENCODED[key] = data
+        while len(_ENCODED) > 8:
+            _ENCODED.popitem(last=False)
+    return data
+
+
 async def encode_async(rgb: np.ndarray, fmt: str = "png") -> bytes:
-    return await asyncio.to_thread(encode_image, rgb, fmt)
+    return await asyncio.to_thread(_encode_cached, np.ascontiguousarray(rgb), fmt)
 
 
 def data_uri(data: bytes, mime: str = "image/png") -> str:
@@ -194,6 +219,46 @@ def nearest_aspect(w: int, h: int, choices: dict[str, float]) -> tuple[str, floa
     return min(choices.items(), key=lambda kv: abs(np.log(kv[1]) - a))
 
 
+# ----------------------------------------------------------------------------- decode + detect
+@dataclass
+class _Decoded:
+    edited: np.ndarray | None = None
+    output_size: tuple[int, int] | None = None
+    detection: Any = None
+    decode_ms: float = 0.0
+    png_bytes: bytes | None = None   # the provider's own PNG when it is the edit as detected (saved as is)
+    error: tuple[str, str] | None = None  # (status, message): exceptions with keyword state do not pickle
+
+
+def decode_and_detect(image: np.ndarray, data: bytes | str | None, rgb: np.ndarray | None, *, max_pixels: int,
+                      what: str, framing: "Framing | None", marker_config: MarkerConfig,
+                      keep_image: bool = True) -> _Decoded:
+    """The CPU half of a localization: provider bytes (or base64 text) -> edited image on the input's
+    framing -> marker detection. A plain module-level function of picklable arguments, so a server can
+    run it in a process pool (the GIL-heavy parts then never stall its event loop). keep_image=False
+    returns no edited array when the provider's PNG is that image (it need not cross processes)."""
+    t0 = time.perf_counter()
+    try:
+        png = None
+        if rgb is not None:
+            raw = check_input_image(rgb, "provider image")
+        else:
+            buf = b64decode_strict(data, what) if isinstance(data, str) else (data or b"")
+            raw = decode_image(buf, max_pixels=max_pixels, what=what)
+            png = buf if buf[:8] == b"\x89PNG\r\n\x1a\n" else None
+        edited = unframe(raw, framing, image) if framing is not None else raw
+        if framing is not None:
+            png = None
+        t_det = time.perf_counter()
+        det = detect_marker(image, edited, marker_config)
+        keep = keep_image or png is None
+        return _Decoded(edited if keep else None, (int(raw.shape[1]), int(raw.shape[0])), det, (t_det - t0) * 1e3, png)
+    except ProviderError as e:
+        return _Decoded(error=(str(e.status), e.message))
+    except InputError as e:
+        return _Decoded(error=(str(Status.EDITOR_MALFORMED), f"provider output rejected: {e}"))
+
+
 # ----------------------------------------------------------------------------- the base class
 @dataclass
 class EditOutput:
@@ -210,6 +275,9 @@ class EditLocalizer:
 
     name: ClassVar[str] = "edit"
     settings_cls: ClassVar[type[BackendSettings]] = BackendSettings
+    # where decode + detection run: None = a worker thread (asyncio.to_thread); a server sets a
+    # concurrent.futures process pool so many answers at once do not hold its event loop's GIL
+    cpu_executor: Any = None
 
     def __init__(self, settings: BackendSettings | None = None, *, transport: Any = None,
                  marker_config: MarkerConfig | None = None, **overrides: Any):
@@ -268,23 +336,22 @@ class EditLocalizer:
             meta["attempts"] = pc.attempts
             if pc.retries_log:
                 meta["retries"] = [{**r, "error": self.redact(r["error"])} for r in pc.retries_log]
-            t_dec = time.perf_counter()
-            if out.image_rgb is not None:
-                raw = check_input_image(out.image_rgb, "provider image")
-            else:
-                max_px = int(s.max_image_megapixels * 1e6)
-                b64, what = out.image_b64, f"{self.name} image data"
-
-                def decode() -> np.ndarray:
-                    data = b64decode_strict(b64, what) if b64 is not None else (out.image_bytes or b"")
-                    return decode_image(data, max_pixels=max_px)
-                raw = await asyncio.to_thread(decode)
-            meta["output_size"] = [int(raw.shape[1]), int(raw.shape[0])]
-            edited = unframe(raw, framed[1], image) if framed else raw
+            args = (image, out.image_b64 if out.image_b64 is not None else out.image_bytes, out.image_rgb)
+            kw = dict(max_pixels=int(s.max_image_megapixels * 1e6), what=f"{self.name} image data",
+                      framing=framed[1] if framed else None, marker_config=self.marker_config)
+            if self.cpu_executor is None:
+                dec = await asyncio.to_thread(decode_and_detect, *args, **kw)
+            else:  # evidence then carries edited_png instead of edited_image where the provider sent a PNG
+                dec = await asyncio.get_running_loop().run_in_executor(
+                    self.cpu_executor, functools.partial(decode_and_detect, *args, keep_image=False, **kw))
+            if dec.error is not None:
+                raise ProviderError(Status(dec.error[0]), f"{self.name}: {dec.error[1]}"
+                                    if not dec.error[1].startswith(self.name) else dec.error[1])
+            edited, det = dec.edited, dec.detection
+            meta["output_size"] = list(dec.output_size)
             if framed:
                 meta["framing"] = framed[1].to_json()
-            det = await asyncio.to_thread(detect_marker, image, edited, self.marker_config)
-            timings["decode"] = (time.perf_counter() - t_dec) * 1e3 - det.timings_ms.get("total", 0.0)
+            timings["decode"] = dec.decode_ms
             timings["detect"] = det.timings_ms.get("total", 0.0)
         except ProviderError as e:
             return self._fail(e.status, e.message, t0, provider_meta=meta or None)
@@ -300,8 +367,9 @@ class EditLocalizer:
         timings["total"] = (time.perf_counter() - t0) * 1e3
         return LocalizationResult(pixel=det.pixel, status=det.status, backend=self.name, model_id=self.model_id,
                                   message=det.message, timings_ms=timings,
-                                  evidence={"edited_image": edited, "detection": det.summary(),
-                                            "provider_meta": meta, "prompt": prompt})
+                                  evidence={"detection": det.summary(), "provider_meta": meta, "prompt": prompt,
+                                            **({"edited_image": edited} if edited is not None else {}),
+                                            **({"edited_png": dec.png_bytes} if dec.png_bytes else {})})
 
     def _redact_meta(self, meta: dict[str, Any]) -> dict[str, Any]:
         def walk(v: Any) -> Any:
