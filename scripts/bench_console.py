@@ -117,6 +117,27 @@ async def _concurrent(base: str, n: int, sid: str) -> tuple[float, list[float]]:
     return wall, gets
 
 
+def tree_cpu_s(root_pid: int) -> float:
+    """CPU seconds (user + system) used so far by a process and every live descendant (the console
+    and its worker processes): a figure the host's other load does not inflate."""
+    tck = os.sysconf("SC_CLK_TCK")
+    parent, cpu = {}, {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                st = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parent[int(d)], cpu[int(d)] = int(st[1]), (int(st[11]) + int(st[12])) / tck
+    total = 0.0
+    for pid, c in cpu.items():
+        q = pid
+        while q and q != root_pid:
+            q = parent.get(q, 0)
+        total += c if q == root_pid else 0.0
+    return total
+
+
 def concurrency(latency_s: float, n: int, scenes: Path, data: Path) -> dict:
     sys.path.insert(0, str(ROOT / "tests" / "pipeline" / "localize"))
     from tests.pipeline.localize.emulators import emulator_process
@@ -138,12 +159,14 @@ def concurrency(latency_s: float, n: int, scenes: Path, data: Path) -> dict:
                 time.sleep(0.1)
             base = f"http://127.0.0.1:{port}"
             one, _ = asyncio.run(_concurrent(base, 1, sid))
+            c0 = tree_cpu_s(p.pid)
             many, gets = asyncio.run(_concurrent(base, n, sid))
+            cpu_ms = (tree_cpu_s(p.pid) - c0) * 1e3 / n
         finally:
             p.terminate()
             p.wait(20)
             log.close()
-    return {"one_s": one, "many_s": many, "gets_ms": gets}
+    return {"one_s": one, "many_s": many, "gets_ms": gets, "cpu_ms_per_job": cpu_ms}
 
 
 def main() -> int:
@@ -173,6 +196,8 @@ def main() -> int:
                   f"{c['one_s']:.2f} s (ratio {c['many_s'] / c['one_s']:.2f}; target well under 2)")
             print(f"GET /api/v1/jobs/{{id}} meanwhile (n={len(g)}): p50 {pct(g, 50):.1f} ms, p99 {pct(g, 99):.1f} ms, "
                   f"max {max(g):.1f} ms   [target p99 <= 50 ms]")
+            print(f"console CPU per model job (server + its workers, user+system): {c['cpu_ms_per_job']:.0f} ms; "
+                  f"load average {os.getloadavg()[0]:.2f} (other work on the host slows the figures above)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

@@ -121,7 +121,7 @@ def test_demo_click_and_replay_jobs_fly_to_done(serve_factory, scenes_dir):
         t_end = time.monotonic() + 5
         while pid_alive(pid) and time.monotonic() < t_end:
             time.sleep(0.1)
-        assert not pid_alive(pid), "the simulated vehicle outlived the console"
+        assert not pid_alive(pid), "a child (the simulated vehicle, a CPU worker) outlived the console"
     db = sqlite3.connect(sp.data / "console.db")
     assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     assert db.execute("SELECT COUNT(*) FROM jobs WHERE state = 'done'").fetchone()[0] == 2
@@ -214,7 +214,13 @@ def test_restart_after_kill9_interrupts_and_never_flies_again(serve_factory, tmp
             ok = c.post("/api/v1/jobs", json={"scene_id": "demo-sample", "localizer": {"name": "click",
                                               "config": {"pixel": gt_pixel(scenes_dir / "demo-sample")}}}).json()
             ok = wait_state(c, ok["id"], "awaiting_confirmation")
+            kids = children_of(sp.proc.pid)                              # the CPU worker processes
+            assert kids
             sp.kill9()                                                   # 1: in the middle of localizing
+            t_end = time.monotonic() + 5
+            while any(pid_alive(k) for k in kids) and time.monotonic() < t_end:
+                time.sleep(0.1)
+            assert not [k for k in kids if pid_alive(k)], "a worker process outlived the killed console"
             sp2 = serve_factory(*args, env=env)
             c2 = sp2.client()
             ja = c2.get(f"/api/v1/jobs/{a['id']}").json()
