@@ -15,11 +15,13 @@ thread owning the one connection (no sqlite3 call on the event loop, one writer 
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
+import queue
 import sqlite3
 import threading
+from concurrent.futures import Future
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
@@ -254,27 +256,69 @@ class SQLiteStore:
 
 class AsyncStore:
     """Runs every store call on one dedicated thread: the event loop never touches sqlite3, and
-    there is exactly one connection (the WAL-reset bug of SQLite < 3.51.3 needs two)."""
+    there is exactly one connection (the WAL-reset bug of SQLite < 3.51.3 needs two).
+
+    Reads go before queued writes: twenty jobs finishing together queue a few hundred event and
+    transition writes, and a GET /jobs/{id} waiting behind them took 90-120 ms. A coroutine that
+    writes and then reads still sees its write (it awaits the write first); a read racing another
+    job's write sees the state before or after it, as it would anyway."""
+
+    READS = frozenset({"get_job", "get_job_by_key", "list_jobs", "get_revision", "list_revisions", "transitions",
+                       "job_view", "events_after", "jobs_in_states"})
 
     def __init__(self, store: JobStore):
         self.store = store
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="store")
+        self._q: queue.PriorityQueue = queue.PriorityQueue()
+        self._seq = itertools.count()
         self._closed = False
+        self._thread = threading.Thread(target=self._run, name="store", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            _, _, item = self._q.get()
+            if item is None:
+                return
+            fn, args, kw, done = item
+            try:
+                res = fn(*args, **kw)
+            except BaseException as e:  # noqa: BLE001 - handed to the caller
+                done(None, e)
+            else:
+                done(res, None)
+
+    def _submit(self, method: str, args, kw, done) -> None:
+        if self._closed:
+            raise RuntimeError("the job store is closed")
+        fn = getattr(self.store, method)
+        self._q.put((0 if method in self.READS else 1, next(self._seq), (fn, args, kw, done)))
 
     async def call(self, method: str, *args, **kw):
-        fn = getattr(self.store, method)
-        return await asyncio.get_running_loop().run_in_executor(self._pool, lambda: fn(*args, **kw))
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+
+        def done(res, err):
+            def settle():
+                if fut.cancelled():
+                    return
+                fut.set_exception(err) if err is not None else fut.set_result(res)
+            loop.call_soon_threadsafe(settle)
+        self._submit(method, args, kw, done)
+        return await fut
 
     def call_sync(self, method: str, *args, **kw):
-        """For startup/shutdown outside the loop."""
-        return self._pool.submit(getattr(self.store, method), *args, **kw).result()
+        """For startup/shutdown and the routes' worker threads: outside the loop."""
+        f: Future = Future()
+        self._submit(method, args, kw, lambda res, err: f.set_exception(err) if err is not None else f.set_result(res))
+        return f.result()
 
     def close(self) -> None:
         if self._closed:
             return
+        self.call_sync("close")
         self._closed = True
-        self._pool.submit(self.store.close).result()
-        self._pool.shutdown(wait=True)
+        self._q.put((2, next(self._seq), None))
+        self._thread.join(10)
 
 
 def open_store(url: str) -> JobStore:
