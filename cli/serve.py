@@ -31,7 +31,6 @@ def register(sub) -> None:
 def _serve(args) -> int:
     import logging
     import os
-    import sys
     # The API thread waits for the GIL behind the CPU threads (ground..plan) for up to the switch
     # interval per hand-over; 1 ms instead of 5 keeps GET /jobs/{id} quick while jobs compute.
     sys.setswitchinterval(float(os.environ.get("AERMANI_SERVE_GIL_SWITCH_S", "0.001")))
