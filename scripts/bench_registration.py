@@ -6,6 +6,9 @@
    1024x1024, 3:2, 6-10 % zoom, 2-3 degree rotation; each with a colour shift and JPEG).
 2. The registration backends on the re-framings that need keypoints (crop, pad, 3:2) over the first
    N benchmark tasks: error of the dot's position (input px), failures, ms per registration.
+3. The whole registration (register_edit: keypoints + flow refinement) on every re-framing over the
+   same tasks: error at the dot and the worst error over the part of the input the edit shows
+   (input px), which path it took, ms p50.
 
 Usage: python scripts/bench_registration.py [--runs 20] [--tasks /tmp/b100 --n 20]
 The clean-edit part runs on older checkouts too (PYTHONPATH=<checkout>), for before/after figures.
@@ -27,6 +30,44 @@ def _p50(f, runs: int) -> float:
         f()
         ts.append((time.perf_counter() - t0) * 1e3)
     return float(np.median(ts[2:]))
+
+
+def whole_registration(tasks, cfg=None, kinds=None) -> dict:
+    """register_edit on each re-framing of each task (colour shift + JPEG 80): error at the dot and
+    the worst over a 9x9 grid of input points the edit shows (px), kinds taken, ms."""
+    from pipeline.bench.editsim import REFRAMINGS, _codec, _colour, reframe
+    from pipeline.localize import registration as R
+    cfg = cfg or R.RegistrationConfig()
+    out = {}
+    for kind in kinds or REFRAMINGS:
+        dot, worst, ts, paths, res = [], [], [], {}, []
+        for i, t in enumerate(tasks):
+            img = t.scene.color
+            h, w = img.shape[:2]
+            uv = (w * 0.5, h * 0.55)
+            rng = np.random.default_rng(i)
+            edit, info = reframe(_colour(img, rng)[0], kind, rng, [uv])
+            edit = _codec(edit, ".jpg", 80)
+            t0 = time.perf_counter()
+            _, reg = R.register_edit(img, edit, cfg)
+            ts.append((time.perf_counter() - t0) * 1e3)
+            paths[reg.kind] = paths.get(reg.kind, 0) + 1
+            res.append((reg.residual, reg.n_inliers))
+            he, we = edit.shape[:2]
+            Mt = np.array(info["M"])
+            A = np.diag([we / w, he / h]) @ (np.eye(2, 3) if reg.warp is None else reg.warp)
+            g = np.stack(np.meshgrid(np.linspace(0.04, 0.96, 9) * w, np.linspace(0.04, 0.96, 9) * h), -1).reshape(-1, 2)
+            P = np.hstack([np.vstack([g, [uv]]), np.ones((len(g) + 1, 1))])
+            pt = P @ Mt.T
+            shown = (pt[:, 0] >= 0) & (pt[:, 0] < we) & (pt[:, 1] >= 0) & (pt[:, 1] < he)
+            e = np.hypot(*(P @ A.T - pt).T) / np.sqrt(abs(np.linalg.det(Mt[:, :2])))
+            dot.append(e[-1])
+            worst.append(e[:-1][shown[:-1]].max())
+        out[kind] = {"dot_median": float(np.median(dot)), "dot_p90": float(np.percentile(dot, 90)),
+                     "worst_median": float(np.median(worst)), "worst_max": float(np.max(worst)),
+                     "ms_p50": float(np.median(ts)), "paths": paths, "worst": [round(float(v), 2) for v in worst],
+                     "residual_inliers": res}
+    return out
 
 
 def main() -> None:
@@ -90,6 +131,10 @@ def main() -> None:
             print(f"{kind:12s} {feat}: keypoint similarity error at the dot (input px) median "
                   f"{np.median(errs) if errs else float('nan'):.2f}, p90 {np.percentile(errs, 90) if errs else float('nan'):.2f}; "
                   f"failed {fails}/{len(tasks)}; {np.median(ts):.1f} ms p50")
+    for kind, r in whole_registration(tasks).items():
+        print(f"{kind:12s} register_edit: error at the dot median {r['dot_median']:.2f}, p90 {r['dot_p90']:.2f} px; "
+              f"worst over what the edit shows median {r['worst_median']:.2f}, max {r['worst_max']:.2f} px; "
+              f"{r['ms_p50']:.1f} ms p50; {r['paths']}")
 
 
 if __name__ == "__main__":

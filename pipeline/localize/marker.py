@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputError, Status
 from .registration import (Registration, RegistrationConfig, apply_warp, coverage_mask, map_to_input_grid,  # noqa: F401
-                           register_affine, register_edit)
+                           register_affine, register_edit, shrink)
 
 
 @dataclass(frozen=True)
@@ -148,12 +148,61 @@ def _greenness(img: np.ndarray) -> np.ndarray:
     return i[..., 1] - np.maximum(i[..., 0], i[..., 2])
 
 
+def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.ndarray, covered: np.ndarray | None,
+                  cfg: MarkerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(gain, strong, faint): how much greener each pixel became (int16: G - max(R, B) of the
+    colour-fitted edit minus the original's), the strong marker mask (neon and greener by
+    min_green_gain) and the faint one (G rose by faint_green_gain, more than R and B did, and the
+    pixel became greener by as much), uint8 0/255, both zero where the edit shows no input.
+
+    Only pixels that can pass either test are computed - neon ones, and those whose G rose by the
+    faint gain - plus one pixel around them (the closings after this reach that far); gain is 0
+    elsewhere, which no later test reads. On a clean edit that is the dot and a few edge pixels,
+    not 0.9 million int16 triples (the dense computation is used when many pixels qualify)."""
+    h, w = original.shape[:2]
+    dg_up = cv2.subtract(cv2.extractChannel(registered_n, 1), cv2.extractChannel(original, 1))  # saturates at 0
+    cand = cv2.bitwise_or(cv2.inRange(dg_up, cfg.faint_green_gain, 255), neon_e)
+    cand = cv2.dilate(cand, np.ones((3, 3), np.uint8))
+    idx = np.flatnonzero(cand)
+    if idx.size > 0.15 * h * w:
+        rn, on = registered_n.reshape(-1, 3).astype(np.int16), original.reshape(-1, 3).astype(np.int16)
+        idx = slice(None)
+    else:
+        rn, on = registered_n.reshape(-1, 3)[idx].astype(np.int16), original.reshape(-1, 3)[idx].astype(np.int16)
+    g = (rn[:, 1] - np.maximum(rn[:, 0], rn[:, 2])) - (on[:, 1] - np.maximum(on[:, 0], on[:, 2]))
+    d = rn - on
+    st = (neon_e.reshape(-1)[idx] > 0) & (g >= cfg.min_green_gain)
+    fa = st | ((g >= cfg.faint_green_gain) & (d[:, 1] >= cfg.faint_green_gain) & (d[:, 1] > d[:, 0]) & (d[:, 1] > d[:, 2]))
+    if covered is not None:
+        cv_ = covered.reshape(-1)[idx]
+        st &= cv_
+        fa &= cv_
+    gain = np.zeros(h * w, np.int16)
+    strong = np.zeros(h * w, np.uint8)
+    faint = np.zeros(h * w, np.uint8)
+    gain[idx] = g
+    strong[idx] = st.astype(np.uint8) * 255
+    faint[idx] = fa.astype(np.uint8) * 255
+    return gain.reshape(h, w), strong.reshape(h, w), faint.reshape(h, w)
+
+
 def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: int) -> tuple[list[dict], list[dict]]:
     """Plausible dots and too-large green regions among the mask's components."""
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    mask = mask.astype(np.uint8)
+    # components within the mask's bounding box only (the mask is usually a dot or two: labelling
+    # the whole 1280x720 frame was 4 ms); labels, stats and centroids are shifted back
+    bx, by, bw_, bh_ = cv2.boundingRect(mask)
     dots, big = [], []
+    if bw_ == 0 or bh_ == 0:
+        return dots, big
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask[by:by + bh_, bx:bx + bw_], connectivity=8)
     if n <= 1:
         return dots, big
+    stats = stats.copy()
+    stats[:, 0] += bx
+    stats[:, 1] += by
+    cents = cents + np.array([bx, by], float)
+    gain = gain[by:by + bh_, bx:bx + bw_]
     fg = labels > 0  # sum over the few labelled pixels, not the whole image
     gain_sum = np.bincount(labels[fg], weights=gain[fg].astype(np.float64), minlength=n)
     min_area = max(3, cfg.min_dot_area_frac * area_total)
@@ -188,19 +237,22 @@ def _drop_moved_green(dots: list[dict], original: np.ndarray, neon_edited: np.nd
     change test still sees the moved object."""
     if not dots:
         return dots
-    green_o = _neon(cv2.cvtColor(original, cv2.COLOR_RGB2HSV), cfg) > 0
-    if not green_o.any():
-        return dots  # the usual case: nothing green in the scene to move
-    lost = green_o & ~neon_edited
-    if not lost.any():
-        return dots
-    lost = cv2.morphologyEx(lost.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))  # not edge noise
-    H, W = lost.shape
+    # looked at around each candidate only (the original's HSV over the whole frame was ~2 ms at
+    # 1280x720); the window is 2 px larger than the counted box, as far as the opening reaches
+    H, W = original.shape[:2]
+    k3 = np.ones((3, 3), np.uint8)
     keep = []
     for b in dots:
         x, y, bw, bh = b["bbox"]
         m = max(bw, bh)
-        n_lost = int(np.count_nonzero(lost[max(0, y - m):min(H, y + bh + m), max(0, x - m):min(W, x + bw + m)]))
+        x0, y0, x1, y1 = max(0, x - m), max(0, y - m), min(W, x + bw + m), min(H, y + bh + m)
+        X0, Y0, X1, Y1 = max(0, x0 - 2), max(0, y0 - 2), min(W, x1 + 2), min(H, y1 + 2)
+        green_o = _neon(cv2.cvtColor(original[Y0:Y1, X0:X1], cv2.COLOR_RGB2HSV), cfg) > 0
+        lost = green_o & ~neon_edited[Y0:Y1, X0:X1]
+        n_lost = 0
+        if lost.any():
+            lost = cv2.morphologyEx(lost.astype(np.uint8), cv2.MORPH_OPEN, k3)  # not edge noise
+            n_lost = int(np.count_nonzero(lost[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]))
         if n_lost < cfg.moved_green_frac * b["area_px"]:
             keep.append(b)
     return keep
@@ -262,22 +314,9 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     excl = cv2.dilate(small(neon_e), np.ones((5, 5), np.uint8)) > 0
     colour_M = _fit_colour(o_s, r_s, excl if cov_s is None else excl | ~cov_s)
     normalised = cv2.transform(r_s, colour_M)  # saturates to uint8
-    registered_n = cv2.transform(registered, colour_M)
-    gain = _greenness(registered_n) - _greenness(original)   # int16, >0 where it became greener
-    gain_u8 = np.clip(gain, 0, 255).astype(np.uint8)
-    strong = cv2.bitwise_and(neon_e, cv2.inRange(gain_u8, cfg.min_green_gain, 255))
-    # Faint: a dot blended into its background need not look green (neon at 30 % over red is
-    # orange), but the change points towards green: G rose, and more than R and B did.
-    delta = registered_n.astype(np.int16) - original.astype(np.int16)
-    dg = delta[..., 1]
-    faint = ((gain >= cfg.faint_green_gain) & (dg >= cfg.faint_green_gain) & (dg > delta[..., 0])
-             & (dg > delta[..., 2])).astype(np.uint8) * 255
-    faint = cv2.bitwise_or(faint, strong)
+    registered_n = normalised if r_s is registered else cv2.transform(registered, colour_M)
+    gain, strong, faint = _green_change(original, registered_n, neon_e, covered, cfg)
     k3 = np.ones((3, 3), np.uint8)
-    if covered is not None:
-        off = ~covered
-        strong[off] = 0
-        faint[off] = 0
     strong = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, k3) > 0
     faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
 
@@ -401,7 +440,7 @@ def _margin_dots(edited: np.ndarray, warp: np.ndarray, w: int, h: int, cfg: Mark
     he, we = edited.shape[:2]
     s = min(1.0, 640.0 / we)
     sz = (max(16, int(round(we * s))), max(16, int(round(he * s))))
-    e = cv2.resize(edited, sz, interpolation=cv2.INTER_AREA) if s < 1.0 else edited
+    e = shrink(edited, sz) if s < 1.0 else edited
     # input-grid warp -> edit pixels at this size: x_e = S (warp x) with S = (edit size / input size)
     G = np.diag([sz[0] / w, sz[1] / h]) @ warp
     inside = cv2.warpAffine(np.full((h, w), 255, np.uint8), G, sz, flags=cv2.INTER_NEAREST,

@@ -20,7 +20,7 @@ to the input size (the "resized grid"), as `registered(x) = resized(warp @ [x, 1
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import cv2
@@ -33,8 +33,11 @@ class RegistrationConfig:
     max_px: int = 320                 # ECC works on copies at most this wide
     max_fast_residual: float = 0.12   # 1 - ECC cc above this: try the feature path (clean edits: < 0.05)
     features: str = "orb"             # key of FEATURES; "" disables the feature path
-    feature_px: int = 640             # keypoints on copies at most this wide
-    n_features: int = 2000
+    feature_px: int = 480             # keypoints on copies at most this wide, this many (640 px / 2000: 2x the time)
+    n_features: int = 1000
+    retry_below_inliers: int = 25     # fewer inliers than this (or none): keypoints again at retry_px / retry_features
+    retry_px: int = 640               # (a fit to few inliers at 480 px can be off by 10-30 px at the far corners);
+    retry_features: int = 2000        # that estimate is kept unless it has fewer inliers
     ratio: float = 0.8                # Lowe's ratio test
     ransac_px: float = 3.0            # at the feature scale
     min_inliers: int = 12
@@ -43,7 +46,14 @@ class RegistrationConfig:
     min_coarse_ncc: float = 0.7       # below this at 64 px wide the per-axis resize is far off: skip the fast ECC
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
     flow_px: int = 640                # the dense-flow refinement of the keypoint estimate works at this width
-    flow_passes: int = 2
+    flow_passes: int = 2              # a second pass only when the first moved the estimate by more than
+    flow_again_px: float = 1.0        # this (px at the flow's scale, at the far corners): a poor keypoint fit
+    flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST   # MEDIUM: 4x the time, no better after the edge check
+    edge_px: int = 320                # the gradient correlation that accepts the refinement, at this width
+    precheck_px: int = 160            # ECC at this width first (20 iterations, ~2 ms): a re-framing that got past the
+    precheck_iterations: int = 15     # coarse look leaves an implausible warp here, and the full ECC (up to 60
+                                      # iterations at max_px, ~35 ms when it does not converge) is skipped; 0: off
+    precheck_below_ncc: float = 0.95  # ...only when the coarse look is below this (clean edits read >= 0.97: as before)
 
 
 @dataclass
@@ -68,9 +78,51 @@ class Registration:
                 "tried": list(self.tried)}
 
 
-def _grey_small(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+class Grey:
+    """A grey copy of an image and its area-filtered smaller copies, each made once: one
+    registration asks for the same sizes several times (coarse look, ECC, keypoints, flow, residuals)."""
+    ndim = 2
+
+    def __init__(self, img: np.ndarray):
+        self.full = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        self.shape = self.full.shape
+        self._at: dict[tuple[int, int], np.ndarray] = {}
+        self.memo: dict = {}           # derived arrays (gradients) keyed by their parameters
+
+    def at(self, size: tuple[int, int]) -> np.ndarray:
+        if size == (self.shape[1], self.shape[0]):
+            return self.full
+        g = self._at.get(size)
+        if g is None:
+            g = self._at[size] = shrink(self.full, size)
+        return g
+
+
+def shrink(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """`img` at a smaller `size`, area-filtered. OpenCV's area filter is fast for whole-number
+    factors only (1280 -> 640 grey 0.04 ms, 1280 -> 480 1.6 ms; a 1024x1024 colour edit to 720 px
+    7 ms): the largest whole factor by area, the rest (< 2x) bilinear."""
+    h, w = img.shape[:2]
+    if (w, h) == tuple(size):
+        return img
+    k = int(min(w / size[0], h / size[1]))
+    if k >= 1 and w == size[0] * k and h == size[1] * k:
+        return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    if k >= 2:
+        img = cv2.resize(img, (w // k, h // k), interpolation=cv2.INTER_AREA)
+    return cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+
+
+def _grey_small(img, size: tuple[int, int]) -> np.ndarray:
+    if isinstance(img, Grey):
+        return img.at(size)
     g = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
     return cv2.resize(g, size, interpolation=cv2.INTER_AREA) if (g.shape[1], g.shape[0]) != size else g
+
+
+def _size(w: int, h: int, max_px: int) -> tuple[tuple[int, int], float]:
+    s = min(1.0, max_px / w)
+    return (max(16, int(round(w * s))), max(16, int(round(h * s)))), s
 
 
 def map_to_input_grid(edited: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -133,39 +185,50 @@ def ecc_refine_raw(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_
     return Af, float(cc)
 
 
-def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 640,
+def _edit_source(ge: Grey, Ws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The edit's grey copy to warp by Ws (analysis px -> edit px) and Ws in that copy's pixels:
+    where the edit shows the input magnified, an area-shrunk copy (a warp alone would alias)."""
+    he, we = ge.shape
+    c = float(np.sqrt(abs(np.linalg.det(Ws[:, :2]))))
+    if c <= 1.25:
+        return ge.full, Ws
+    src = ge.at((max(16, int(round(we / c))), max(16, int(round(he / c)))))
+    return src, np.diag([src.shape[1] / we, src.shape[0] / he]) @ Ws
+
+
+def _grad2(go: Grey, size: tuple[int, int]) -> np.ndarray:
+    """Squared grey gradient of the blurred copy at `size` (made once per image and size)."""
+    key = ("grad2", size)
+    if key not in go.memo:
+        af = cv2.GaussianBlur(go.at(size), (0, 0), 1.0).astype(np.float32)
+        go.memo[key] = cv2.Sobel(af, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1) ** 2
+    return go.memo[key]
+
+
+def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
                 edited_grey: np.ndarray | None = None, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST) -> np.ndarray | None:
     """Refine A (input px -> raw edit px) by an affine fitted to the DIS optical flow between the
-    input and the edit warped by A (robust: two passes dropping residuals above 1 px; textured
-    pixels only). Local edits are outliers of a global fit."""
-    h, w = original.shape[:2]
-    s = min(1.0, max_px / w)
-    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
-    a = _grey_small(original, size)
-    Ws = A @ np.diag([1 / s, 1 / s, 1.0])
-    ge = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY) if edited_grey is None else edited_grey
-    edited = ge
-    c = float(np.sqrt(abs(np.linalg.det(Ws[:, :2]))))
-    if c > 1.25:  # the edit is magnified: shrink it first
-        k = 1 / c
-        ge = cv2.resize(ge, (max(16, int(round(ge.shape[1] * k))), max(16, int(round(ge.shape[0] * k)))), interpolation=cv2.INTER_AREA)
-        Ws = np.diag([ge.shape[1] / edited.shape[1], ge.shape[0] / edited.shape[0]]) @ Ws
-    else:
-        k = 1.0
-    b = cv2.warpAffine(ge, Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
-    valid = cv2.warpAffine(np.full(ge.shape, 255, np.uint8), Ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                           borderValue=0) > 0
+    input and the edit warped by A (robust: passes dropping the worst residuals; textured pixels
+    only). Local edits are outliers of a global fit. Images or `Grey` copies."""
+    go = original if isinstance(original, Grey) else Grey(original)
+    ge = edited if isinstance(edited, Grey) else Grey(edited if edited_grey is None else edited_grey)
+    h, w = go.shape
+    size, s = _size(w, h, max_px)
+    a = go.at(size)
+    src, Ws = _edit_source(ge, A @ np.diag([1 / s, 1 / s, 1.0]))
+    b = cv2.warpAffine(src, Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
+    valid = cv2.warpAffine(np.full(src.shape, 255, np.uint8), Ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                           borderValue=0)
     flow = cv2.DISOpticalFlow_create(preset).calc(a, b, None)
-    af = cv2.GaussianBlur(a, (0, 0), 1.0).astype(np.float32)
-    g2 = cv2.Sobel(af, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1) ** 2
-    keep = cv2.erode(valid.astype(np.uint8), np.ones((17, 17), np.uint8)) > 0
-    keep &= g2 > 20.0 ** 2
+    keep = cv2.erode(valid, np.ones((17, 17), np.uint8)) > 0
+    keep &= _grad2(go, size) > 20.0 ** 2
     ys, xs = np.nonzero(keep)
     if len(xs) < 200:
         return None
     step = max(1, len(xs) // 20000)
-    xs, ys = xs[::step].astype(np.float64), ys[::step].astype(np.float64)
-    fx, fy = flow[ys.astype(int), xs.astype(int), 0], flow[ys.astype(int), xs.astype(int), 1]
+    ys, xs = ys[::step], xs[::step]
+    fx, fy = flow[ys, xs, 0].astype(np.float64), flow[ys, xs, 1].astype(np.float64)
+    xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     X = np.stack([xs, ys, np.ones_like(xs)], 1)
     T = np.stack([xs + fx, ys + fy], 1)
     m = np.ones(len(xs), bool)
@@ -178,10 +241,8 @@ def flow_refine(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px:
         m = r < max(1.0, float(np.percentile(r[m], 80)))
     D3 = np.vstack([D.T, [0, 0, 1]])                            # small input px -> small warped px
     Ws3 = np.vstack([Ws, [0, 0, 1]])
-    A_new = (Ws3 @ D3 @ np.diag([s, s, 1.0]))[:2]               # full input px -> (shrunk) edit px
-    if k != 1.0:
-        A_new = np.diag([edited.shape[1] / ge.shape[1], edited.shape[0] / ge.shape[0]]) @ A_new
-    return A_new
+    A_src = (Ws3 @ D3 @ np.diag([s, s, 1.0]))[:2]               # full input px -> (shrunk) edit px
+    return np.diag([ge.shape[1] / src.shape[1], ge.shape[0] / src.shape[0]]) @ A_src
 
 
 def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
@@ -248,7 +309,7 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
     kind = kind or cfg.features
     det, norm = FEATURES[kind](cfg)
     h, w = original.shape[:2]
-    he, we = edited.shape[:2]
+    he, we = edited.shape[:2]       # images or Grey copies
     so = min(1.0, cfg.feature_px / w)
     # the edit at about the same pixel count as the input's copy: its content scale is then within
     # the pyramid's reach for the framings editors produce
@@ -261,6 +322,13 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
         return None, 0
     matches = cv2.BFMatcher(norm).knnMatch(da, db, k=2)
     good = [m[0] for m in matches if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance]
+    # one match per edit keypoint (the closest): many input keypoints on a repeated pattern matched
+    # to one edit keypoint let RANSAC agree on a zero-scale "similarity"
+    best_for: dict[int, cv2.DMatch] = {}
+    for m in good:
+        if m.trainIdx not in best_for or m.distance < best_for[m.trainIdx].distance:
+            best_for[m.trainIdx] = m
+    good = list(best_for.values())
     if len(good) < cfg.min_inliers:
         return None, 0
     pa = np.float32([ka[m.queryIdx].pt for m in good])
@@ -268,7 +336,7 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
     M, inl = cv2.estimateAffinePartial2D(pa, pb, method=cv2.RANSAC, ransacReprojThreshold=cfg.ransac_px,
                                          maxIters=2000, confidence=0.995)
     n_in = int(inl.sum()) if inl is not None else 0
-    if M is None or n_in < cfg.min_inliers:
+    if M is None or n_in < cfg.min_inliers or not (0.2 < np.sqrt(abs(np.linalg.det(M[:, :2]))) < 5.0):
         return None, n_in
     # back to full-size pixels: x_e = (M @ [x * so, 1]) / se
     M = M.astype(np.float64)
@@ -287,66 +355,83 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     kind0 = "identity" if edited.shape[:2] == original.shape[:2] else "resize"
     if not cfg.ecc:
         return resized, Registration(kind0, None, float("nan"), ms=(time.perf_counter() - t0) * 1e3, tried=[kind0])
+    go, gr = Grey(original), Grey(resized)   # one grey copy of each, and each smaller copy once
     # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
-    coarse = coarse_ncc(original, resized) if cfg.features else 1.0
-    if coarse >= cfg.min_coarse_ncc:
-        warp, cc = ecc_affine(original, resized, None, cfg.max_px)
+    coarse = coarse_ncc(go, gr) if cfg.features else 1.0
+    pre_failed = False
+    if (cfg.min_coarse_ncc <= coarse < cfg.precheck_below_ncc and cfg.features and cfg.precheck_px
+            and cfg.precheck_px < min(cfg.max_px, w)):
+        wp, _ = ecc_affine(go, gr, None, cfg.precheck_px, iterations=cfg.precheck_iterations)
+        pre_failed = wp is None or not _plausible_small(wp, w, h)
+
+    def fast_path() -> Registration:
+        if coarse >= cfg.min_coarse_ncc:
+            warp, cc = ecc_affine(go, gr, None, cfg.max_px)
+        else:
+            warp, cc = None, float("nan")
+        ok = warp is not None and _plausible_small(warp, w, h)
+        return Registration(f"{kind0}+ecc", warp if ok else None, 1 - cc if ok else float("nan"),
+                            tried=[f"{kind0}+ecc" if coarse >= cfg.min_coarse_ncc else f"{kind0}(coarse ncc {coarse:.2f})"])
+
+    def done(r: Registration) -> tuple[np.ndarray, Registration]:
+        if r.warp is None:
+            r.kind = kind0
+        r.coverage = _coverage_frac(r.warp, w, h)
+        r.ms = (time.perf_counter() - t0) * 1e3
+        return resized, r
+
+    if pre_failed:  # a re-framing: the full ECC only if the keypoints find nothing either
+        fast = Registration(f"{kind0}+ecc", None, float("nan"), tried=[f"{kind0}+ecc@{cfg.precheck_px}px"])
     else:
-        warp, cc = None, float("nan")
-    fast_ok = warp is not None and _plausible_small(warp, w, h)
-    fast = Registration(f"{kind0}+ecc", warp if fast_ok else None, 1 - cc if fast_ok else float("nan"),
-                        tried=[f"{kind0}+ecc" if coarse >= cfg.min_coarse_ncc else f"{kind0}(coarse ncc {coarse:.2f})"])
-    if fast_ok and fast.residual <= cfg.max_fast_residual or not cfg.features:
-        fast.coverage = _coverage_frac(fast.warp, w, h)
-        fast.ms = (time.perf_counter() - t0) * 1e3
-        if not fast_ok:
-            fast.kind = kind0
-        return resized, fast
-    # --- the edit was re-framed (or re-rendered): keypoints, then ECC from their estimate ---------
+        fast = fast_path()
+        if fast.warp is not None and fast.residual <= cfg.max_fast_residual or not cfg.features:
+            return done(fast)
+    # --- the edit was re-framed (or re-rendered): keypoints, then dense flow from their estimate ---
     best = fast
-    M, n_in = feature_similarity(original, edited, cfg)
+    ge = Grey(edited)
+    M, n_in = feature_similarity(go, ge, cfg)
     tried = fast.tried + [cfg.features]
+    if (M is None or n_in < cfg.retry_below_inliers) and cfg.retry_px:
+        M2, n2 = feature_similarity(go, ge, replace(cfg, feature_px=cfg.retry_px, n_features=cfg.retry_features))
+        tried.append(f"{cfg.features}@{cfg.retry_px}px")
+        if M2 is not None and (M is None or n2 >= n_in):
+            M, n_in = M2, n2
     if M is not None:
         he, we = edited.shape[:2]
         init = np.diag([w / we, h / he]) @ M          # input grid -> resized grid
         if _coverage_frac(init, w, h) >= cfg.min_coverage:
-            # the flow is measured after warping by the current estimate: a second pass removes
-            # what the first left (a keypoint estimate can be off by a few px at the far corners)
-            # one grey copy of the edit at about the analysis scale for every pass below (the
-            # resizes of a 1024x1024 edit were a third of this path's time)
-            eg = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
-            c0 = float(np.sqrt(abs(np.linalg.det(M[:, :2])))) * min(1.0, cfg.flow_px / w) ** -1
-            Se = np.eye(2)
-            if c0 > 1.25:
-                eg = cv2.resize(eg, (max(16, int(round(we / c0))), max(16, int(round(he / c0)))), interpolation=cv2.INTER_AREA)
-                Se = np.diag([eg.shape[1] / we, eg.shape[0] / he])
-            Ms = Se @ M
-            Ar = None
+            # refine with an affine fitted to the dense flow left after the keypoint estimate (one
+            # pass at <= 480 px: the keypoint estimate is within a few px, which DIS's coarse-to-fine
+            # search absorbs); kept only when edges agree better under it (gradient correlation).
+            # ECC from the keypoint estimate drifted by ~1 % in scale on flat-shaded scenes.
+            Ar = M
+            s_flow = min(1.0, cfg.flow_px / w)
             for _ in range(cfg.flow_passes):
-                nxt = flow_refine(original, eg, Ms if Ar is None else Ar, cfg.flow_px, eg, cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+                nxt = flow_refine(go, ge, Ar, cfg.flow_px, preset=cfg.flow_preset)
                 if nxt is None:
                     break
+                moved = _corner_shift_px(np.linalg.solve(np.vstack([nxt, [0, 0, 1]]), np.vstack([Ar, [0, 0, 1]]))[:2],
+                                         np.eye(2, 3), w, h) * s_flow
                 Ar = nxt
-            refined = None if Ar is None else np.diag([w / we, h / he]) @ np.linalg.inv(Se) @ Ar
-            # refine with the dense flow left after the keypoint estimate (an affine fitted to it);
-            # keep it only when edges agree better under it (gradient correlation at <= 640 px).
-            # ECC from the keypoint estimate drifted by ~1 % in scale on flat-shaded scenes.
+                if moved <= cfg.flow_again_px:
+                    break
             cand = Registration(cfg.features, init, float("nan"), n_inliers=n_in)
-            if refined is not None and _corner_shift_px(refined, init, w, h) < 0.02 * w:
-                g0 = _edge_residual(original, eg, Ms, edited_grey=eg)
-                g1 = _edge_residual(original, eg, Ar, edited_grey=eg)
-                if g1 < g0:
+            if Ar is not M:
+                refined = np.diag([w / we, h / he]) @ Ar
+                if _corner_shift_px(refined, init, w, h) < 0.02 * w and (
+                        _edge_residual(go, ge, Ar, cfg.edge_px) < _edge_residual(go, ge, M, cfg.edge_px)):
                     cand = Registration(f"{cfg.features}+flow", refined, float("nan"), n_inliers=n_in)
-            cand.residual = _residual(original, resized, cand.warp, cfg.max_px)
+            cand.residual = _residual(go, gr, cand.warp, cfg.max_px)
             if not np.isfinite(best.residual) or cand.residual < best.residual - cfg.better_by:
                 best = cand
                 best.fast_residual = fast.residual
+    if best is fast and pre_failed:  # the keypoints found nothing: what the full ECC makes of it, as before
+        fast = best = fast_path()
+        tried = tried + fast.tried
+        if fast.warp is None:
+            best.kind = kind0
     best.tried = tried
-    if best.warp is None:
-        best.kind = kind0
-    best.coverage = _coverage_frac(best.warp, w, h)
-    best.ms = (time.perf_counter() - t0) * 1e3
-    return resized, best
+    return done(best)
 
 
 def _corner_shift_px(a: np.ndarray, b: np.ndarray, w: int, h: int) -> float:
@@ -370,20 +455,23 @@ def _residual(original: np.ndarray, resized: np.ndarray, warp: np.ndarray, max_p
     return float(1 - (x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
 
 
-def _edge_residual(original: np.ndarray, edited: np.ndarray, A: np.ndarray, max_px: int = 480,
+def _edge_residual(original, edited, A: np.ndarray, max_px: int = 480,
                    edited_grey: np.ndarray | None = None) -> float:
     """1 - correlation of gradient magnitudes under A (input px -> raw edit px): sharper than grey
-    correlation on scenes of flat surfaces, where a 1 % scale error hardly changes the grey values."""
-    h, w = original.shape[:2]
-    s = min(1.0, max_px / w)
-    size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
-    a = _grey_small(original, size).astype(np.float32)
-    Ws = A @ np.diag([1 / s, 1 / s, 1.0])
-    eg = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY) if edited_grey is None else edited_grey
-    b = cv2.warpAffine(eg.astype(np.float32), Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
+    correlation on scenes of flat surfaces, where a 1 % scale error hardly changes the grey values.
+    Images or `Grey` copies."""
+    go = original if isinstance(original, Grey) else Grey(original)
+    ge = edited if isinstance(edited, Grey) else Grey(edited if edited_grey is None else edited_grey)
+    h, w = go.shape
+    size, s = _size(w, h, max_px)
+    src, Ws = _edit_source(ge, A @ np.diag([1 / s, 1 / s, 1.0]))
+    b = cv2.warpAffine(src.astype(np.float32), Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
     m = cv2.erode((b >= 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     g = lambda x: cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))  # noqa: E731
-    x, y = g(cv2.GaussianBlur(a, (0, 0), 1.0))[m], g(cv2.GaussianBlur(np.maximum(b, 0), (0, 0), 1.0))[m]
+    key = ("gradmag", size)
+    if key not in go.memo:
+        go.memo[key] = g(cv2.GaussianBlur(go.at(size).astype(np.float32), (0, 0), 1.0))
+    x, y = go.memo[key][m], g(cv2.GaussianBlur(np.maximum(b, 0), (0, 0), 1.0))[m]
     if x.size < 100:
         return float("inf")
     x, y = x - x.mean(), y - y.mean()
@@ -407,7 +495,7 @@ def apply_warp(resized: np.ndarray, warp: np.ndarray | None, reframed: bool = Fa
     c = float(np.sqrt(abs(np.linalg.det(A[:, :2]))))
     src = edited
     if c > 1.25:  # the edit shows the input magnified: shrink it uniformly first (no aliasing)
-        src = cv2.resize(edited, (max(16, int(round(we / c))), max(16, int(round(he / c)))), interpolation=cv2.INTER_AREA)
+        src = shrink(edited, (max(16, int(round(we / c))), max(16, int(round(he / c)))))
         A = np.diag([src.shape[1] / we, src.shape[0] / he]) @ A
     return cv2.warpAffine(src, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
