@@ -376,7 +376,12 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     framing = (f" (the edit was re-framed: registered by {reg.kind}, residual {reg.residual:.3f}, "
                f"showing {reg.coverage:.0%} of the input)") if reg.reframed else ""
 
-    if (margin and not dots) or cut:
+    # a dot in the margin beside a speck on the scene (a few px of JPEG/WebP green on a green
+    # edge) is the model's marker in the margin: the speck is no marker of comparable weight
+    margin_wins = bool(margin and dots) and dots[0]["area_px"] < cfg.ambiguous_ratio * max(
+        m["area_px"] for m in margin) / max(1e-9, abs(float(np.linalg.det(np.diag([edited.shape[1] / w, edited.shape[0] / h])
+                                                                         @ warp[:, :2]))))
+    if (margin and not dots) or margin_wins or cut:
         det.status, det.pixel = Status.MARKER_OUT_OF_VIEW, None
         where = (f"at ({margin[0]['pixel'][0]:.0f}, {margin[0]['pixel'][1]:.0f}) on the input grid, outside the part of "
                  "the scene the edit shows" if not cut else

@@ -47,9 +47,17 @@ class RegistrationConfig:
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
     flow_px: int = 640                # the dense-flow refinement of the keypoint estimate works at this width
     flow_passes: int = 2              # a second pass only when the first moved the estimate by more than
-    flow_again_px: float = 1.0        # this (px at the flow's scale, at the far corners): a poor keypoint fit
-    flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST   # MEDIUM: 4x the time, no better after the edge check
-    edge_px: int = 320                # the gradient correlation that accepts the refinement, at this width
+    flow_again_px: float = 0.25       # this (px at the flow's scale, at the far corners): a poor keypoint fit
+    flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
+    # DIS settings over the preset (None: the preset's): an affine is fitted to the flow, so the
+    # variational smoothing is not needed, but the finest pyramid level matters (FAST's finest is 1/4
+    # of the image: too coarse to place edges within a pixel)
+    flow_finest_scale: int | None = 1
+    flow_patch: int | None = None
+    flow_stride: int | None = None
+    flow_gd_iterations: int | None = None
+    flow_vr_iterations: int | None = 0
+    edge_px: int = 480                # the gradient correlation that picks the refinement, at this width (320: too coarse)
     precheck_px: int = 160            # ECC at this width first (20 iterations, ~2 ms): a re-framing that got past the
     precheck_iterations: int = 15     # coarse look leaves an implausible warp here, and the full ECC (up to 60
                                       # iterations at max_px, ~35 ms when it does not converge) is skipped; 0: off
@@ -98,10 +106,10 @@ class Grey:
         return g
 
 
-def shrink(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+def shrink(img: np.ndarray, size: tuple[int, int], rest: int = cv2.INTER_LINEAR) -> np.ndarray:
     """`img` at a smaller `size`, area-filtered. OpenCV's area filter is fast for whole-number
     factors only (1280 -> 640 grey 0.04 ms, 1280 -> 480 1.6 ms; a 1024x1024 colour edit to 720 px
-    7 ms): the largest whole factor by area, the rest (< 2x) bilinear."""
+    7-9 ms): the largest whole factor by area, the rest (< 2x) by `rest` (bilinear by default)."""
     h, w = img.shape[:2]
     if (w, h) == tuple(size):
         return img
@@ -110,7 +118,10 @@ def shrink(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
     if k >= 2:
         img = cv2.resize(img, (w // k, h // k), interpolation=cv2.INTER_AREA)
-    return cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(img, size, interpolation=rest)
+
+
+APPLY_REST = cv2.INTER_LINEAR   # how apply_warp shrinks a magnified edit by the part of c below a whole factor
 
 
 def _grey_small(img, size: tuple[int, int]) -> np.ndarray:
@@ -205,8 +216,20 @@ def _grad2(go: Grey, size: tuple[int, int]) -> np.ndarray:
     return go.memo[key]
 
 
+def dis_flow(cfg: RegistrationConfig):
+    """The DIS optical flow the refinement uses: cfg.flow_preset with the cfg.flow_* overrides."""
+    d = cv2.DISOpticalFlow_create(cfg.flow_preset)
+    for v, setter in ((cfg.flow_finest_scale, d.setFinestScale), (cfg.flow_patch, d.setPatchSize),
+                      (cfg.flow_stride, d.setPatchStride), (cfg.flow_gd_iterations, d.setGradientDescentIterations),
+                      (cfg.flow_vr_iterations, d.setVariationalRefinementIterations)):
+        if v is not None:
+            setter(int(v))
+    return d
+
+
 def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
-                edited_grey: np.ndarray | None = None, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST) -> np.ndarray | None:
+                edited_grey: np.ndarray | None = None, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST,
+                flow=None) -> np.ndarray | None:
     """Refine A (input px -> raw edit px) by an affine fitted to the DIS optical flow between the
     input and the edit warped by A (robust: passes dropping the worst residuals; textured pixels
     only). Local edits are outliers of a global fit. Images or `Grey` copies."""
@@ -219,7 +242,7 @@ def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
     b = cv2.warpAffine(src, Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
     valid = cv2.warpAffine(np.full(src.shape, 255, np.uint8), Ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                            borderValue=0)
-    flow = cv2.DISOpticalFlow_create(preset).calc(a, b, None)
+    flow = (flow or cv2.DISOpticalFlow_create(preset)).calc(a, b, None)
     keep = cv2.erode(valid, np.ones((17, 17), np.uint8)) > 0
     keep &= _grad2(go, size) > 20.0 ** 2
     ys, xs = np.nonzero(keep)
@@ -391,36 +414,47 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     ge = Grey(edited)
     M, n_in = feature_similarity(go, ge, cfg)
     tried = fast.tried + [cfg.features]
+    starts = [] if M is None else [M]
     if (M is None or n_in < cfg.retry_below_inliers) and cfg.retry_px:
+        # few inliers: keypoints again at a finer scale; both estimates are refined and the best
+        # refinement kept (more inliers is not always the better fit)
         M2, n2 = feature_similarity(go, ge, replace(cfg, feature_px=cfg.retry_px, n_features=cfg.retry_features))
         tried.append(f"{cfg.features}@{cfg.retry_px}px")
-        if M2 is not None and (M is None or n2 >= n_in):
-            M, n_in = M2, n2
+        if M2 is not None:
+            starts.append(M2)
+            if M is None or n2 > n_in:
+                M, n_in = M2, n2
     if M is not None:
         he, we = edited.shape[:2]
         init = np.diag([w / we, h / he]) @ M          # input grid -> resized grid
         if _coverage_frac(init, w, h) >= cfg.min_coverage:
-            # refine with an affine fitted to the dense flow left after the keypoint estimate (one
-            # pass at <= 480 px: the keypoint estimate is within a few px, which DIS's coarse-to-fine
-            # search absorbs); kept only when edges agree better under it (gradient correlation).
-            # ECC from the keypoint estimate drifted by ~1 % in scale on flat-shaded scenes.
-            Ar = M
+            # refine with an affine fitted to the dense flow left after the keypoint estimate (at
+            # <= 640 px; a second pass only when the first moved the estimate by more than a pixel).
+            # Each pass is a candidate beside the keypoint estimate; the one under which edges agree
+            # best (gradient correlation) is kept: a pass can diverge from a poor keypoint fit on
+            # flat-shaded scenes. ECC from the keypoint estimate drifted by ~1 % in scale there.
+            cands = []
             s_flow = min(1.0, cfg.flow_px / w)
-            for _ in range(cfg.flow_passes):
-                nxt = flow_refine(go, ge, Ar, cfg.flow_px, preset=cfg.flow_preset)
-                if nxt is None:
-                    break
-                moved = _corner_shift_px(np.linalg.solve(np.vstack([nxt, [0, 0, 1]]), np.vstack([Ar, [0, 0, 1]]))[:2],
-                                         np.eye(2, 3), w, h) * s_flow
-                Ar = nxt
-                if moved <= cfg.flow_again_px:
-                    break
-            cand = Registration(cfg.features, init, float("nan"), n_inliers=n_in)
-            if Ar is not M:
-                refined = np.diag([w / we, h / he]) @ Ar
-                if _corner_shift_px(refined, init, w, h) < 0.02 * w and (
-                        _edge_residual(go, ge, Ar, cfg.edge_px) < _edge_residual(go, ge, M, cfg.edge_px)):
-                    cand = Registration(f"{cfg.features}+flow", refined, float("nan"), n_inliers=n_in)
+            for M0 in starts:
+                cands.append((cfg.features, M0))
+                Ar = M0
+                for _ in range(cfg.flow_passes):
+                    nxt = flow_refine(go, ge, Ar, cfg.flow_px, flow=dis_flow(cfg))
+                    shift = _corner_shift_px(nxt, M0, we, he) * w / we if nxt is not None else np.inf
+                    if shift >= 0.04 * w:   # lost: a refinement moves a keypoint fit by a few px, not tens
+                        break
+                    moved = _corner_shift_px(np.linalg.solve(np.vstack([nxt, [0, 0, 1]]), np.vstack([Ar, [0, 0, 1]]))[:2],
+                                             np.eye(2, 3), w, h) * s_flow
+                    Ar = nxt
+                    if shift < 0.02 * w:
+                        cands.append((f"{cfg.features}+flow", Ar))
+                    if moved <= cfg.flow_again_px:
+                        break
+            if len(cands) > 1:
+                kind, A_best = min(cands, key=lambda c: _edge_residual(go, ge, c[1], cfg.edge_px))
+            else:
+                kind, A_best = cands[0]
+            cand = Registration(kind, np.diag([w / we, h / he]) @ A_best, float("nan"), n_inliers=n_in)
             cand.residual = _residual(go, gr, cand.warp, cfg.max_px)
             if not np.isfinite(best.residual) or cand.residual < best.residual - cfg.better_by:
                 best = cand
@@ -495,7 +529,11 @@ def apply_warp(resized: np.ndarray, warp: np.ndarray | None, reframed: bool = Fa
     c = float(np.sqrt(abs(np.linalg.det(A[:, :2]))))
     src = edited
     if c > 1.25:  # the edit shows the input magnified: shrink it uniformly first (no aliasing)
-        src = shrink(edited, (max(16, int(round(we / c))), max(16, int(round(he / c)))))
+        k = int(c)
+        if k >= 2 and c / k <= 1.25:   # by a whole factor (fast area filter); the warp takes the rest
+            src = cv2.resize(edited, (we // k, he // k), interpolation=cv2.INTER_AREA)
+        else:
+            src = shrink(edited, (max(16, int(round(we / c))), max(16, int(round(he / c)))), APPLY_REST)
         A = np.diag([src.shape[1] / we, src.shape[0] / he]) @ A
     return cv2.warpAffine(src, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
