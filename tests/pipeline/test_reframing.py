@@ -51,9 +51,9 @@ def _dist(a, b):
 @pytest.mark.parametrize("codec", CODECS)
 @pytest.mark.parametrize("kind", REFRAMINGS)
 def test_reframed_edit_finds_the_dot_on_the_input_grid(scenes, size, codec, kind):
-    if kind == "crop_square" and size == "640x480":
-        pytest.xfail("known miss: the 1024 px square crop of the 640x480 sample is called scene_distorted - "
-                     "residual flow of ~2.5 px in a band near the bottom edge after registration (see docs/registration.md)")
+    if kind == "crop_square" and size == "640x480" and codec == "webp":
+        pytest.xfail("known miss: the 1024 px square crop of the 640x480 sample, as WebP, is refused - residual flow of "
+                     "~2.5 px in a band near the bottom edge after registration (see docs/registration.md); the JPEG one passes")
     img, target = scenes[size]
     r = max(6, img.shape[1] // 100)
     edited, info = edit_like_a_provider(draw_dot(img, *target, r=r), kind, codec, [target])
