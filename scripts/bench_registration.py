@@ -85,6 +85,11 @@ def main() -> None:
         REFRAMINGS = ()
     from pipeline.bench.editsim import draw_dot
 
+    import os
+    import sys
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_pipeline import host_reference_ms
+    print(f"host reference workload {host_reference_ms():.1f} ms (scripts/bench_pipeline.py; lower = faster host now)")
     for w, h in ((640, 480), (1280, 720)):
         task = make_sample_task(w, h)
         img = task.scene.color
@@ -103,6 +108,7 @@ def main() -> None:
             row.append(f"{kind} {_p50(lambda: detect_marker(img, out), args.runs):.1f}"
                        f" ({det.registration.kind}){tag}")
         print(f"detect_marker p50 ms {w}x{h}: " + ", ".join(row))
+    print(f"host reference workload {host_reference_ms():.1f} ms")
 
     if not REFRAMINGS or not args.tasks:
         return

@@ -46,7 +46,7 @@ class RegistrationConfig:
     min_coarse_ncc: float = 0.7       # below this at 64 px wide the per-axis resize is far off: skip the fast ECC
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
     flow_px: int = 640                # the dense-flow refinement of the keypoint estimate works at this width
-    flow_passes: int = 2              # a second pass only when the first moved the estimate by more than
+    flow_passes: int = 3              # another pass only when the first moved the estimate by more than
     flow_again_px: float = 0.25       # this (px at the flow's scale, at the far corners): a poor keypoint fit
     flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
     # DIS settings over the preset (None: the preset's): an affine is fitted to the flow, so the
