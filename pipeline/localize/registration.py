@@ -57,6 +57,8 @@ class RegistrationConfig:
     flow_stride: int | None = None
     flow_gd_iterations: int | None = None
     flow_vr_iterations: int | None = 0
+    flow_fit: bool | str = "both"     # affine fitted to the whole flow (False), along the gradient (True), both
+                                      # (each a candidate; the chain goes on from the one edges agree with best)
     edge_px: int = 480                # the gradient correlation that picks the refinement, at this width (320: too coarse)
     precheck_px: int = 160            # ECC at this width first (20 iterations, ~2 ms): a re-framing that got past the
     precheck_iterations: int = 15     # coarse look leaves an implausible warp here, and the full ECC (up to 60
@@ -207,13 +209,18 @@ def _edit_source(ge: Grey, Ws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return src, np.diag([src.shape[1] / we, src.shape[0] / he]) @ Ws
 
 
-def _grad2(go: Grey, size: tuple[int, int]) -> np.ndarray:
-    """Squared grey gradient of the blurred copy at `size` (made once per image and size)."""
-    key = ("grad2", size)
+def _grads(go: Grey, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(gx, gy, gx^2 + gy^2) of the blurred grey copy at `size` (made once per image and size)."""
+    key = ("grads", size)
     if key not in go.memo:
         af = cv2.GaussianBlur(go.at(size), (0, 0), 1.0).astype(np.float32)
-        go.memo[key] = cv2.Sobel(af, cv2.CV_32F, 1, 0) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1) ** 2
+        gx, gy = cv2.Sobel(af, cv2.CV_32F, 1, 0), cv2.Sobel(af, cv2.CV_32F, 0, 1)
+        go.memo[key] = (gx, gy, gx * gx + gy * gy)
     return go.memo[key]
+
+
+def _grad2(go: Grey, size: tuple[int, int]) -> np.ndarray:
+    return _grads(go, size)[2]
 
 
 def dis_flow(cfg: RegistrationConfig):
@@ -229,10 +236,11 @@ def dis_flow(cfg: RegistrationConfig):
 
 def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
                 edited_grey: np.ndarray | None = None, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST,
-                flow=None) -> np.ndarray | None:
+                flow=None, normal: bool | str = False):
     """Refine A (input px -> raw edit px) by an affine fitted to the DIS optical flow between the
     input and the edit warped by A (robust: passes dropping the worst residuals; textured pixels
-    only). Local edits are outliers of a global fit. Images or `Grey` copies."""
+    only). Local edits are outliers of a global fit. Images or `Grey` copies. normal=True fits the
+    flow along the gradient only; "both": [full fit, normal fit] from the same flow."""
     go = original if isinstance(original, Grey) else Grey(original)
     ge = edited if isinstance(edited, Grey) else Grey(edited if edited_grey is None else edited_grey)
     h, w = go.shape
@@ -251,21 +259,38 @@ def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
     step = max(1, len(xs) // 20000)
     ys, xs = ys[::step], xs[::step]
     fx, fy = flow[ys, xs, 0].astype(np.float64), flow[ys, xs, 1].astype(np.float64)
+    gx, gy, g2 = (g[ys, xs].astype(np.float64) for g in _grads(go, size))
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
-    X = np.stack([xs, ys, np.ones_like(xs)], 1)
-    T = np.stack([xs + fx, ys + fy], 1)
-    m = np.ones(len(xs), bool)
-    D = None
-    for _ in range(3):
-        if m.sum() < 100:
-            return None
-        D, *_ = np.linalg.lstsq(X[m], T[m], rcond=None)       # (3, 2): [x, y, 1] -> x + f
-        r = np.hypot(*(X @ D - T).T)
-        m = r < max(1.0, float(np.percentile(r[m], 80)))
-    D3 = np.vstack([D.T, [0, 0, 1]])                            # small input px -> small warped px
-    Ws3 = np.vstack([Ws, [0, 0, 1]])
-    A_src = (Ws3 @ D3 @ np.diag([s, s, 1.0]))[:2]               # full input px -> (shrunk) edit px
-    return np.diag([ge.shape[1] / src.shape[1], ge.shape[0] / src.shape[0]]) @ A_src
+    out = []
+    for nrm in ((False, True) if normal == "both" else (bool(normal),)):
+        if nrm:
+            # fit the flow's component along the image gradient only: on an edge, flow along the
+            # edge is unobserved (the aperture problem) and DIS fills it from neighbours, which
+            # biases a full fit on scenes of flat surfaces whose texture is their edges
+            gn = np.sqrt(g2)
+            ux, uy = gx / gn, gy / gn
+            X = np.stack([ux * xs, ux * ys, ux, uy * xs, uy * ys, uy], 1)
+            T = ux * (xs + fx) + uy * (ys + fy)
+        else:
+            X = np.stack([xs, ys, np.ones_like(xs)], 1)
+            T = np.stack([xs + fx, ys + fy], 1)
+        m = np.ones(len(xs), bool)
+        D = None
+        for _ in range(3):
+            if m.sum() < 100:
+                D = None
+                break
+            D, *_ = np.linalg.lstsq(X[m], T[m], rcond=None)
+            r = np.abs(X @ D - T) if nrm else np.hypot(*(X @ D - T).T)
+            m = r < max(0.5 if nrm else 1.0, float(np.percentile(r[m], 80)))
+        if D is None:
+            out.append(None)
+            continue
+        D3 = np.vstack([D.reshape(2, 3), [0, 0, 1]]) if nrm else np.vstack([D.T, [0, 0, 1]])  # small input px -> small warped px
+        Ws3 = np.vstack([Ws, [0, 0, 1]])
+        A_src = (Ws3 @ D3 @ np.diag([s, s, 1.0]))[:2]               # full input px -> (shrunk) edit px
+        out.append(np.diag([ge.shape[1] / src.shape[1], ge.shape[0] / src.shape[0]]) @ A_src)
+    return out if normal == "both" else out[0]
 
 
 def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
@@ -435,23 +460,28 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
             # flat-shaded scenes. ECC from the keypoint estimate drifted by ~1 % in scale there.
             cands = []
             s_flow = min(1.0, cfg.flow_px / w)
+            edge: dict[int, float] = {}
+            score = lambda A: edge.setdefault(id(A), _edge_residual(go, ge, A, cfg.edge_px))  # noqa: E731
             for M0 in starts:
                 cands.append((cfg.features, M0))
                 Ar = M0
                 for _ in range(cfg.flow_passes):
-                    nxt = flow_refine(go, ge, Ar, cfg.flow_px, flow=dis_flow(cfg))
-                    shift = _corner_shift_px(nxt, M0, we, he) * w / we if nxt is not None else np.inf
-                    if shift >= 0.04 * w:   # lost: a refinement moves a keypoint fit by a few px, not tens
+                    fits = flow_refine(go, ge, Ar, cfg.flow_px, flow=dis_flow(cfg), normal=cfg.flow_fit)
+                    fits = [f for f in (fits if isinstance(fits, list) else [fits]) if f is not None
+                            and _corner_shift_px(f, M0, we, he) * w / we < 0.04 * w]  # lost: tens of px
+                    if not fits:
                         break
+                    for f in fits:
+                        if _corner_shift_px(f, M0, we, he) * w / we < 0.02 * w:
+                            cands.append((f"{cfg.features}+flow", f))
+                    nxt = min(fits, key=score) if len(fits) > 1 else fits[0]
                     moved = _corner_shift_px(np.linalg.solve(np.vstack([nxt, [0, 0, 1]]), np.vstack([Ar, [0, 0, 1]]))[:2],
                                              np.eye(2, 3), w, h) * s_flow
                     Ar = nxt
-                    if shift < 0.02 * w:
-                        cands.append((f"{cfg.features}+flow", Ar))
                     if moved <= cfg.flow_again_px:
                         break
             if len(cands) > 1:
-                kind, A_best = min(cands, key=lambda c: _edge_residual(go, ge, c[1], cfg.edge_px))
+                kind, A_best = min(cands, key=lambda c: score(c[1]))
             else:
                 kind, A_best = cands[0]
             cand = Registration(kind, np.diag([w / we, h / he]) @ A_best, float("nan"), n_inliers=n_in)
