@@ -46,8 +46,8 @@ class RegistrationConfig:
     min_coarse_ncc: float = 0.7       # below this at 64 px wide the per-axis resize is far off: skip the fast ECC
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
     flow_px: int = 640                # the dense-flow refinement of the keypoint estimate works at this width
-    flow_passes: int = 2              # another pass only when the first moved the estimate by more than
-    flow_again_px: float = 0.5        # this (px at the flow's scale, at the far corners): a poor keypoint fit
+    flow_passes: int = 3              # another pass only when the first moved the estimate by more than
+    flow_again_px: float = 0.25       # this (px at the flow's scale, at the far corners): a poor keypoint fit
     flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
     # DIS settings over the preset (None: the preset's): an affine is fitted to the flow, so the
     # variational smoothing is not needed, but the finest pyramid level matters (FAST's finest is 1/4
@@ -256,7 +256,7 @@ def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
     ys, xs = np.nonzero(keep)
     if len(xs) < 200:
         return None
-    step = max(1, len(xs) // 8000)
+    step = max(1, len(xs) // 20000)
     ys, xs = ys[::step], xs[::step]
     fx, fy = flow[ys, xs, 0].astype(np.float64), flow[ys, xs, 1].astype(np.float64)
     gx, gy, g2 = (g[ys, xs].astype(np.float64) for g in _grads(go, size))
@@ -280,11 +280,7 @@ def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
             if m.sum() < 100:
                 D = None
                 break
-            Xm = X[m]
-            try:  # normal equations: 6 (or 3) unknowns over thousands of pixels, ~5x quicker than lstsq's SVD
-                D = np.linalg.solve(Xm.T @ Xm, Xm.T @ T[m])
-            except np.linalg.LinAlgError:
-                D, *_ = np.linalg.lstsq(Xm, T[m], rcond=None)
+            D, *_ = np.linalg.lstsq(X[m], T[m], rcond=None)
             r = np.abs(X @ D - T) if nrm else np.hypot(*(X @ D - T).T)
             m = r < max(0.5 if nrm else 1.0, float(np.percentile(r[m], 80)))
         if D is None:
@@ -464,11 +460,12 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
             # flat-shaded scenes. ECC from the keypoint estimate drifted by ~1 % in scale there.
             cands = []
             s_flow = min(1.0, cfg.flow_px / w)
-            edge: dict[int, float] = {}
+            edge: dict[int, tuple[np.ndarray, float]] = {}   # by id, holding the array (no id reuse)
+
             def score(A: np.ndarray) -> float:
                 if id(A) not in edge:
-                    edge[id(A)] = _edge_residual(go, ge, A, cfg.edge_px)
-                return edge[id(A)]
+                    edge[id(A)] = (A, _edge_residual(go, ge, A, cfg.edge_px))
+                return edge[id(A)][1]
             for M0 in starts:
                 cands.append((cfg.features, M0))
                 Ar = M0
