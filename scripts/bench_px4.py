@@ -124,6 +124,8 @@ def main() -> int:
     ap.add_argument("--plan", default=None, help="PLAN.json (default: the sample task's, generated)")
     ap.add_argument("--out", default=str(ROOT / "build" / "bench_px4"))
     ap.add_argument("--timeout", type=float, default=180.0)
+    ap.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="set on PX4 before each flight (px4-cmd param set), e.g. for a tuning experiment")
     ap.add_argument("extra", nargs="*", help="after --: more `execute` options")
     args = ap.parse_args()
     if not (PX4_DIR / "start").exists():
@@ -142,6 +144,10 @@ def main() -> int:
             subprocess.run(["rm", "-rf", str(wd)], check=True)
         load0 = os.getloadavg()[0]
         pid = start_px4(args.instance, wd)
+        for nv in args.px4_param:
+            name, value = nv.split("=", 1)
+            subprocess.run([str(PX4_DIR / "px4-cmd"), str(wd), "param", "--instance", str(args.instance), "set", name, value], check=True,
+                           capture_output=True)
         cmd = ["aermani-place", "execute", str(plan), "--connect", f"udpin://127.0.0.1:{port}",
                "--pose-source", "sitl-truth", "--yes", "--json", *args.extra]
         t0 = time.monotonic()
@@ -186,7 +192,7 @@ def main() -> int:
                "vehicle_rate_hz_min": min((r["setpoints_at_vehicle"]["rate_hz"] or 0) for r in rows),
                "vehicle_p99_ms_max": max((r["setpoints_at_vehicle"]["p99_ms"] or 0) for r in rows),
                "vehicle_max_gap_ms": max((r["setpoints_at_vehicle"]["max_gap_ms"] or 0) for r in rows),
-               "nproc": os.cpu_count(), "extra_args": args.extra}
+               "nproc": os.cpu_count(), "extra_args": args.extra, "px4_params": args.px4_param}
     (out / "summary.json").write_text(json.dumps({"summary": summary, "runs": rows}, indent=1))
     print(json.dumps(summary))
     return 0 if summary["done"] == summary["runs"] else 1

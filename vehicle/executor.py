@@ -62,6 +62,8 @@ class ExecutorConfig:
     start_tolerance_m: float = 0.3      # farther than this from the plan start -> straight move first
     move_speed_m_s: float = 0.5         # takeoff / approach / abort-climb speed
     move_accel_m_s2: float = 0.5
+    transit_speed_max_m_s: float | None = 0.5  # the plan's transit is slowed to this (PX4 on SIH overshoots
+                                               # the approach pose by 20-30 cm after a 1 m/s transit)
     stale_telemetry_s: float = 0.8      # no position for this long = link lost (reported < 1 s)
     tracking_error_max_m: float = 0.15  # during descent and release
     approach_tolerance_m: float = 0.05  # settled at the approach pose before descending...
@@ -70,6 +72,11 @@ class ExecutorConfig:
     release_tolerance_m: float = 0.01   # gripper within this of the release point before opening
     release_max_speed_m_s: float = 0.05
     release_wait_s: float = 4.0         # give up (abort + climb) if it never settles there
+    # the autopilot's position loop can leave a steady offset of a few cm at a hold (PX4 on SIH: 1.5-3 cm
+    # in z over the 4 s release wait); at the release hold the executor trims its setpoint by a slow
+    # integral of the measured error while the vehicle is still, bounded per axis (0 disables)
+    hold_trim_gain_per_s: float = 0.5
+    hold_trim_max_m: float = 0.05
     gripper_instance: int = 1
     abort_action: str = "hold"          # "hold" | "climb"
     safe_z_world: float = 2.0           # gripper altitude an abort climbs to (never lower than now)
@@ -306,10 +313,10 @@ class Executor:
         finally:
             par.destroy()
 
-    async def _wait_estimate_follows(self, src, timeout_s: float = 15.0) -> None:
+    async def _wait_estimate_follows(self, src, timeout_s: float = 15.0, stable_s: float = 3.0) -> None:
         """After switching EKF2 to external vision, wait until its position follows the source (it
         resets onto it within a few seconds) and its covariance has come down to the source's noise,
-        both for a second in a row."""
+        both for stable_s in a row (PX4's own velocity check wants a few seconds after the reset)."""
         align = getattr(src, "align", None)
         sigma_ok = 3.0 * getattr(src, "sigma_m", 0.003)  # EKF2 settles near 2x the source noise
         t_end = time.monotonic() + timeout_s
@@ -341,7 +348,7 @@ class Executor:
                 t_good = None
             elif t_good is None:
                 t_good = time.monotonic()
-            elif time.monotonic() - t_good >= 1.0:
+            elif time.monotonic() - t_good >= stable_s:
                 return
         off = getattr(src, "misalignment_m", None)
         if off is not None and np.any(np.abs(off) >= 0.05):
@@ -633,7 +640,8 @@ class Executor:
             p_start[2] = self._ground_z_world
         mission = build_mission(plan, p_start, landed, p_body_gripper=self.cfg.p_body_gripper,
                                 start_tolerance_m=self.cfg.start_tolerance_m, move_speed_m_s=self.cfg.move_speed_m_s,
-                                move_accel_m_s2=self.cfg.move_accel_m_s2)
+                                move_accel_m_s2=self.cfg.move_accel_m_s2,
+                                transit_speed_max_m_s=self.cfg.transit_speed_max_m_s)
         self.check_mission(mission)  # everything we will command, before anything is armed
         self._gates = await self._check_position_quality()  # refuses a vehicle that cannot place this finely
         if not self.armed:
@@ -664,11 +672,25 @@ class Executor:
                         raise _Stop(st, f"arming refused by the vehicle ({e.result.name}): check its pre-arm messages") from None
                 self._armed_by_us = True
             self._phase("offboard")
-            try:
-                await self._cmd(self._offboard.start(), "offboard start")
-            except OffboardError as e:
-                st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.OFFBOARD_REFUSED
-                raise _Stop(st, f"the vehicle refused offboard mode ({e.result.name}); it stays as it was") from None
+            t_off_end = time.monotonic() + self.cfg.arm_retry_s
+            while True:
+                try:
+                    await self._cmd(self._offboard.start(), "offboard start")
+                    # PX4 acks the mode change and may still refuse it a moment later; believe the mode
+                    t_mode_end = time.monotonic() + 1.5
+                    while self.flight_mode != "OFFBOARD" and time.monotonic() < t_mode_end:
+                        await asyncio.sleep(0.05)
+                    if self.flight_mode == "OFFBOARD" or time.monotonic() >= t_off_end:
+                        break
+                    continue
+                except OffboardError as e:
+                    # like arming: PX4 refuses offboard for a moment after EKF2 reset onto a new aiding
+                    # source ("Switching to Offboard is currently not available")
+                    if e.result.name != "TIMEOUT" and time.monotonic() < t_off_end:
+                        await asyncio.sleep(0.5)
+                        continue
+                    st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.OFFBOARD_REFUSED
+                    raise _Stop(st, f"the vehicle refused offboard mode ({e.result.name}); it stays as it was") from None
         except _Stop as e:
             await self._leave_holding(on_ground=True)
             raise e
@@ -825,7 +847,7 @@ class Executor:
         frozen_label = {"liftoff": "takeoff", "takeoff_top": "takeoff", "approach": "settle", "release": "release",
                         "gripper": "release"}
         st = {"gate": 0, "shift": 0.0, "frozen_at": None, "gripper": None, "gripper_error": None,
-              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2])}
+              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2]), "trim": np.zeros(3), "p_plan": None}
         released = lambda: st["gate"] > len(gates) - 1  # noqa: E731 - the gripper gate passed
 
         def mission_time(t: float) -> float:
@@ -837,14 +859,15 @@ class Executor:
         def profile(t: float):
             tm = mission_time(t)
             p, v, ph = m.sample(tm)
+            st["p_plan"] = p
             frozen = st["gate"] < len(gates) and t - st["shift"] >= gates[st["gate"]]["t"]
             if frozen and st["frozen_at"] is None:
                 st["frozen_at"] = t
             if frozen:
                 st["phase"] = frozen_label[gates[st["gate"]]["name"]]
-                return p, np.zeros(3)
+                return p + st["trim"], np.zeros(3)
             st["phase"] = ph
-            return p, v
+            return p + st["trim"], v
 
         def pass_gate(t: float) -> None:
             st["shift"] = t - gates[st["gate"]]["t"]
@@ -854,12 +877,23 @@ class Executor:
             if st["gate"] < len(gates) and gates[st["gate"]]["t"] <= t - st["shift"]:
                 st["frozen_at"] = t
 
-        def on_tick(t: float, p_sp: np.ndarray) -> None:
+        def on_tick(t: float, p_cmd: np.ndarray) -> None:
             ph = st["phase"]
             self._phase(ph)
             if self.p_body_world is None or time.monotonic() - self.t_position_s > self.cfg.tracking_max_age_s:
                 return  # never judge on stale telemetry (a link loss is the link check's business)
-            err = float(np.linalg.norm(self.p_body_world - p_sp))
+            p_sp = st["p_plan"] if st["p_plan"] is not None else p_cmd  # judged against the plan, not the trim
+            d = self.p_body_world - p_sp
+            err = float(np.linalg.norm(d))
+            if ph in ("descent", "release"):
+                # lagging above a descending setpoint is the safe side: what counts is the horizontal
+                # error and any drop below the plan (PX4 trails a 0.25 m/s descent by ~10 cm)
+                err = float(np.hypot(np.hypot(d[0], d[1]), min(0.0, d[2])))
+            if st["frozen_at"] is not None and st["gate"] < len(gates) and self.cfg.hold_trim_gain_per_s > 0 and \
+                    gates[st["gate"]]["name"] in ("release", "gripper") and float(np.linalg.norm(self.v_world)) < 0.1:
+                lim = self.cfg.hold_trim_max_m
+                st["trim"] = np.clip(st["trim"] - self.cfg.hold_trim_gain_per_s * period * (self.p_body_world - p_sp),
+                                     -lim, lim)
             if ph in ("descent", "release"):
                 self._max_track = max(self._max_track, err)
                 self.bus.publish(TrackingErrorEvent(error_m=round(err, 4), phase=ph))

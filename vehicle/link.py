@@ -102,6 +102,13 @@ class MavLink:
         await self._md.send_message(MavlinkMessage(name, 0, 0, self.target_system, self.target_component,
                                                    json.dumps(fields)))
 
+    def send_now(self, name: str, fields: dict) -> None:
+        """send() without the event loop: for MAVSDK's callback thread (a pose forwarded the moment
+        the truth arrives)."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
+        self._md._plugin.send_message(MavlinkMessage(name, 0, 0, self.target_system, self.target_component,
+                                                     json.dumps(fields)))
+
     async def command_long(self, command: int, params=(), timeout_s: float = 5.0, resend_s: float = 0.5,
                            max_sends: int = 4) -> CommandOutcome:
         """Send COMMAND_LONG and wait for its final ack. Resent every resend_s (confirmation counts up)

@@ -81,9 +81,12 @@ def straight_move(p0, p1, v_max_m_s: float, a_max_m_s2: float, dt_s: float = 0.0
 def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
                   p_body_gripper=DEFAULT_P_BODY_GRIPPER, start_tolerance_m: float = 0.3,
                   move_speed_m_s: float = 0.5, move_accel_m_s2: float = 0.5,
-                  dt_s: float = 0.05) -> Mission:
+                  transit_speed_max_m_s: float | None = None, dt_s: float = 0.05) -> Mission:
     """Prepend takeoff (if landed: straight up at the current xy to the first sample's altitude)
-    and a straight move (if the vehicle is more than start_tolerance_m from the first sample)."""
+    and a straight move (if the vehicle is more than start_tolerance_m from the first sample).
+    transit_speed_max_m_s slows the plan's transit phase (same path, time stretched) to what the
+    vehicle tracks without overshooting the approach pose; the descent and release are flown as
+    planned."""
     off = np.asarray(p_body_gripper, float)
     p_plan = gripper_to_body(plan.p_world, off)
     ts, ps, vs, phs = [], [], [], []
@@ -107,14 +110,34 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
     if landed or np.linalg.norm(p_plan[0] - cur) > start_tolerance_m:
         add(*straight_move(cur, p_plan[0], move_speed_m_s, move_accel_m_s2, dt_s), "approach")
     t_plan0 = t_end
-    add(plan.t_s - plan.t_s[0], p_plan, plan.v_world, plan.phase)
+    t_rel, v_plan = _stretch_transit(plan.t_s - plan.t_s[0], plan.v_world, plan.phase, transit_speed_max_m_s)
+    add(t_rel, p_plan, v_plan, plan.phase)
     i_desc = [i for i, ph in enumerate(plan.phase) if ph == "descent"]
-    t_descent = t_plan0 + float(plan.t_s[max(i_desc[0] - 1, 0)] - plan.t_s[0]) if i_desc else None
+    t_descent = t_plan0 + float(t_rel[max(i_desc[0] - 1, 0)]) if i_desc else None
     t = np.concatenate(ts)
     # a zero-length first segment would leave duplicate times; drop them
     keep = np.concatenate([[True], np.diff(t) > 1e-9])
     return Mission(t_s=t[keep], p_body_world=np.concatenate(ps)[keep], v_world=np.concatenate(vs)[keep],
                    phase=tuple(np.array(phs, dtype=object)[keep]),
-                   t_release_s=t_plan0 + float(plan.t_release_s - plan.t_s[0]),
+                   t_release_s=t_plan0 + float(np.interp(plan.t_release_s - plan.t_s[0], plan.t_s - plan.t_s[0], t_rel)),
                    release_p_world=np.asarray(plan.release_p_world, float), p_body_gripper=off,
                    t_descent_s=t_descent)
+
+
+def _stretch_transit(t_s: np.ndarray, v_world: np.ndarray, phase, v_max_m_s: float | None):
+    """Time of the leading transit samples scaled by k = peak speed / v_max (k >= 1), their
+    velocities divided by k; later samples shifted by the added time."""
+    t_s, v_world = np.asarray(t_s, float), np.asarray(v_world, float)
+    n = 0
+    while n < len(phase) and phase[n] == "transit":
+        n += 1
+    if v_max_m_s is None or n < 2:
+        return t_s, v_world
+    k = float(np.max(np.linalg.norm(v_world[:n], axis=1))) / v_max_m_s
+    if k <= 1.0:
+        return t_s, v_world
+    t, v = t_s.copy(), v_world.copy()
+    t[:n] = t_s[0] + (t_s[:n] - t_s[0]) * k
+    t[n:] = t_s[n:] + (t[n - 1] - t_s[n - 1])
+    v[:n] = v_world[:n] / k
+    return t, v

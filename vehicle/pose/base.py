@@ -17,7 +17,7 @@ from pipeline.errors import AermaniError
 EKF2_VISION_PARAMS: dict[str, int | float] = {
     "EKF2_EV_CTRL": 11, "EKF2_GPS_CTRL": 0, "EKF2_HGT_REF": 3, "EKF2_BARO_CTRL": 0,
     "EKF2_EV_NOISE_MD": 0, "EKF2_EVP_NOISE": 0.01, "EKF2_EVA_NOISE": 0.05, "EKF2_EV_DELAY": 10.0,
-    "EKF2_MAG_TYPE": 5,
+    "EKF2_MAG_TYPE": 5, "EKF2_RNG_CTRL": 0,  # range-finder height would fight the vision height
 }
 
 

@@ -30,29 +30,29 @@ class _MocapForwarder(PoseSource):
         from mavsdk.plugins.mocap import Mocap
         self._mocap = Mocap(system._system)
 
-    def forward_odometry(self, p_ned, rpy, v_body_frd, sigma_v_m_s: float, t_usec: int = 0) -> None:
-        """Position + attitude + velocity (body FRD) as ODOMETRY (frame MOCAP_NED): EKF2 fuses the
-        velocity too (EKF2_EV_CTRL bit 2), which steadies the position loop."""
-        from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Odometry, PositionBody, Quaternion,
-                                          SpeedBody)
-        if self._mocap is None:
-            return
+    def forward_odometry(self, link, p_ned, rpy, v_ned, sigma_v_m_s: float) -> None:
+        """Position + attitude + velocity as one ODOMETRY message through the raw link: pose and
+        velocity both in local NED (frame_id = child_frame_id = MAV_FRAME_LOCAL_NED), estimator type
+        VISION. Why not MAVSDK's Mocap.set_odometry: it can only say MOCAP_NED or LOCAL_FRD, and PX4
+        routes estimator type MOCAP to vehicle_mocap_odometry, which EKF2 never reads. With the
+        velocity fused (EKF2_EV_CTRL bit 2) EKF2's velocity follows the truth instead of the noisy
+        IMU integral, which is what PX4's velocity loop acts on: without it SIH hovers 10-30 cm off."""
         r, pch, y = (float(x) for x in rpy)
         cr, sr, cp, sp, cy, sy = math.cos(r / 2), math.sin(r / 2), math.cos(pch / 2), math.sin(pch / 2), math.cos(y / 2), math.sin(y / 2)
-        q = Quaternion(cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                       cr * cp * sy - sr * sp * cy)
+        q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
         vp, va, vv = self.sigma_m ** 2, self.sigma_rad ** 2, sigma_v_m_s ** 2
         pc, vc = [0.0] * 21, [0.0] * 21
-        for i, v in zip((0, 6, 11, 15, 18, 20), (vp, vp, vp, va, va, va)):
-            pc[i] = v
-        for i, v in zip((0, 6, 11, 15, 18, 20), (vv, vv, vv, math.nan, math.nan, math.nan)):
-            vc[i] = v
-        od = Odometry(t_usec, Odometry.MavFrame.MOCAP_NED, PositionBody(*(float(x) for x in p_ned)), q,
-                      SpeedBody(*(float(x) for x in v_body_frd)), AngularVelocityBody(math.nan, math.nan, math.nan),
-                      Covariance(pc), Covariance(vc), 0, Odometry.MavEstimatorType.MOCAP, 100)
+        for i, (pv, vel) in zip((0, 6, 11, 15, 18, 20), ((vp, vv), (vp, vv), (vp, vv), (va, 0.0), (va, 0.0), (va, 0.0))):
+            pc[i], vc[i] = pv, vel
+        fields = {"time_usec": 0, "frame_id": 1, "child_frame_id": 1,
+                  "x": float(p_ned[0]), "y": float(p_ned[1]), "z": float(p_ned[2]), "q": q,
+                  "vx": float(v_ned[0]), "vy": float(v_ned[1]), "vz": float(v_ned[2]),
+                  "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": 0.0,
+                  "pose_covariance": pc, "velocity_covariance": vc, "reset_counter": 0,
+                  "estimator_type": 2, "quality": 100}
         try:
-            self._mocap.set_odometry(od)
-        except Exception:  # noqa: BLE001
+            link.send_now("ODOMETRY", fields)
+        except Exception:  # noqa: BLE001 - a dropped pose is reported in stats, the next one follows
             self.errors += 1
             return
         now = time.monotonic()
@@ -103,13 +103,18 @@ class SitlTruth(_MocapForwarder):
 
     name = "sitl-truth"
 
-    def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 50.0, seed: int | None = None,
-                 velocity: bool = False, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
+    def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 100.0, seed: int | None = None,
+                 velocity: bool = True, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
         super().__init__(sigma_m, sigma_rad)
         self.velocity, self.sigma_v_m_s = velocity, sigma_v_m_s
-        self.ekf2_params = dict(self.ekf2_params)
+        # SIH's IMU is noisy (accelerometer ~1.7 m/s^2, gyro ~0.14 rad/s when armed): EKF2's defaults
+        # (0.35 / 0.015) trust it too much and its tilt drifts 1-3 degrees off the truth, which PX4's
+        # position loop then flies as a 0.2-0.4 m/s^2 push; the output predictor is tied to the fused
+        # state more tightly (TAU) so the published estimate stays on the vision fix
+        self.ekf2_params = {**self.ekf2_params, "EKF2_ACC_NOISE": 1.5, "EKF2_GYR_NOISE": 0.1,
+                            "EKF2_TAU_VEL": 0.1, "EKF2_TAU_POS": 0.1}
         if velocity:
-            self.ekf2_params["EKF2_EV_CTRL"] = 15  # + velocity
+            self.ekf2_params.update({"EKF2_EV_CTRL": 15, "EKF2_EVV_NOISE": sigma_v_m_s})  # + velocity
         if ev_delay_ms is not None:
             self.ekf2_params["EKF2_EV_DELAY"] = float(ev_delay_ms)
         self.rate_hz = rate_hz
@@ -138,6 +143,7 @@ class SitlTruth(_MocapForwarder):
         if self.origin is None:
             await self.prepare(system, link)
         self._open(system)
+        self._link = link
         # forwarded from MAVSDK's own thread the moment the truth arrives: through the event loop a
         # loaded host adds tens of ms of latency, which EKF2 sees as a lagging, jumpy vision fix
         link.watch_in_mavsdk_thread("HIL_STATE_QUATERNION", self._on_truth)
@@ -185,17 +191,7 @@ class SitlTruth(_MocapForwarder):
             self.forward(p, a)
             return
         v_ned = np.array([f["vx"], f["vy"], f["vz"]], float) * 0.01 + self._rng.normal(0.0, self.sigma_v_m_s, 3)
-        self.forward_odometry(p, a, _ned_to_body(v_ned, rpy), self.sigma_v_m_s)
-
-
-def _ned_to_body(v_ned, rpy) -> np.ndarray:
-    """Rotate a NED vector into body FRD (ZYX Euler)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    R_ned_body = np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
-                           [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
-                           [-sp, sr * cp, cr * cp]])
-    return R_ned_body.T @ np.asarray(v_ned, float)
+        self.forward_odometry(self._link, p, a, v_ned, self.sigma_v_m_s)
 
 
 @register("udp-pose")
