@@ -41,6 +41,9 @@ def register(sub) -> None:
     e.add_argument("--pose-noise", type=float, default=None, help="sitl-truth: position noise 1-sigma (m, default 0.002)")
     e.add_argument("--pose-port", type=int, default=None, help="udp-pose: UDP port the bridge sends to (default 14600)")
     e.add_argument("--no-ekf2-params", action="store_true", help="do not set the pose source's EKF2 parameters")
+    e.add_argument("--setup-only", action="store_true",
+                   help="connect, start the pose source and set its vehicle parameters, then stop without arming; "
+                        "those the autopilot reads at boot (reboot_required in the JSON) need a reboot before the flight")
     e.add_argument("--placement-tolerance", type=float, default=0.03,
                    help="m; refuse before arming when the position estimate cannot release this close (default 0.03)")
     e.add_argument("--gate-sigma", type=float, default=2.0, help="gates are at least this many sigma of the estimate")
@@ -129,7 +132,7 @@ def _execute(args) -> int:
           f"/ {g.approach_max_speed_m_s:.2f} m/s, release {g.release_tolerance_m * 100:.1f} cm / "
           f"{g.release_max_speed_m_s:.2f} m/s, placement tolerance {g.placement_tolerance_m * 100:.1f} cm at "
           f"{g.k_sigma:g} sigma of the estimate (widened to the vehicle's covariance once connected)", file=sys.stderr)
-    if not args.yes:
+    if not args.yes and not args.setup_only:
         rp = [round(float(x), 3) for x in plan.release_p_world]
         print(f"About to fly a {plan.duration_s:.1f} s placement on {args.connect}, releasing at {rp}.", file=sys.stderr)
         print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
@@ -148,16 +151,28 @@ def _execute(args) -> int:
                 await ex.connect()
             except VehicleError as e:
                 return {"status": str(e.vehicle_status), "message": e.message}
+            if args.setup_only:
+                need = ex.reboot_required
+                return {"status": "setup", "setpoint_rate_hz": 0.0, "reboot_required": need,
+                        "message": (f"vehicle parameters set; {', '.join(need)} take effect at the autopilot's next boot: "
+                                    "reboot it (PX4 SITL: restart it in the same working directory) before flying")
+                        if need else "vehicle parameters set; nothing needs a reboot. Nothing was armed."}
             return (await ex.execute(plan)).to_json()
 
     out = asyncio.run(run())
     if "setpoint_rate_hz" not in out:
         return _fail(args, out["status"], out["message"], 1)
+    if out.get("reboot_required") and out["status"] != "setup":
+        print(f"execute: warning: set {', '.join(out['reboot_required'])} on the vehicle; read at boot only - this flight "
+              "used the old values: reboot the autopilot before the next one (or run --setup-only first)", file=sys.stderr)
     if args.json:
         print(json.dumps(out))
+    elif out["status"] == "setup":
+        print(f"setup: {out['message']}")
+        return 0
     else:
         print(f"{out['status']}: {out['message']}")
         print(f"  release at {out['release_p_world']} (error {out['release_error_m']} m), "
               f"setpoints {out['setpoint_rate_hz']} Hz, p99 {out['setpoint_interval_p99_ms']} ms, "
               f"max gap {out['max_gap_ms']} ms, {out['duration_s']} s")
-    return 0 if out["status"] == str(VehicleStatus.DONE) else 1
+    return 0 if out["status"] in (str(VehicleStatus.DONE), "setup") else 1

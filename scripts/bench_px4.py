@@ -44,12 +44,12 @@ def sample_plan(out: Path) -> Path:
     return plan
 
 
-def start_px4(instance: int, wd: Path) -> int:
+def start_px4(instance: int, wd: Path, ready: str = "Ready for takeoff") -> int:
     out = subprocess.run([str(PX4_DIR / "start"), "-i", str(instance), str(wd)], capture_output=True, text=True,
                          check=True).stdout.split()
     pid = int(out[0])
     t_end = time.monotonic() + 40
-    while "Ready for takeoff" not in (wd / "px4.log").read_text(errors="replace") if (wd / "px4.log").exists() else True:
+    while ready not in (wd / "px4.log").read_text(errors="replace") if (wd / "px4.log").exists() else True:
         if time.monotonic() > t_end:
             raise RuntimeError(f"PX4 not ready in 40 s; see {wd / 'px4.log'}")
         time.sleep(0.2)
@@ -126,6 +126,10 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=180.0)
     ap.add_argument("--px4-param", action="append", default=[], metavar="NAME=VALUE",
                     help="set on PX4 before each flight (px4-cmd param set), e.g. for a tuning experiment")
+    ap.add_argument("--px4-boot-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="like --px4-param, then PX4 is restarted in the same working directory (parameters read at boot)")
+    ap.add_argument("--no-setup", action="store_true",
+                    help="skip the one-time vehicle setup (execute --setup-only, then a PX4 restart when it asks for one)")
     ap.add_argument("extra", nargs="*", help="after --: more `execute` options")
     args = ap.parse_args()
     if not (PX4_DIR / "start").exists():
@@ -144,16 +148,37 @@ def main() -> int:
             subprocess.run(["rm", "-rf", str(wd)], check=True)
         load0 = os.getloadavg()[0]
         pid = start_px4(args.instance, wd)
-        for nv in args.px4_param:
+        for nv in args.px4_param + args.px4_boot_param:
             name, value = nv.split("=", 1)
             subprocess.run([str(PX4_DIR / "px4-cmd"), str(wd), "param", "--instance", str(args.instance), "set", name, value], check=True,
                            capture_output=True)
+        if args.px4_boot_param:  # parameters PX4 reads at boot only: restart it in the same working directory
+            time.sleep(1.0)
+            stop_px4(pid)
+            pid = start_px4(args.instance, wd)
         cmd = ["aermani-place", "execute", str(plan), "--connect", f"udpin://127.0.0.1:{port}",
                "--pose-source", "sitl-truth", "--yes", "--json", *args.extra]
+        # `python -m cli` from this checkout is `aermani-place` (the console script in a venv may import
+        # another checkout's copy)
+        env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        setup = None
+        if not args.no_setup:
+            # the lab's one-time vehicle setup: the pose source's parameters, then a reboot for those PX4
+            # reads at boot only (PX4 SITL: a restart in the same working directory keeps its parameters)
+            s = subprocess.run([*CLI, *cmd[1:], "--setup-only"], capture_output=True, text=True, timeout=60, cwd=ROOT, env=env)
+            try:
+                setup = json.loads(s.stdout.strip().splitlines()[-1])
+            except (ValueError, IndexError):
+                setup = {"status": "no_json", "stderr": s.stderr[-500:]}
+            if setup.get("reboot_required"):
+                time.sleep(1.0)
+                stop_px4(pid)
+                # with GPS off it has no position until the pose source feeds it: no "Ready for takeoff"
+                pid = start_px4(args.instance, wd, ready="Startup script returned successfully")
+                time.sleep(2.0)
         t0 = time.monotonic()
         try:
-            r = subprocess.run([str(Path(sys.executable).parent / cmd[0]), *cmd[1:]], capture_output=True, text=True,
-                               timeout=args.timeout, cwd=ROOT)
+            r = subprocess.run([*CLI, *cmd[1:]], capture_output=True, text=True, timeout=args.timeout, cwd=ROOT, env=env)
             rc, stdout, stderr = r.returncode, r.stdout, r.stderr
         except subprocess.TimeoutExpired as e:
             rc, stdout, stderr = "timeout", e.stdout or "", e.stderr or ""
@@ -169,6 +194,7 @@ def main() -> int:
         crashed = isinstance(rc, int) and rc < 0 or rc == 139 or res.get("status") == "no_json"
         row = {"run": k, "status": res.get("status"), "rc": rc, "crashed": bool(crashed), "wall_s": round(wall, 1),
                "load_1min": round(load0, 2), "message": res.get("message"),
+               "setup": setup, "reboot_required_after_flight": res.get("reboot_required"),
                "setpoints_at_vehicle": {"rate_hz": res.get("setpoint_rate_hz"), "p99_ms": res.get("setpoint_interval_p99_ms"),
                                         "max_gap_ms": res.get("max_gap_ms"), "measured_at": res.get("setpoint_measured_at")},
                "setpoints_sent": {"rate_hz": res.get("sent_rate_hz"), "p99_ms": res.get("sent_interval_p99_ms"),
@@ -192,7 +218,8 @@ def main() -> int:
                "vehicle_rate_hz_min": min((r["setpoints_at_vehicle"]["rate_hz"] or 0) for r in rows),
                "vehicle_p99_ms_max": max((r["setpoints_at_vehicle"]["p99_ms"] or 0) for r in rows),
                "vehicle_max_gap_ms": max((r["setpoints_at_vehicle"]["max_gap_ms"] or 0) for r in rows),
-               "nproc": os.cpu_count(), "extra_args": args.extra, "px4_params": args.px4_param}
+               "nproc": os.cpu_count(), "extra_args": args.extra, "px4_params": args.px4_param,
+               "px4_boot_params": args.px4_boot_param}
     (out / "summary.json").write_text(json.dumps({"summary": summary, "runs": rows}, indent=1))
     print(json.dumps(summary))
     return 0 if summary["done"] == summary["runs"] else 1

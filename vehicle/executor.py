@@ -75,7 +75,7 @@ class ExecutorConfig:
     # the autopilot's position loop can leave a steady offset of a few cm at a hold (PX4 on SIH: 1.5-3 cm
     # in z over the 4 s release wait); at the release hold the executor trims its setpoint by a slow
     # integral of the measured error while the vehicle is still, bounded per axis (0 disables)
-    hold_trim_gain_per_s: float = 0.5
+    hold_trim_gain_per_s: float = 0.2
     hold_trim_max_m: float = 0.05
     gripper_instance: int = 1
     abort_action: str = "hold"          # "hold" | "climb"
@@ -96,7 +96,10 @@ class ExecutorConfig:
     # --- the setpoint stream verified at the vehicle (POSITION_TARGET_LOCAL_NED echo)
     verify_setpoints: bool = True
     stall_detect_s: float = 0.5         # no new setpoint seen at the vehicle this long = stall
-    echo_rate_hz: float = 100.0         # POSITION_TARGET_LOCAL_NED rate asked for
+    # POSITION_TARGET_LOCAL_NED rate asked for: PX4 sends a new one per position-controller cycle at
+    # most once per interval; on SIH the controller runs every 8 ms, so 100 Hz (10 ms) gave every
+    # other cycle (16 ms: a 50 ms interval read 48 or 64 ms); 250 Hz gives every cycle (8 ms)
+    echo_rate_hz: float = 250.0
     # --- takeoff (PX4 ramps thrust for MPC_TKO_RAMP_T before leaving the ground)
     liftoff_height_m: float = 0.15      # airborne once this far above the ground...
     liftoff_wait_s: float = 10.0        # ...within this long of the takeoff start, else abort
@@ -141,6 +144,7 @@ class ExecutionResult:
     position_quality: dict | None = None
     pose_source: dict | None = None
     vehicle_worst_gaps: list | None = None  # the largest intervals seen at the vehicle, with the phase
+    reboot_required: list[str] = field(default_factory=list)  # boot-time parameters set now (next boot)
 
     @property
     def ok(self) -> bool:
@@ -157,7 +161,7 @@ class ExecutionResult:
                 "sent_max_gap_ms": round(self.sent_max_gap_ms, 2), "setpoints_seen_at_vehicle": self.setpoints_seen_at_vehicle,
                 "release_t_s": self.release_t_s, "gripper": self.gripper, "gates": self.gates,
                 "position_quality": self.position_quality, "pose_source": self.pose_source,
-                "vehicle_worst_gaps": self.vehicle_worst_gaps}
+                "vehicle_worst_gaps": self.vehicle_worst_gaps, "reboot_required": self.reboot_required}
 
 
 def interval_stats(t_s: list[float]) -> tuple[float, float, float]:
@@ -214,6 +218,7 @@ class Executor:
         self._last_pub = {"position": -math.inf, "battery": -math.inf}
         self.link: MavLink | None = None
         self.pose_source = None
+        self.reboot_required: list[str] = []  # boot-time parameters set this session (take effect at reboot)
         self.home_shift_ned: np.ndarray | None = None
         # home (the local NED origin as configured) is where the vehicle rests on the ground
         self._ground_z_world = float(frames.ned_to_world([0.0, 0.0, 0.0], self.cfg.T_world_home)[2])
@@ -287,6 +292,12 @@ class Executor:
         # GPS-era position and fuse vision with a bias state, centimetres off for many seconds
         try:
             await src.prepare(self._system, self.link)
+            if self.cfg.set_ekf2_params and src.boot_params:
+                self.reboot_required = await self._set_boot_params(src.boot_params)
+                if self.reboot_required:
+                    self.bus.publish(PhaseEvent(phase="pose_source", detail=(
+                        f"set {', '.join(self.reboot_required)} on the vehicle: read at boot only - reboot the "
+                        "autopilot before the next flight (this one flies with the old values)")))
             if self.cfg.set_ekf2_params and src.ekf2_params:
                 await self._set_params(src.ekf2_params)
             await src.start(self._system, self.link)
@@ -295,6 +306,28 @@ class Executor:
             raise VehicleError(VehicleStatus.POSE_SOURCE_FAILED, str(e)) from None
         self.pose_source = src
         await self._wait_estimate_follows(src)
+
+    async def _set_boot_params(self, params: dict) -> list[str]:
+        """Parameters the autopilot reads at boot: those not already at the wanted value are set (saved
+        on the vehicle) and returned - they take effect at the next boot."""
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        par = ParamAsync(self._system)
+        changed = []
+        try:
+            for name, value in params.items():
+                try:
+                    get = par.get_param_int if isinstance(value, int) else par.get_param_float
+                    now = await asyncio.wait_for(get(name), self.cfg.command_timeout_s)
+                except Exception:  # noqa: BLE001 - unknown on this vehicle: set it below (or fail there)
+                    now = None
+                if now is not None and abs(float(now) - float(value)) < 1e-6:
+                    continue
+                changed.append(name)
+        finally:
+            par.destroy()
+        if changed:
+            await self._set_params({k: v for k, v in params.items() if k in changed})
+        return changed
 
     async def _set_params(self, params: dict) -> None:
         from mavsdk.asyncio.plugins.param import ParamAsync
@@ -567,7 +600,8 @@ class Executor:
                               sent_rate_hz=rate, sent_interval_p99_ms=p99, sent_max_gap_ms=gap,
                               setpoints_seen_at_vehicle=len(self._echo_t_ms), release_t_s=self._release_t,
                               gripper=self._gripper_info, gates=self._gates.to_dict() if self._gates else None,
-                              pose_source=self.pose_source.stats() if self.pose_source is not None else None)
+                              pose_source=self.pose_source.stats() if self.pose_source is not None else None,
+                              reboot_required=list(self.reboot_required))
         if self.quality is not None:
             res.position_quality = {"sigma_xy_m": round(self.quality.sigma_xy_m, 4),
                                     "sigma_z_m": round(self.quality.sigma_z_m, 4), "source": self.quality.source}
@@ -890,7 +924,8 @@ class Executor:
                 # error and any drop below the plan (PX4 trails a 0.25 m/s descent by ~10 cm)
                 err = float(np.hypot(np.hypot(d[0], d[1]), min(0.0, d[2])))
             if st["frozen_at"] is not None and st["gate"] < len(gates) and self.cfg.hold_trim_gain_per_s > 0 and \
-                    gates[st["gate"]]["name"] in ("release", "gripper") and float(np.linalg.norm(self.v_world)) < 0.1:
+                    gates[st["gate"]]["name"] in ("release", "gripper") and \
+                    float(np.linalg.norm(self.v_world)) < g.release_max_speed_m_s:
                 lim = self.cfg.hold_trim_max_m
                 st["trim"] = np.clip(st["trim"] - self.cfg.hold_trim_gain_per_s * period * (self.p_body_world - p_sp),
                                      -lim, lim)

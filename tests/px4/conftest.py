@@ -25,12 +25,14 @@ class Px4:
         self.url = f"udpin://127.0.0.1:{self.port}"
         self.pid: int | None = None
 
-    def start(self, ready_timeout_s: float = 40.0) -> "Px4":
+    def start(self, ready_timeout_s: float = 40.0, ready: str = "Ready for takeoff") -> "Px4":
+        """`ready`: the log line to wait for (a PX4 restarted with GPS off never says "Ready for
+        takeoff" before a pose source feeds it: "Startup script returned successfully")."""
         out = subprocess.run([str(PX4_DIR / "start"), "-i", str(self.instance), str(self.workdir)],
                              capture_output=True, text=True, check=True, timeout=30).stdout.split()
         self.pid = int(out[0])
         t_end = time.monotonic() + ready_timeout_s
-        while "Ready for takeoff" not in self.log():
+        while ready not in self.log():
             if time.monotonic() > t_end:
                 raise RuntimeError(f"PX4 instance {self.instance} not ready in {ready_timeout_s:.0f} s:\n{self.log()[-2000:]}")
             if not self.alive():

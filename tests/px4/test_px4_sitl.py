@@ -162,3 +162,20 @@ async def test_injected_setpoint_stall_detected_and_held(px4, px4_executor):
         await asyncio.sleep(0.05)
     assert ex.flight_mode == "HOLD" and ex.armed
     assert res.gripper is None
+
+
+async def test_boot_time_parameters_are_saved_and_applied_by_a_restart(px4, px4_executor):
+    """EKF2_DELAY_MAX (the fusion horizon the output predictor bridges with the IMU) is read at boot
+    only: the pose source sets it, the executor reports it as needing a reboot; after a restart in
+    the same working directory (PX4 SITL's reboot) it is in place and nothing is reported."""
+    p = px4(7)
+    ex = await px4_executor(p, pose_source="sitl-truth")
+    assert ex.reboot_required == ["EKF2_ASP_DELAY", "EKF2_DELAY_MAX"]
+    await ex.close()
+    await asyncio.sleep(1.0)  # PX4 saves changed parameters shortly after the change
+    p.kill()
+    p.start(ready="Startup script returned successfully")
+    assert "30" in p.cmd("param", "show", "EKF2_DELAY_MAX")
+    ex2 = await px4_executor(p, pose_source="sitl-truth")
+    assert ex2.reboot_required == []
+    assert ex2.pose_source.stats()["source"] == "sitl-truth"

@@ -91,3 +91,46 @@ def test_ground_model_and_drop():
     assert np.allclose(drop(g, [0.5, 0.5, 0.35]), [0.5, 0.5, 0.3], atol=1e-3)
     # released below a surface's top (inside its footprint edge): falls to what is under it
     assert drop(g, [0.0, 0.1, 0.05])[2] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_transit_is_time_stretched_to_the_speed_cap_and_the_rest_flown_as_planned():
+    plan = simple_placement_plan((1.0, 0.5, 0.4))
+    off = np.array([0.0, 0.0, -0.35])
+    start = frames.gripper_to_body(plan.p_world[0], off)
+    free = build_mission(plan, start, landed=False)
+    capped = build_mission(plan, start, landed=False, transit_speed_max_m_s=0.3)
+    tr = np.array([ph == "transit" for ph in capped.phase])
+    peak_plan = float(np.max(np.linalg.norm(plan.v_world[[ph == "transit" for ph in plan.phase]], axis=1)))
+    assert peak_plan > 0.3  # the cap bites on this plan
+    # same path, slower: feed-forward and implied speed within the cap, the transit takes longer
+    assert np.allclose(capped.p_body_world, free.p_body_world)
+    assert np.max(np.linalg.norm(capped.v_world[tr], axis=1)) <= 0.3 + 1e-9
+    dp = np.linalg.norm(np.diff(capped.p_body_world[tr], axis=0), axis=1) / np.diff(capped.t_s[tr])
+    assert np.max(dp) <= 0.3 * 1.05
+    extra = (capped.t_s[tr][-1] - capped.t_s[tr][0]) - (free.t_s[tr][-1] - free.t_s[tr][0])
+    assert extra > 0.5
+    # descent and release keep their own timing, shifted by the added time
+    assert capped.t_release_s == pytest.approx(free.t_release_s + extra, abs=1e-6)
+    assert capped.t_descent_s == pytest.approx(free.t_descent_s + extra, abs=1e-6)
+    d_free, d_cap = free.t_s[~tr], capped.t_s[~tr]
+    assert np.allclose(np.diff(d_free[d_free > free.t_descent_s]), np.diff(d_cap[d_cap > capped.t_descent_s]))
+    # no cap (or a cap above the plan's speed) changes nothing
+    same = build_mission(plan, start, landed=False, transit_speed_max_m_s=10.0)
+    assert np.allclose(same.t_s, free.t_s) and same.t_release_s == free.t_release_s
+
+
+def test_sitl_truth_undoes_px4s_truncation_of_the_integer_fields():
+    from vehicle.pose.base import geodetic_to_ned
+    from vehicle.pose.sources import _untruncate
+    assert _untruncate(10) == 10.5 and _untruncate(-10) == -10.5 and _untruncate(0) == 0
+    # PX4 casts lat/lon (1e-7 deg) to int, toward zero: without the half unit the fix is biased
+    # ~5.6 mm south at SIH's latitude; with it the error is centred
+    rng = np.random.default_rng(1)
+    lat0, lon0 = 47.397743, 8.545594
+    lat = lat0 + rng.uniform(0, 2e-6, 2000)
+    q = np.trunc(lat * 1e7)
+    raw = np.array([geodetic_to_ned(x * 1e-7, lon0, 0.0, lat0, lon0, 0.0)[0] for x in q])
+    fixed = np.array([geodetic_to_ned(_untruncate(x) * 1e-7, lon0, 0.0, lat0, lon0, 0.0)[0] for x in q])
+    true = np.array([geodetic_to_ned(x, lon0, 0.0, lat0, lon0, 0.0)[0] for x in lat])
+    assert np.mean(raw - true) == pytest.approx(-0.0056, abs=0.0005)
+    assert abs(np.mean(fixed - true)) < 0.0005

@@ -29,12 +29,16 @@ class PoseSource:
     """Feeds the vehicle's estimator from an external positioning system.
 
     start(system, link) begins forwarding (MAVSDK system + vehicle.link.MavLink); stop() ends it.
-    `ekf2_params` are set on the vehicle before the flight; `stats()` is diagnostics for the report.
+    `ekf2_params` are set on the vehicle before the flight (with the vehicle tuning the source's
+    precision allows), `boot_params` too but they need a reboot; `stats()` is diagnostics for the report.
     """
 
     name = "base"
     feeds_vehicle = True
     ekf2_params: dict[str, int | float] = EKF2_VISION_PARAMS
+    # parameters the autopilot reads only at boot (set in this order, saved on the vehicle; they take
+    # effect at its next boot - the executor reports which ones still need it)
+    boot_params: dict[str, int | float] = {}
 
     async def prepare(self, system, link) -> None:
         """Read what the source needs from the vehicle before its EKF2 parameters change."""

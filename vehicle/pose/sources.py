@@ -92,6 +92,19 @@ class _MocapForwarder(PoseSource):
             m.destroy()
 
 
+# PX4 multicopter gains for SIH with a mocap-grade estimate (see SitlTruth); stock in brackets
+SIH_PRECISION_TUNING: dict[str, float] = {
+    "MPC_XY_P": 2.5, "MPC_XY_VEL_P_ACC": 6.0, "MPC_XY_VEL_I_ACC": 4.0, "MPC_XY_VEL_D_ACC": 0.4,  # [0.95, 1.8, 0.4, 0.2]
+    "MC_ROLL_P": 9.0, "MC_PITCH_P": 9.0, "MC_ROLLRATE_P": 0.2, "MC_PITCHRATE_P": 0.2,          # [4 (SIH), 0.15]
+}
+
+
+def _untruncate(v: float) -> float:
+    """PX4 fills HIL_STATE_QUATERNION's integer fields by truncation toward zero: half a unit back
+    (the stored value is biased by -0.5 unit on average: 5.6 mm north / 3.8 mm east in lat/lon)."""
+    return v + 0.5 if v > 0 else v - 0.5 if v < 0 else v
+
+
 @register("sitl-truth")
 class SitlTruth(_MocapForwarder):
     """PX4 SITL's ground truth (HIL_STATE_QUATERNION, asked for at rate_hz) + white noise of sigma_m /
@@ -99,14 +112,19 @@ class SitlTruth(_MocapForwarder):
     (SIH_LOC_LAT0/LON0/H0), where the vehicle starts: home = the lab frame.
 
     HIL_STATE_QUATERNION carries lat/lon in 1e-7 deg (1.1 cm north, 0.75 cm east at SIH's latitude)
-    and altitude in mm: that quantisation (~3 mm rms) adds to the noise; the EKF smooths both."""
+    and altitude in mm, truncated: half a unit is added back (else the fix is biased 5.6 mm south /
+    3.8 mm west); the remaining quantisation (~3 mm rms) adds to the noise; the EKF smooths both."""
 
     name = "sitl-truth"
 
     def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 100.0, seed: int | None = None,
-                 velocity: bool = True, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
+                 velocity: bool = True, sigma_v_m_s: float = 0.01, ev_delay_ms: float | None = None):
         super().__init__(sigma_m, sigma_rad)
         self.velocity, self.sigma_v_m_s = velocity, sigma_v_m_s
+        # the velocity noise told to EKF2 is twice what is added (plus HIL's 1 cm/s quantisation): declared
+        # exactly, the innovation test ratio sits at PX4's pre-arm limit (COM_ARM_EKF_VEL 0.5) so often that
+        # arming is a coin toss (seen: "not ready to arm after 10 s")
+        self.sigma_v_declared = max(2.0 * sigma_v_m_s, 0.02)
         # SIH's IMU is noisy (accelerometer ~1.7 m/s^2, gyro ~0.14 rad/s when armed): EKF2's defaults
         # (0.35 / 0.015) trust it too much and its tilt drifts 1-3 degrees off the truth, which PX4's
         # position loop then flies as a 0.2-0.4 m/s^2 push; the output predictor is tied to the fused
@@ -114,7 +132,18 @@ class SitlTruth(_MocapForwarder):
         self.ekf2_params = {**self.ekf2_params, "EKF2_ACC_NOISE": 1.5, "EKF2_GYR_NOISE": 0.1,
                             "EKF2_TAU_VEL": 0.1, "EKF2_TAU_POS": 0.1}
         if velocity:
-            self.ekf2_params.update({"EKF2_EV_CTRL": 15, "EKF2_EVV_NOISE": sigma_v_m_s})  # + velocity
+            self.ekf2_params.update({"EKF2_EV_CTRL": 15, "EKF2_EVV_NOISE": self.sigma_v_declared})  # + velocity
+        # SIH's position/attitude tuning is a GPS vehicle's: with a mocap-grade estimate the loops can be
+        # stiffer, and they must be - the residual tilt error of EKF2 on SIH's IMU (0.5-0.9 deg in roll)
+        # is a 0.1-0.25 m/s^2 push that the stock gains let wander +-10-15 cm (measured: hold rms 12-14 cm
+        # stock, 1.5-2.5 cm with these)
+        self.ekf2_params.update(SIH_PRECISION_TUNING)
+        # EKF2 fuses at a delayed-time horizon EKF2_DELAY_MAX behind now (200 ms stock; measured 150 ms on
+        # SIH) and its output predictor integrates the IMU across it: with SIH's IMU that put the published
+        # velocity 0.05 m/s and the position 1.5 cm (max 4 cm) off the fused vision. The vision here is
+        # stamped on arrival (EKF2_EV_DELAY 10 ms): a 30 ms horizon covers it. EKF2_ASP_DELAY (airspeed,
+        # unused) first: PX4 raises EKF2_DELAY_MAX to the largest sensor delay on every parameter change.
+        self.boot_params = {"EKF2_ASP_DELAY": 0.0, "EKF2_DELAY_MAX": 30.0}
         if ev_delay_ms is not None:
             self.ekf2_params["EKF2_EV_DELAY"] = float(ev_delay_ms)
         self.rate_hz = rate_hz
@@ -169,10 +198,19 @@ class SitlTruth(_MocapForwarder):
         the EKF's local frame the lab frame (checked by align())."""
         got: list[float] = []
         link.watch("GPS_GLOBAL_ORIGIN", lambda f: got.append(f["altitude"] * 1e-3))
-        for _ in range(3):
+        for attempt in range(4):
+            if attempt == 2 and self.origin is not None:
+                # no origin: PX4 booted with GPS off (the lab configuration after the setup's reboot).
+                # Without one it has no global position and refuses to arm ("global position
+                # estimate", "system" health); a lab sets the EKF origin by hand - here SIH's
+                await link.send("SET_GPS_GLOBAL_ORIGIN", {
+                    "target_system": link.target_system, "latitude": int(round(self.origin[0] * 1e7)),
+                    "longitude": int(round(self.origin[1] * 1e7)), "altitude": int(round(self.origin[2] * 1e3)),
+                    "time_usec": 0})
+                await asyncio.sleep(0.3)
             try:
                 await link.command_long(512, (49,), timeout_s=1.0)  # REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN)
-            except Exception:  # noqa: BLE001 - no origin (never had GPS): no offset
+            except Exception:  # noqa: BLE001 - no origin yet
                 pass
             for _ in range(10):
                 if got:
@@ -182,7 +220,8 @@ class SitlTruth(_MocapForwarder):
 
     def _on_truth(self, f: dict) -> None:
         lat0, lon0, h0 = self.origin
-        ned = np.array(geodetic_to_ned(f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3, lat0, lon0, h0))
+        ned = np.array(geodetic_to_ned(_untruncate(f["lat"]) * 1e-7, _untruncate(f["lon"]) * 1e-7,
+                                       _untruncate(f["alt"]) * 1e-3, lat0, lon0, h0))
         rpy = quat_to_euler(f["attitude_quaternion"])
         self.truth_ned, self.truth_rpy, self.t_truth_s = ned, rpy, f["_t_rx_s"]
         p = ned + self._rng.normal(0.0, self.sigma_m, 3) + (0.0, 0.0, self.z_shift)
@@ -190,8 +229,9 @@ class SitlTruth(_MocapForwarder):
         if not self.velocity:
             self.forward(p, a)
             return
-        v_ned = np.array([f["vx"], f["vy"], f["vz"]], float) * 0.01 + self._rng.normal(0.0, self.sigma_v_m_s, 3)
-        self.forward_odometry(self._link, p, a, v_ned, self.sigma_v_m_s)
+        v_ned = np.array([_untruncate(f[k]) for k in ("vx", "vy", "vz")], float) * 0.01 + \
+            self._rng.normal(0.0, self.sigma_v_m_s, 3)
+        self.forward_odometry(self._link, p, a, v_ned, self.sigma_v_declared)
 
 
 @register("udp-pose")
