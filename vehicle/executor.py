@@ -72,6 +72,7 @@ class ExecutorConfig:
     release_tolerance_m: float = 0.01   # gripper within this of the release point before opening
     release_max_speed_m_s: float = 0.05
     release_wait_s: float = 4.0         # give up (abort + climb) if it never settles there
+    release_speed_window_s: float = 0.25  # the release gate's speed: mean velocity over this window
     # the autopilot's position loop can leave a steady offset of a few cm at a hold (PX4 on SIH: 1.5-3 cm
     # in z over the 4 s release wait); at the release hold the executor trims its setpoint by a slow
     # integral of the measured error while the vehicle is still, bounded per axis (0 disables)
@@ -881,7 +882,8 @@ class Executor:
         frozen_label = {"liftoff": "takeoff", "takeoff_top": "takeoff", "approach": "settle", "release": "release",
                         "gripper": "release"}
         st = {"gate": 0, "shift": 0.0, "frozen_at": None, "gripper": None, "gripper_error": None,
-              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2]), "trim": np.zeros(3), "p_plan": None}
+              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2]), "trim": np.zeros(3), "p_plan": None,
+              "v_hist": []}
         released = lambda: st["gate"] > len(gates) - 1  # noqa: E731 - the gripper gate passed
 
         def mission_time(t: float) -> float:
@@ -938,6 +940,13 @@ class Executor:
                 return
             gate = gates[st["gate"]]
             speed = float(np.linalg.norm(self.v_world))
+            # the release gate's speed is the mean velocity over the last release_speed_window_s: the
+            # published velocity carries 0.03-0.05 m/s of fast noise (the output predictor integrates
+            # the IMU; SIH's is noisy), while what the next second's drift follows is its slow part
+            st["v_hist"].append((t, np.array(self.v_world, float)))
+            while st["v_hist"] and st["v_hist"][0][0] < t - self.cfg.release_speed_window_s:
+                st["v_hist"].pop(0)
+            speed_slow = float(np.linalg.norm(np.mean([v for _, v in st["v_hist"]], axis=0)))
             waited = t - st["frozen_at"]
             name = gate["name"]
             if name == "liftoff":
@@ -966,7 +975,7 @@ class Executor:
             pg = frames.body_to_gripper(self.p_body_world, self.cfg.p_body_gripper)
             e_rel = float(np.linalg.norm(pg - m.release_p_world))
             if name == "release":
-                if e_rel <= g.release_tolerance_m and speed <= g.release_max_speed_m_s:
+                if e_rel <= g.release_tolerance_m and speed_slow <= g.release_max_speed_m_s:
                     pass_gate(t)
                     self._gripper_info = {"sent_t_s": time.monotonic(), "error_at_send_m": round(e_rel, 4)}
                     self.bus.publish(GripperEvent(state="sent", detail=f"DO_GRIPPER release, instance {self.cfg.gripper_instance}"))
