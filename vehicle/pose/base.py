@@ -17,7 +17,7 @@ from pipeline.errors import AermaniError
 EKF2_VISION_PARAMS: dict[str, int | float] = {
     "EKF2_EV_CTRL": 11, "EKF2_GPS_CTRL": 0, "EKF2_HGT_REF": 3, "EKF2_BARO_CTRL": 0,
     "EKF2_EV_NOISE_MD": 0, "EKF2_EVP_NOISE": 0.01, "EKF2_EVA_NOISE": 0.05, "EKF2_EV_DELAY": 10.0,
-    "EKF2_MAG_TYPE": 5,
+    "EKF2_MAG_TYPE": 5, "EKF2_RNG_CTRL": 0,  # range-finder height would fight the vision height
 }
 
 
@@ -29,12 +29,16 @@ class PoseSource:
     """Feeds the vehicle's estimator from an external positioning system.
 
     start(system, link) begins forwarding (MAVSDK system + vehicle.link.MavLink); stop() ends it.
-    `ekf2_params` are set on the vehicle before the flight; `stats()` is diagnostics for the report.
+    `ekf2_params` are set on the vehicle before the flight (with the vehicle tuning the source's
+    precision allows), `boot_params` too but they need a reboot; `stats()` is diagnostics for the report.
     """
 
     name = "base"
     feeds_vehicle = True
     ekf2_params: dict[str, int | float] = EKF2_VISION_PARAMS
+    # parameters the autopilot reads only at boot (set in this order, saved on the vehicle; they take
+    # effect at its next boot - the executor reports which ones still need it)
+    boot_params: dict[str, int | float] = {}
 
     async def prepare(self, system, link) -> None:
         """Read what the source needs from the vehicle before its EKF2 parameters change."""

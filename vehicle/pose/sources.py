@@ -30,29 +30,29 @@ class _MocapForwarder(PoseSource):
         from mavsdk.plugins.mocap import Mocap
         self._mocap = Mocap(system._system)
 
-    def forward_odometry(self, p_ned, rpy, v_body_frd, sigma_v_m_s: float, t_usec: int = 0) -> None:
-        """Position + attitude + velocity (body FRD) as ODOMETRY (frame MOCAP_NED): EKF2 fuses the
-        velocity too (EKF2_EV_CTRL bit 2), which steadies the position loop."""
-        from mavsdk.plugins.mocap import (AngularVelocityBody, Covariance, Odometry, PositionBody, Quaternion,
-                                          SpeedBody)
-        if self._mocap is None:
-            return
+    def forward_odometry(self, link, p_ned, rpy, v_ned, sigma_v_m_s: float) -> None:
+        """Position + attitude + velocity as one ODOMETRY message through the raw link: pose and
+        velocity both in local NED (frame_id = child_frame_id = MAV_FRAME_LOCAL_NED), estimator type
+        VISION. Why not MAVSDK's Mocap.set_odometry: it can only say MOCAP_NED or LOCAL_FRD, and PX4
+        routes estimator type MOCAP to vehicle_mocap_odometry, which EKF2 never reads. With the
+        velocity fused (EKF2_EV_CTRL bit 2) EKF2's velocity follows the truth instead of the noisy
+        IMU integral, which is what PX4's velocity loop acts on: without it SIH hovers 10-30 cm off."""
         r, pch, y = (float(x) for x in rpy)
         cr, sr, cp, sp, cy, sy = math.cos(r / 2), math.sin(r / 2), math.cos(pch / 2), math.sin(pch / 2), math.cos(y / 2), math.sin(y / 2)
-        q = Quaternion(cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                       cr * cp * sy - sr * sp * cy)
+        q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
         vp, va, vv = self.sigma_m ** 2, self.sigma_rad ** 2, sigma_v_m_s ** 2
         pc, vc = [0.0] * 21, [0.0] * 21
-        for i, v in zip((0, 6, 11, 15, 18, 20), (vp, vp, vp, va, va, va)):
-            pc[i] = v
-        for i, v in zip((0, 6, 11, 15, 18, 20), (vv, vv, vv, math.nan, math.nan, math.nan)):
-            vc[i] = v
-        od = Odometry(t_usec, Odometry.MavFrame.MOCAP_NED, PositionBody(*(float(x) for x in p_ned)), q,
-                      SpeedBody(*(float(x) for x in v_body_frd)), AngularVelocityBody(math.nan, math.nan, math.nan),
-                      Covariance(pc), Covariance(vc), 0, Odometry.MavEstimatorType.MOCAP, 100)
+        for i, (pv, vel) in zip((0, 6, 11, 15, 18, 20), ((vp, vv), (vp, vv), (vp, vv), (va, 0.0), (va, 0.0), (va, 0.0))):
+            pc[i], vc[i] = pv, vel
+        fields = {"time_usec": 0, "frame_id": 1, "child_frame_id": 1,
+                  "x": float(p_ned[0]), "y": float(p_ned[1]), "z": float(p_ned[2]), "q": q,
+                  "vx": float(v_ned[0]), "vy": float(v_ned[1]), "vz": float(v_ned[2]),
+                  "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": 0.0,
+                  "pose_covariance": pc, "velocity_covariance": vc, "reset_counter": 0,
+                  "estimator_type": 2, "quality": 100}
         try:
-            self._mocap.set_odometry(od)
-        except Exception:  # noqa: BLE001
+            link.send_now("ODOMETRY", fields)
+        except Exception:  # noqa: BLE001 - a dropped pose is reported in stats, the next one follows
             self.errors += 1
             return
         now = time.monotonic()
@@ -92,6 +92,19 @@ class _MocapForwarder(PoseSource):
             m.destroy()
 
 
+# PX4 multicopter gains for SIH with a mocap-grade estimate (see SitlTruth); stock in brackets
+SIH_PRECISION_TUNING: dict[str, float] = {
+    "MPC_XY_P": 2.5, "MPC_XY_VEL_P_ACC": 6.0, "MPC_XY_VEL_I_ACC": 4.0, "MPC_XY_VEL_D_ACC": 0.4,  # [0.95, 1.8, 0.4, 0.2]
+    "MC_ROLL_P": 9.0, "MC_PITCH_P": 9.0, "MC_ROLLRATE_P": 0.2, "MC_PITCHRATE_P": 0.2,          # [4 (SIH), 0.15]
+}
+
+
+def _untruncate(v: float) -> float:
+    """PX4 fills HIL_STATE_QUATERNION's integer fields by truncation toward zero: half a unit back
+    (the stored value is biased by -0.5 unit on average: 5.6 mm north / 3.8 mm east in lat/lon)."""
+    return v + 0.5 if v > 0 else v - 0.5 if v < 0 else v
+
+
 @register("sitl-truth")
 class SitlTruth(_MocapForwarder):
     """PX4 SITL's ground truth (HIL_STATE_QUATERNION, asked for at rate_hz) + white noise of sigma_m /
@@ -99,17 +112,38 @@ class SitlTruth(_MocapForwarder):
     (SIH_LOC_LAT0/LON0/H0), where the vehicle starts: home = the lab frame.
 
     HIL_STATE_QUATERNION carries lat/lon in 1e-7 deg (1.1 cm north, 0.75 cm east at SIH's latitude)
-    and altitude in mm: that quantisation (~3 mm rms) adds to the noise; the EKF smooths both."""
+    and altitude in mm, truncated: half a unit is added back (else the fix is biased 5.6 mm south /
+    3.8 mm west); the remaining quantisation (~3 mm rms) adds to the noise; the EKF smooths both."""
 
     name = "sitl-truth"
 
-    def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 50.0, seed: int | None = None,
-                 velocity: bool = False, sigma_v_m_s: float = 0.02, ev_delay_ms: float | None = None):
+    def __init__(self, sigma_m: float = 0.002, sigma_rad: float = 0.005, rate_hz: float = 100.0, seed: int | None = None,
+                 velocity: bool = True, sigma_v_m_s: float = 0.01, ev_delay_ms: float | None = None):
         super().__init__(sigma_m, sigma_rad)
         self.velocity, self.sigma_v_m_s = velocity, sigma_v_m_s
-        self.ekf2_params = dict(self.ekf2_params)
+        # the velocity noise told to EKF2 is twice what is added (plus HIL's 1 cm/s quantisation): declared
+        # exactly, the innovation test ratio sits at PX4's pre-arm limit (COM_ARM_EKF_VEL 0.5) so often that
+        # arming is a coin toss (seen: "not ready to arm after 10 s")
+        self.sigma_v_declared = max(2.0 * sigma_v_m_s, 0.02)
+        # SIH's IMU is noisy (accelerometer ~1.7 m/s^2, gyro ~0.14 rad/s when armed): EKF2's defaults
+        # (0.35 / 0.015) trust it too much and its tilt drifts 1-3 degrees off the truth, which PX4's
+        # position loop then flies as a 0.2-0.4 m/s^2 push; the output predictor is tied to the fused
+        # state more tightly (TAU) so the published estimate stays on the vision fix
+        self.ekf2_params = {**self.ekf2_params, "EKF2_ACC_NOISE": 1.5, "EKF2_GYR_NOISE": 0.1,
+                            "EKF2_TAU_VEL": 0.1, "EKF2_TAU_POS": 0.1}
         if velocity:
-            self.ekf2_params["EKF2_EV_CTRL"] = 15  # + velocity
+            self.ekf2_params.update({"EKF2_EV_CTRL": 15, "EKF2_EVV_NOISE": self.sigma_v_declared})  # + velocity
+        # SIH's position/attitude tuning is a GPS vehicle's: with a mocap-grade estimate the loops can be
+        # stiffer, and they must be - the residual tilt error of EKF2 on SIH's IMU (0.5-0.9 deg in roll)
+        # is a 0.1-0.25 m/s^2 push that the stock gains let wander +-10-15 cm (measured: hold rms 12-14 cm
+        # stock, 1.5-2.5 cm with these)
+        self.ekf2_params.update(SIH_PRECISION_TUNING)
+        # EKF2 fuses at a delayed-time horizon EKF2_DELAY_MAX behind now (200 ms stock; measured 150 ms on
+        # SIH) and its output predictor integrates the IMU across it: with SIH's IMU that put the published
+        # velocity 0.05 m/s and the position 1.5 cm (max 4 cm) off the fused vision. The vision here is
+        # stamped on arrival (EKF2_EV_DELAY 10 ms): a 30 ms horizon covers it. EKF2_ASP_DELAY (airspeed,
+        # unused) first: PX4 raises EKF2_DELAY_MAX to the largest sensor delay on every parameter change.
+        self.boot_params = {"EKF2_ASP_DELAY": 0.0, "EKF2_DELAY_MAX": 30.0}
         if ev_delay_ms is not None:
             self.ekf2_params["EKF2_EV_DELAY"] = float(ev_delay_ms)
         self.rate_hz = rate_hz
@@ -138,6 +172,7 @@ class SitlTruth(_MocapForwarder):
         if self.origin is None:
             await self.prepare(system, link)
         self._open(system)
+        self._link = link
         # forwarded from MAVSDK's own thread the moment the truth arrives: through the event loop a
         # loaded host adds tens of ms of latency, which EKF2 sees as a lagging, jumpy vision fix
         link.watch_in_mavsdk_thread("HIL_STATE_QUATERNION", self._on_truth)
@@ -163,10 +198,19 @@ class SitlTruth(_MocapForwarder):
         the EKF's local frame the lab frame (checked by align())."""
         got: list[float] = []
         link.watch("GPS_GLOBAL_ORIGIN", lambda f: got.append(f["altitude"] * 1e-3))
-        for _ in range(3):
+        for attempt in range(4):
+            if attempt == 2 and self.origin is not None:
+                # no origin: PX4 booted with GPS off (the lab configuration after the setup's reboot).
+                # Without one it has no global position and refuses to arm ("global position
+                # estimate", "system" health); a lab sets the EKF origin by hand - here SIH's
+                await link.send("SET_GPS_GLOBAL_ORIGIN", {
+                    "target_system": link.target_system, "latitude": int(round(self.origin[0] * 1e7)),
+                    "longitude": int(round(self.origin[1] * 1e7)), "altitude": int(round(self.origin[2] * 1e3)),
+                    "time_usec": 0})
+                await asyncio.sleep(0.3)
             try:
                 await link.command_long(512, (49,), timeout_s=1.0)  # REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN)
-            except Exception:  # noqa: BLE001 - no origin (never had GPS): no offset
+            except Exception:  # noqa: BLE001 - no origin yet
                 pass
             for _ in range(10):
                 if got:
@@ -176,7 +220,8 @@ class SitlTruth(_MocapForwarder):
 
     def _on_truth(self, f: dict) -> None:
         lat0, lon0, h0 = self.origin
-        ned = np.array(geodetic_to_ned(f["lat"] * 1e-7, f["lon"] * 1e-7, f["alt"] * 1e-3, lat0, lon0, h0))
+        ned = np.array(geodetic_to_ned(_untruncate(f["lat"]) * 1e-7, _untruncate(f["lon"]) * 1e-7,
+                                       _untruncate(f["alt"]) * 1e-3, lat0, lon0, h0))
         rpy = quat_to_euler(f["attitude_quaternion"])
         self.truth_ned, self.truth_rpy, self.t_truth_s = ned, rpy, f["_t_rx_s"]
         p = ned + self._rng.normal(0.0, self.sigma_m, 3) + (0.0, 0.0, self.z_shift)
@@ -184,18 +229,9 @@ class SitlTruth(_MocapForwarder):
         if not self.velocity:
             self.forward(p, a)
             return
-        v_ned = np.array([f["vx"], f["vy"], f["vz"]], float) * 0.01 + self._rng.normal(0.0, self.sigma_v_m_s, 3)
-        self.forward_odometry(p, a, _ned_to_body(v_ned, rpy), self.sigma_v_m_s)
-
-
-def _ned_to_body(v_ned, rpy) -> np.ndarray:
-    """Rotate a NED vector into body FRD (ZYX Euler)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    R_ned_body = np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
-                           [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
-                           [-sp, sr * cp, cr * cp]])
-    return R_ned_body.T @ np.asarray(v_ned, float)
+        v_ned = np.array([_untruncate(f[k]) for k in ("vx", "vy", "vz")], float) * 0.01 + \
+            self._rng.normal(0.0, self.sigma_v_m_s, 3)
+        self.forward_odometry(self._link, p, a, v_ned, self.sigma_v_declared)
 
 
 @register("udp-pose")
