@@ -76,14 +76,24 @@ def judge(ulog_path: Path, release_p_world, p_body_gripper_m: float = 0.35) -> d
     from pyulog import ULog
 
     from vehicle.pose.base import geodetic_to_ned
-    u = ULog(str(ulog_path), ["vehicle_command_ack", "vehicle_global_position_groundtruth",
+    u = ULog(str(ulog_path), ["vehicle_command", "vehicle_command_ack", "vehicle_global_position_groundtruth",
                               "vehicle_attitude_groundtruth", "vehicle_local_position_groundtruth",
                               "vehicle_local_position_setpoint"])
     d = {x.name: x.data for x in u.data_list}
     ack = d.get("vehicle_command_ack")
     if ack is None:
         return {"judged": False, "why": "no vehicle_command_ack in the log"}
-    ours = (ack["command"] == 211) & (ack["target_system"] == 245)  # answers to the ground station (MAVSDK's id)
+    # answers to the ground station (MAVSDK's id) after its release command: PX4's payload_deliverer
+    # sends itself a "grab" at boot whose uninitialised source id can read 245 too (seen: its ACCEPTED
+    # at t = 1.2 s was once taken for the release, 196 cm from the plan)
+    cmd = d.get("vehicle_command")
+    t_rel0 = 0.0
+    if cmd is not None:
+        rel = np.flatnonzero((cmd["command"] == 211) & (cmd["source_system"] == 245) & (cmd["param2"] == 0))
+        if not rel.size:
+            return {"judged": False, "why": "no release command (DO_GRIPPER, action release) in the log"}
+        t_rel0 = float(cmd["timestamp"][rel[0]])
+    ours = (ack["command"] == 211) & (ack["target_system"] == 245) & (ack["timestamp"] >= t_rel0)
     ok = np.flatnonzero(ours & (ack["result"] == 0))
     prog = np.flatnonzero(ours & (ack["result"] == 5))
     if not ok.size:
