@@ -11,16 +11,15 @@ import io
 import json
 import re
 import shutil
-import threading
 import uuid
 import zipfile
-from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.lru import LRU
 from pipeline.scene_model import build_scene_model
 from pipeline.task import TASK_FILE, PlacementTask, load_frame, load_task
 
@@ -43,11 +42,8 @@ class SceneLibrary:
         self.root = Path(root).resolve()
         self.root.mkdir(parents=True, exist_ok=True)
         self.max_pixels = int(max_image_megapixels * 1e6)
-        self._tasks: OrderedDict[str, tuple[float, PlacementTask]] = OrderedDict()
-        self._models: OrderedDict[tuple, tuple[float, Any]] = OrderedDict()
-        self._objects: OrderedDict[tuple, tuple[PlacementTask, Any]] = OrderedDict()
-        self._cache_size = cache_size
-        self._lock = threading.Lock()
+        # each valid for the task.json it was built from
+        self._tasks, self._models, self._objects = LRU(cache_size), LRU(cache_size), LRU(cache_size)
 
     # ------------------------------------------------------------------ lookup
     def path(self, scene_id: str) -> Path:
@@ -95,60 +91,35 @@ class SceneLibrary:
                     continue  # a broken folder is skipped, not fatal for the list
         return out
 
+    def _stamp(self, scene_id: str) -> float:
+        return (self.path(scene_id) / TASK_FILE).stat().st_mtime  # a new mask rewrites task.json too
+
     def task(self, scene_id: str) -> PlacementTask:
         """The validated task (cached; reloaded when task.json changes)."""
         p = self.path(scene_id)
-        mtime = (p / TASK_FILE).stat().st_mtime
-        with self._lock:
-            hit = self._tasks.get(scene_id)
-            if hit is not None and hit[0] == mtime:
-                self._tasks.move_to_end(scene_id)
-                return hit[1]
-        try:
-            task = load_task(p)
-        except InputError as e:
-            raise ApiError(422, "invalid_scene", f"scene {scene_id!r} does not load: {e}", field=e.field) from None
-        with self._lock:
-            self._tasks[scene_id] = (mtime, task)
-            while len(self._tasks) > self._cache_size:
-                self._tasks.popitem(last=False)
-        return task
+
+        def load() -> PlacementTask:
+            try:
+                return load_task(p)
+            except InputError as e:
+                raise ApiError(422, "invalid_scene", f"scene {scene_id!r} does not load: {e}", field=e.field) from None
+        return self._tasks.get(scene_id, load, self._stamp(scene_id))
 
     def scene_model(self, scene_id: str, scene_cfg) -> Any:
         """The scene geometry, built once per scene (an override never rebuilds it)."""
         task = self.task(scene_id)
-        key = (scene_id, repr(scene_cfg))
-        mtime = (self.path(scene_id) / TASK_FILE).stat().st_mtime
-        with self._lock:
-            hit = self._models.get(key)
-            if hit is not None and hit[0] == mtime:
-                self._models.move_to_end(key)
-                return hit[1]
-        model = build_scene_model(task.scene, scene_cfg)
-        with self._lock:
-            self._models[key] = (mtime, model)
-            while len(self._models) > self._cache_size:
-                self._models.popitem(last=False)
-        return model
+        return self._models.get((scene_id, repr(scene_cfg)), lambda: build_scene_model(task.scene, scene_cfg),
+                                self._stamp(scene_id))
 
     def object_geometry(self, scene_id: str, object_cfg) -> Any:
-        """The held object's geometry (None without an object view), once per loaded task and config:
-        its cloud, normals and lowest points cost ~10 ms a job otherwise. A new mask reloads the task."""
+        """The held object's geometry (None without an object view), once per task.json and config:
+        its cloud, normals and lowest points cost ~10 ms a job otherwise."""
         from pipeline.objects import object_geometry
         task = self.task(scene_id)
         if task.object is None:
             return None
-        key = (scene_id, repr(object_cfg))
-        with self._lock:
-            hit = self._objects.get(key)
-            if hit is not None and hit[0] is task:
-                return hit[1]
-        og = object_geometry(task.object, object_cfg)
-        with self._lock:
-            self._objects[key] = (task, og)
-            while len(self._objects) > self._cache_size:
-                self._objects.popitem(last=False)
-        return og
+        return self._objects.get((scene_id, repr(object_cfg)), lambda: object_geometry(task.object, object_cfg),
+                                 self._stamp(scene_id))
 
     def image_png(self, scene_id: str, which: str) -> Path:
         p = self.path(scene_id)

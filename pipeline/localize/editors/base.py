@@ -16,10 +16,8 @@ import binascii
 import hashlib
 import io
 import logging
-import threading
 import time
 import warnings
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -27,6 +25,7 @@ import cv2
 import numpy as np
 
 from ...errors import InputError, Status
+from ...lru import LRU
 from ...prompt import edit_prompt
 from ..base import LocalizationResult
 from ..calling import ProviderClient, ProviderError, Redactor, limiter, truncate
@@ -56,25 +55,14 @@ def encode_image(rgb: np.ndarray, fmt: str = "png", quality: int = 95) -> bytes:
     return buf.tobytes()
 
 
-_ENCODED: OrderedDict[tuple, bytes] = OrderedDict()  # (digest, shape, fmt) -> bytes; the last few inputs
-_ENCODED_LOCK = threading.Lock()
+_ENCODED = LRU(8)  # (digest, shape, fmt) -> encoded bytes of the last few inputs
 
 
 def _encode_cached(rgb: np.ndarray, fmt: str) -> bytes:
     """A console sends the same scene image with every job on it: hashing it (~1 ms) costs a tenth
     of encoding it again."""
     key = (hashlib.blake2b(rgb.data, digest_size=16).digest(), rgb.shape, fmt)
-    with _ENCODED_LOCK:
-        hit = _ENCODED.get(key)
-        if hit is not None:
-            _ENCODED.move_to_end(key)
-            return hit
-    data = encode_image(rgb, fmt)
-    with _ENCODED_LOCK:
-        _ENCODED[key] = data
-        while len(_ENCODED) > 8:
-            _ENCODED.popitem(last=False)
-    return data
+    return _ENCODED.get(key, lambda: encode_image(rgb, fmt))
 
 
 async def encode_async(rgb: np.ndarray, fmt: str = "png") -> bytes:
