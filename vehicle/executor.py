@@ -659,6 +659,24 @@ class Executor:
                                                        "check pre-arm messages on the vehicle")
             await asyncio.sleep(0.1)
 
+    async def _retry_refused(self, call, error_type, what: str, refused: VehicleStatus, message: str,
+                             confirmed=None) -> None:
+        """Send call() until the vehicle accepts it (and confirmed() says it took effect), for up to
+        arm_retry_s: PX4 refuses arming and mode changes for a moment after EKF2 reset. A timeout, or a
+        refusal past that, stops the flight with `message` (its {} is the vehicle's result)."""
+        t_end = time.monotonic() + self.cfg.arm_retry_s
+        while True:
+            try:
+                await self._cmd(call(), what)
+            except error_type as e:
+                if e.result.name != "TIMEOUT" and time.monotonic() < t_end:
+                    await asyncio.sleep(0.5)
+                    continue
+                st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else refused
+                raise _Stop(st, message.format(e.result.name)) from None
+            if confirmed is None or await confirmed() or time.monotonic() >= t_end:
+                return
+
     async def _fly(self, plan: Trajectory) -> tuple[VehicleStatus, str]:
         from mavsdk.asyncio.plugins.action import ActionError
         from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError
@@ -692,40 +710,23 @@ class Executor:
         try:
             if not self.armed:
                 self._phase("arm")
-                t_arm_end = time.monotonic() + self.cfg.arm_retry_s
-                while True:
-                    try:
-                        await self._cmd(self._action.arm(), "arm")
-                        break
-                    except ActionError as e:
-                        # PX4 denies arming for a moment after EKF2 changed its aiding ("Resolve system
-                        # health failures first") while the health telemetry already reads armable
-                        if e.result.name != "TIMEOUT" and time.monotonic() < t_arm_end:
-                            await asyncio.sleep(0.5)
-                            continue
-                        st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.ARMING_DENIED
-                        raise _Stop(st, f"arming refused by the vehicle ({e.result.name}): check its pre-arm messages") from None
+                # PX4 denies arming for a moment after EKF2 changed its aiding ("Resolve system health
+                # failures first") while the health telemetry already reads armable
+                await self._retry_refused(self._action.arm, ActionError, "arm", VehicleStatus.ARMING_DENIED,
+                                          "arming refused by the vehicle ({}): check its pre-arm messages")
                 self._armed_by_us = True
             self._phase("offboard")
-            t_off_end = time.monotonic() + self.cfg.arm_retry_s
-            while True:
-                try:
-                    await self._cmd(self._offboard.start(), "offboard start")
-                    # PX4 acks the mode change and may still refuse it a moment later; believe the mode
-                    t_mode_end = time.monotonic() + 1.5
-                    while self.flight_mode != "OFFBOARD" and time.monotonic() < t_mode_end:
-                        await asyncio.sleep(0.05)
-                    if self.flight_mode == "OFFBOARD" or time.monotonic() >= t_off_end:
-                        break
-                    continue
-                except OffboardError as e:
-                    # like arming: PX4 refuses offboard for a moment after EKF2 reset onto a new aiding
-                    # source ("Switching to Offboard is currently not available")
-                    if e.result.name != "TIMEOUT" and time.monotonic() < t_off_end:
-                        await asyncio.sleep(0.5)
-                        continue
-                    st = VehicleStatus.TIMEOUT if e.result.name == "TIMEOUT" else VehicleStatus.OFFBOARD_REFUSED
-                    raise _Stop(st, f"the vehicle refused offboard mode ({e.result.name}); it stays as it was") from None
+
+            async def in_offboard() -> bool:
+                # PX4 acks the mode change and may still refuse it a moment later; believe the mode
+                t_mode_end = time.monotonic() + 1.5
+                while self.flight_mode != "OFFBOARD" and time.monotonic() < t_mode_end:
+                    await asyncio.sleep(0.05)
+                return self.flight_mode == "OFFBOARD"
+            # like arming: refused for a moment after EKF2 reset onto a new aiding source ("Switching to
+            # Offboard is currently not available")
+            await self._retry_refused(self._offboard.start, OffboardError, "offboard start", VehicleStatus.OFFBOARD_REFUSED,
+                                      "the vehicle refused offboard mode ({}); it stays as it was", confirmed=in_offboard)
         except _Stop as e:
             await self._leave_holding(on_ground=True)
             raise e
