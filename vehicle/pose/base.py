@@ -89,3 +89,18 @@ def quat_to_euler(q) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def euler_to_quat(rpy) -> list[float]:
+    """roll, pitch, yaw (rad), aerospace ZYX -> (w, x, y, z); the inverse of quat_to_euler."""
+    r, p, y = (float(v) / 2 for v in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
+def cov21(diag6) -> list[float]:
+    """A MAVLink 6x6 covariance's upper triangle, row-major (21 entries), with this diagonal."""
+    out = [0.0] * 21
+    for i, v in zip((0, 6, 11, 15, 18, 20), diag6):
+        out[i] = float(v)
+    return out

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from .base import PoseSource, PoseSourceError, VehicleEstimate, geodetic_to_ned, quat_to_euler
+from .base import PoseSource, PoseSourceError, VehicleEstimate, cov21, euler_to_quat, geodetic_to_ned, quat_to_euler
 from .registry import register
 
 register("vehicle")(VehicleEstimate)
@@ -37,21 +37,19 @@ class _MocapForwarder(PoseSource):
         routes estimator type MOCAP to vehicle_mocap_odometry, which EKF2 never reads. With the
         velocity fused (EKF2_EV_CTRL bit 2) EKF2's velocity follows the truth instead of the noisy
         IMU integral, which is what PX4's velocity loop acts on: without it SIH hovers 10-30 cm off."""
-        r, pch, y = (float(x) for x in rpy)
-        cr, sr, cp, sp, cy, sy = math.cos(r / 2), math.sin(r / 2), math.cos(pch / 2), math.sin(pch / 2), math.cos(y / 2), math.sin(y / 2)
-        q = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
         vp, va, vv = self.sigma_m ** 2, self.sigma_rad ** 2, sigma_v_m_s ** 2
-        pc, vc = [0.0] * 21, [0.0] * 21
-        for i, (pv, vel) in zip((0, 6, 11, 15, 18, 20), ((vp, vv), (vp, vv), (vp, vv), (va, 0.0), (va, 0.0), (va, 0.0))):
-            pc[i], vc[i] = pv, vel
+        q, pc, vc = euler_to_quat(rpy), cov21((vp, vp, vp, va, va, va)), cov21((vv, vv, vv, 0.0, 0.0, 0.0))
         fields = {"time_usec": 0, "frame_id": 1, "child_frame_id": 1,
                   "x": float(p_ned[0]), "y": float(p_ned[1]), "z": float(p_ned[2]), "q": q,
                   "vx": float(v_ned[0]), "vy": float(v_ned[1]), "vz": float(v_ned[2]),
                   "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": 0.0,
                   "pose_covariance": pc, "velocity_covariance": vc, "reset_counter": 0,
                   "estimator_type": 2, "quality": 100}
+        self._send(lambda: link.send_now("ODOMETRY", fields))
+
+    def _send(self, send) -> None:
         try:
-            link.send_now("ODOMETRY", fields)
+            send()
         except Exception:  # noqa: BLE001 - a dropped pose is reported in stats, the next one follows
             self.errors += 1
             return
@@ -65,21 +63,9 @@ class _MocapForwarder(PoseSource):
         if self._mocap is None:
             return
         vp, va = self.sigma_m ** 2, self.sigma_rad ** 2
-        # upper triangle of the 6x6 pose covariance, row-major: diagonal at 0, 6, 11, 15, 18, 20
-        cov = [0.0] * 21
-        for i, v in zip((0, 6, 11, 15, 18, 20), (vp, vp, vp, va, va, va)):
-            cov[i] = v
         est = VisionPositionEstimate(t_usec, PositionBody(*(float(x) for x in p_ned)),
-                                     AngleBody(*(float(x) for x in rpy)), Covariance(cov), 0)
-        try:
-            self._mocap.set_vision_position_estimate(est)
-        except Exception:  # noqa: BLE001 - a dropped pose is reported in stats, the next one follows
-            self.errors += 1
-            return
-        now = time.monotonic()
-        self.t_first_s = self.t_first_s or now
-        self.t_last_s = now
-        self.sent += 1
+                                     AngleBody(*(float(x) for x in rpy)), Covariance(cov21((vp, vp, vp, va, va, va))), 0)
+        self._send(lambda: self._mocap.set_vision_position_estimate(est))
 
     def stats(self) -> dict:
         rate = (self.sent - 1) / (self.t_last_s - self.t_first_s) if self.sent > 1 and self.t_last_s > self.t_first_s else 0.0
