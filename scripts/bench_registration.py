@@ -32,10 +32,20 @@ def _p50(f, runs: int) -> float:
     return float(np.median(ts[2:]))
 
 
+def _reframed_jpeg(img: np.ndarray, kind: str, seed: int):
+    """The benchmark's re-framed edit of img (colour shift, `kind`, JPEG 80) with the tracked point
+    (the image's centre, a little low): (edit, reframe info, uv)."""
+    from pipeline.bench.editsim import _codec, _colour, reframe
+    uv = (img.shape[1] * 0.5, img.shape[0] * 0.55)
+    rng = np.random.default_rng(seed)
+    edit, info = reframe(_colour(img, rng)[0], kind, rng, [uv])
+    return _codec(edit, ".jpg", 80), info, uv
+
+
 def whole_registration(tasks, cfg=None, kinds=None) -> dict:
     """register_edit on each re-framing of each task (colour shift + JPEG 80): error at the dot and
     the worst over a 9x9 grid of input points the edit shows (px), kinds taken, ms."""
-    from pipeline.bench.editsim import REFRAMINGS, _codec, _colour, reframe
+    from pipeline.bench.editsim import REFRAMINGS
     from pipeline.localize import registration as R
     cfg = cfg or R.RegistrationConfig()
     out = {}
@@ -44,10 +54,7 @@ def whole_registration(tasks, cfg=None, kinds=None) -> dict:
         for i, t in enumerate(tasks):
             img = t.scene.color
             h, w = img.shape[:2]
-            uv = (w * 0.5, h * 0.55)
-            rng = np.random.default_rng(i)
-            edit, info = reframe(_colour(img, rng)[0], kind, rng, [uv])
-            edit = _codec(edit, ".jpg", 80)
+            edit, info, uv = _reframed_jpeg(img, kind, i)
             t0 = time.perf_counter()
             _, reg = R.register_edit(img, edit, cfg)
             ts.append((time.perf_counter() - t0) * 1e3)
@@ -121,10 +128,7 @@ def main() -> None:
             errs, ts, fails = [], [], 0
             for i, t in enumerate(tasks):
                 img = t.scene.color
-                uv = (img.shape[1] * 0.5, img.shape[0] * 0.55)
-                rng = np.random.default_rng(i)
-                out, info = reframe(_colour(img, rng)[0], kind, rng, [uv])
-                out = _codec(out, ".jpg", 80)
+                out, info, uv = _reframed_jpeg(img, kind, i)
                 t0 = time.perf_counter()
                 M, _ = R.feature_similarity(img, out, cfg)
                 ts.append((time.perf_counter() - t0) * 1e3)

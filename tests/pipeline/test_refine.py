@@ -10,7 +10,7 @@ from pipeline.objects import object_geometry
 from pipeline.refine import RefineConfig, refine
 from pipeline.scene_model import build_scene_model
 
-from .helpers import gt_pixel
+from .helpers import fcl_objects, gt_pixel
 
 BATTERY = (0.05, 0.08, 0.035)
 BIN = dict(x0=1.40, x1=1.70, y0=0.15, y1=0.41, wall=0.012, floor=0.762, rim=0.87)
@@ -23,16 +23,7 @@ def setup(sample_task):
 
 @pytest.fixture(scope="module")
 def scene_fcl():
-    objs = []
-    for p in sample_scene_parts():
-        v = np.asarray(p.mesh.vertices, float)
-        f = np.asarray(p.mesh.triangles, np.int32)
-        m = fcl.BVHModel()
-        m.beginModel(len(v), len(f))
-        m.addSubModel(v, f)
-        m.endModel()
-        objs.append(fcl.CollisionObject(m, fcl.Transform()))
-    return objs
+    return fcl_objects(sample_scene_parts())
 
 
 def _battery_box(p_star, shrink=0.002):

@@ -13,6 +13,7 @@ from pipeline.objects import object_geometry
 from pipeline.refine import RefineConfig, refine
 from pipeline.scene_model import build_scene_model
 from pipeline.bench.render import open_bin
+from .helpers import fcl_objects
 
 BATTERY = (0.05, 0.08, 0.035)   # the sample task's held object (x, y, z)
 TABLE_Z = 0.75
@@ -28,18 +29,6 @@ def _render(parts, eye, target, zero_depth_parts=()):
     for name in zero_depth_parts:   # a dark board that returns no depth
         depth[r.part_id == next(i for i, p in enumerate(parts) if p.name == name)] = 0.0
     return RGBDFrame(r.color, depth, intr, T, name="scene")
-
-
-def _fcl_scene(parts):
-    objs = []
-    for p in parts:
-        v, f = np.asarray(p.mesh.vertices, float), np.asarray(p.mesh.triangles, np.int32)
-        m = fcl.BVHModel()
-        m.beginModel(len(v), len(f))
-        m.addSubModel(v, f)
-        m.endModel()
-        objs.append(fcl.CollisionObject(m, fcl.Transform()))
-    return objs
 
 
 def _hits(objs, centre, size):
@@ -88,7 +77,7 @@ def test_floor_seen_under_a_table_edge_is_not_taken_for_the_hidden_table_top(bat
               box("box_b", (1.05, 0.03, TABLE_Z), (1.30, 0.15, TABLE_Z + 0.2), (0.2, 0.3, 0.7)),
               box("box_d", (1.26, -0.03, TABLE_Z), (1.30, 0.03, TABLE_Z + 0.2), (0.2, 0.3, 0.7))]
     frame = _render(parts, eye=(0.35, 0.0, 1.15), target=(1.25, 0.0, 0.6))
-    objs = _fcl_scene(parts)
+    objs = fcl_objects(parts)
     hm = build_scene_model(frame)
     # the set-up really is the trap: behind the pocket the map reads the floor, 75 cm down
     ix, iy = hm.cell_of(1.38, 0.0)
@@ -118,7 +107,7 @@ def test_dark_shelf_board_above_a_free_looking_spot(battery):
               box("post0", (1.62, -0.20, TABLE_Z), (1.65, -0.17, TABLE_Z + 0.20), (0.05, 0.05, 0.05)),
               box("post1", (1.62, 0.17, TABLE_Z), (1.65, 0.20, TABLE_Z + 0.20), (0.05, 0.05, 0.05))]
     frame = _render(parts, eye=(0.45, 0.0, 1.35), target=(1.45, 0.0, 0.7), zero_depth_parts=("board",))
-    objs = _fcl_scene(parts)
+    objs = fcl_objects(parts)
     hm = build_scene_model(frame)
     ix, iy = hm.cell_of(1.45, 0.0)
     assert hm.height[iy, ix] == pytest.approx(TABLE_Z, abs=0.01), "the table under the board is seen"
@@ -141,7 +130,7 @@ def test_object_hiding_part_of_a_tray(battery):
     parts += [box("tall_box", (1.28, -0.16, TABLE_Z), (1.36, -0.02, TABLE_Z + 0.30), (0.8, 0.5, 0.2)),
               box("block", (1.43, -0.07, TABLE_Z + 0.01), (1.48, -0.015, TABLE_Z + 0.05), (0.3, 0.6, 0.3))]
     frame = _render(parts, eye=(0.75, -0.05, 1.45), target=(1.6, 0.0, 0.7))
-    objs = _fcl_scene(parts)
+    objs = fcl_objects(parts)
     hm = build_scene_model(frame)
     ix, iy = hm.cell_of(1.455, -0.04)
     assert np.isnan(hm.height[iy, ix]) or hm.height[iy, ix] < TABLE_Z + 0.03, "the block must be hidden"
