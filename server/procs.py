@@ -55,7 +55,8 @@ class CpuProcesses(Executor):
                                    initializer=_init_worker)
 
     def warm(self) -> list[int]:
-        """Start every worker now (spawning them costs ~1 s of imports each)."""
+        """Start the pool now and let its workers pay their imports before the first job (the pool
+        may serve these from fewer workers than it has; the rest start on demand)."""
         return [f.result(timeout=60) for f in [self.submit(_ready) for _ in range(self.workers)]]
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
