@@ -311,6 +311,13 @@ function renderStatus(job) {
   } else setStatusBox(null);
 }
 
+// messages from the executor often begin with their status ("aborted: operator abort"); shown
+// beside that status, the repeat is dropped
+function withoutCode(code, message) {
+  const m = String(message ?? ""), p = `${code}: `;
+  return code && m.startsWith(p) ? m.slice(p.length) : m;
+}
+
 function setStatusBox(code, message, todo, ok) {
   const b = $("status-box");
   if (!code) { b.hidden = true; b.innerHTML = ""; return; }
@@ -319,7 +326,7 @@ function setStatusBox(code, message, todo, ok) {
   b.setAttribute("role", ok ? "status" : "alert");
   b.innerHTML = `<div><span class="code"></span> <span class="msg"></span></div>${todo ? '<p class="todo"></p>' : ""}`;
   b.querySelector(".code").textContent = code;
-  b.querySelector(".msg").textContent = message;
+  b.querySelector(".msg").textContent = withoutCode(code, message);
   if (todo) b.querySelector(".todo").textContent = todo;
 }
 
@@ -427,7 +434,7 @@ function renderFlight(job) {
   if (ex && ex.result) {
     const r = ex.result, o = ex.outcome || {};
     const ok = r.status === "done";
-    const lines = [`<p class="${ok ? "ok" : "bad"}" data-testid="outcome-status">${esc(r.status)}: ${esc(r.message)}</p>`, "<dl class=\"facts\">"];
+    const lines = [`<p class="${ok ? "ok" : "bad"}" data-testid="outcome-status">${esc(r.status)}: ${esc(withoutCode(r.status, r.message))}</p>`, "<dl class=\"facts\">"];
     if (r.release_error_m !== null && r.release_error_m !== undefined) lines.push(`<dt>Release error</dt><dd data-testid="release-error">${(r.release_error_m * 100).toFixed(1)} cm from the plan</dd>`);
     if (o.rest_p_world) lines.push(`<dt>Came to rest</dt><dd>${fmt(o.rest_p_world, 3)} m${o.simulated ? " (simulated drop)" : ""}, ${(o.rest_error_m * 100).toFixed(1)} cm from P*</dd>`);
     lines.push(`<dt>Setpoints</dt><dd>${r.setpoint_rate_hz} Hz, p99 ${r.setpoint_interval_p99_ms} ms, max gap ${r.max_gap_ms} ms</dd>`);
