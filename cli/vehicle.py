@@ -51,6 +51,10 @@ def register(sub) -> None:
     e.add_argument("--approach-tolerance", type=float, default=0.05, help="m; settle gate before widening to the estimate")
     e.add_argument("--settle-wait", type=float, default=6.0, help="s at the approach pose before giving up")
     e.add_argument("--release-wait", type=float, default=4.0, help="s at the release point before giving up")
+    e.add_argument("--release-dwell", type=float, default=0.3,
+                   help="s the release gate must hold unbroken before the gripper opens (default 0.3)")
+    e.add_argument("--accel-feedforward", action="store_true",
+                   help="send the plan's acceleration with each setpoint (off by default; see docs/vehicle.md)")
     e.add_argument("--tracking-error-max", type=float, default=0.15, help="m in descent before abort + climb")
     e.add_argument("--no-position-check", action="store_true",
                    help="fly on the gates even when the estimate cannot support the tolerance (not recommended)")
@@ -114,7 +118,8 @@ def _execute(args) -> int:
                              set_ekf2_params=not args.no_ekf2_params, placement_tolerance_m=args.placement_tolerance,
                              gate_sigma_k=args.gate_sigma, release_tolerance_m=args.release_tolerance,
                              approach_tolerance_m=args.approach_tolerance, settle_wait_s=args.settle_wait,
-                             release_wait_s=args.release_wait, tracking_error_max_m=args.tracking_error_max,
+                             release_wait_s=args.release_wait, release_dwell_s=args.release_dwell,
+                             acceleration_feedforward=args.accel_feedforward, tracking_error_max_m=args.tracking_error_max,
                              require_position_quality=not args.no_position_check)
     except ValueError as e:
         return _fail(args, str(VehicleStatus.INVALID_PLAN), str(e), 2)

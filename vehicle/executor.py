@@ -38,8 +38,9 @@ from . import frames
 from .events import (ArmedEvent, BatteryEvent, Event, EventBus, FlightModeEvent, GatesEvent, GripperEvent, LinkEvent,
                      OutcomeEvent, PhaseEvent, PositionEvent, PositionQualityEvent, ReleaseEvent, SetpointRateEvent,
                      SetpointStallEvent, TrackingErrorEvent, VelocityEvent)
-from .link import GRIPPER_ACTION_RELEASE, MAV_CMD_DO_GRIPPER, CommandFailed, MavLink, cov_diag
+from .link import GRIPPER_ACTION_RELEASE, MAV_CMD_DO_GRIPPER, MavLink
 from .quality import Gates, PositionQuality, derive_gates
+from .hold import Dwell, HoldTrim, WindowedVelocity, descent_tracking_error_m
 from .mission import Mission, build_mission, straight_move
 from .safety import Geofence, VehicleError, check_fence, check_speed
 from .status import VehicleStatus
@@ -69,10 +70,15 @@ class ExecutorConfig:
     approach_tolerance_m: float = 0.05  # settled at the approach pose before descending...
     approach_max_speed_m_s: float = 0.1
     settle_wait_s: float = 6.0          # ...or abort + climb after this long
-    release_tolerance_m: float = 0.01   # gripper within this of the release point before opening
-    release_max_speed_m_s: float = 0.05
+    release_tolerance_m: float = 0.01   # gripper within this of the release point...
+    release_max_speed_m_s: float = 0.05  # ...and slower than this (mean velocity over release_speed_window_s)...
+    release_speed_window_s: float = 0.25
+    release_dwell_s: float = 0.3        # ...both held unbroken this long (settled, not swinging through it)
     release_wait_s: float = 4.0         # give up (abort + climb) if it never settles there
-    release_speed_window_s: float = 0.25  # the release gate's speed: mean velocity over this window
+    # send the plan's acceleration with each setpoint (SET_POSITION_TARGET_LOCAL_NED's afx..afz) so the
+    # autopilot decelerates with the profile, not after it. Off: on PX4 SIH it cut the descent's lag, but
+    # the vehicle then sagged through the release point and released no closer (docs/vehicle.md)
+    acceleration_feedforward: bool = False
     # the autopilot's position loop can leave a steady offset of a few cm at a hold (PX4 on SIH: 1.5-3 cm
     # in z over the 4 s release wait); at the release hold the executor trims its setpoint by a slow
     # integral of the measured error while the vehicle is still, bounded per axis (0 disables)
@@ -747,10 +753,11 @@ class Executor:
         await self._leave_holding(on_ground=False)
         return status, msg
 
-    def _send_sync(self, p_body_world: np.ndarray, v_world: np.ndarray, seq: int = 0) -> None:
+    def _send_sync(self, p_body_world: np.ndarray, v_world: np.ndarray, seq: int = 0,
+                   a_world: np.ndarray | None = None) -> None:
         """Runs on the streamer thread: world body setpoint -> PX4 local NED -> MAVSDK. The yaw carries
         the sequence code the vehicle's echo is checked against (streamer.YAW_CODES)."""
-        from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
+        from mavsdk.asyncio.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
         off = self._offboard
         if off is None or self._stall_stream:
             return  # _stall_stream: test hook for the failure seen on PX4 - calls "succeed", nothing arrives
@@ -758,7 +765,12 @@ class Executor:
         vn, ve, vd = (float(x) for x in frames.vel_world_to_ned(v_world, self.cfg.T_world_home))
         # the synchronous plugin under the async wrapper: same MAVSDK instance that start() checks
         yaw_deg = (seq % YAW_CODES) * YAW_CODE_STEP_DEG
-        off._plugin.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, 0.0))
+        if a_world is None:
+            off._plugin.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, 0.0))
+            return
+        an, ae, ad = (float(x) for x in frames.vel_world_to_ned(a_world, self.cfg.T_world_home))
+        off._plugin.set_position_velocity_acceleration_ned(PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, 0.0),
+                                                           AccelerationNed(an, ae, ad))
 
     def _teardown_stream(self) -> None:
         """Stop MAVSDK's own setpoint resending too, so nothing flows if the link comes back."""
@@ -813,12 +825,12 @@ class Executor:
             t = now - t0
             if until(t):
                 return
-            p, v = profile(t)
+            p, v, *a = profile(t)  # a profile may add an acceleration feed-forward
             self._stream_sp = (p, v)
             if on_tick is not None:
                 on_tick(t, p)
             if self._streamer is not None:
-                self._streamer.set_target(p, v)
+                self._streamer.set_target(p, v, a[0] if a else None)
             if now - last_rate_pub >= 1.0 and len(self._sends) > 2:
                 last_rate_pub = now
                 if len(self._echo_t_ms) > 2:
@@ -883,8 +895,10 @@ class Executor:
         frozen_label = {"liftoff": "takeoff", "takeoff_top": "takeoff", "approach": "settle", "release": "release",
                         "gripper": "release"}
         st = {"gate": 0, "shift": 0.0, "frozen_at": None, "gripper": None, "gripper_error": None,
-              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2]), "trim": np.zeros(3), "p_plan": None,
-              "v_hist": []}
+              "phase": m.phase[0], "z_ground": float(m.p_body_world[0, 2]), "p_plan": None}
+        trim = HoldTrim(self.cfg.hold_trim_gain_per_s, self.cfg.hold_trim_max_m)
+        v_slow = WindowedVelocity(self.cfg.release_speed_window_s)
+        dwell = Dwell(self.cfg.release_dwell_s)
         released = lambda: st["gate"] > len(gates) - 1  # noqa: E731 - the gripper gate passed
 
         def mission_time(t: float) -> float:
@@ -902,9 +916,10 @@ class Executor:
                 st["frozen_at"] = t
             if frozen:
                 st["phase"] = frozen_label[gates[st["gate"]]["name"]]
-                return p + st["trim"], np.zeros(3)
+                return p + trim.trim_world, np.zeros(3), np.zeros(3) if self.cfg.acceleration_feedforward else None
             st["phase"] = ph
-            return p + st["trim"], v
+            a = m.acceleration(tm) if self.cfg.acceleration_feedforward else None
+            return p + trim.trim_world, v, a
 
         def pass_gate(t: float) -> None:
             st["shift"] = t - gates[st["gate"]]["t"]
@@ -923,15 +938,9 @@ class Executor:
             d = self.p_body_world - p_sp
             err = float(np.linalg.norm(d))
             if ph in ("descent", "release"):
-                # lagging above a descending setpoint is the safe side: what counts is the horizontal
-                # error and any drop below the plan (PX4 trails a 0.25 m/s descent by ~10 cm)
-                err = float(np.hypot(np.hypot(d[0], d[1]), min(0.0, d[2])))
-            if st["frozen_at"] is not None and st["gate"] < len(gates) and self.cfg.hold_trim_gain_per_s > 0 and \
-                    gates[st["gate"]]["name"] in ("release", "gripper") and \
-                    float(np.linalg.norm(self.v_world)) < g.release_max_speed_m_s:
-                lim = self.cfg.hold_trim_max_m
-                st["trim"] = np.clip(st["trim"] - self.cfg.hold_trim_gain_per_s * period * (self.p_body_world - p_sp),
-                                     -lim, lim)
+                err = descent_tracking_error_m(d)
+            if st["frozen_at"] is not None and st["gate"] < len(gates) and gates[st["gate"]]["name"] in ("release", "gripper"):
+                trim.update(d, period, still=float(np.linalg.norm(self.v_world)) < g.release_max_speed_m_s)
             if ph in ("descent", "release"):
                 self._max_track = max(self._max_track, err)
                 self.bus.publish(TrackingErrorEvent(error_m=round(err, 4), phase=ph))
@@ -941,13 +950,8 @@ class Executor:
                 return
             gate = gates[st["gate"]]
             speed = float(np.linalg.norm(self.v_world))
-            # the release gate's speed is the mean velocity over the last release_speed_window_s: the
-            # published velocity carries 0.03-0.05 m/s of fast noise (the output predictor integrates
-            # the IMU; SIH's is noisy), while what the next second's drift follows is its slow part
-            st["v_hist"].append((t, np.array(self.v_world, float)))
-            while st["v_hist"] and st["v_hist"][0][0] < t - self.cfg.release_speed_window_s:
-                st["v_hist"].pop(0)
-            speed_slow = float(np.linalg.norm(np.mean([v for _, v in st["v_hist"]], axis=0)))
+            v_slow.add(t, self.v_world)  # the release gate's speed: the slow part of the velocity
+            speed_slow = v_slow.speed_m_s()
             waited = t - st["frozen_at"]
             name = gate["name"]
             if name == "liftoff":
@@ -976,7 +980,7 @@ class Executor:
             pg = frames.body_to_gripper(self.p_body_world, self.cfg.p_body_gripper)
             e_rel = float(np.linalg.norm(pg - m.release_p_world))
             if name == "release":
-                if e_rel <= g.release_tolerance_m and speed_slow <= g.release_max_speed_m_s:
+                if dwell.update(t, e_rel <= g.release_tolerance_m and speed_slow <= g.release_max_speed_m_s):
                     pass_gate(t)
                     self._gripper_info = {"sent_t_s": time.monotonic(), "error_at_send_m": round(e_rel, 4)}
                     self.bus.publish(GripperEvent(state="sent", detail=f"DO_GRIPPER release, instance {self.cfg.gripper_instance}"))

@@ -46,10 +46,11 @@ class SetpointStreamer:
     def __init__(self, send: Callable[[np.ndarray, np.ndarray], None], rate_hz: float,
                  p_world, v_world=(0.0, 0.0, 0.0), realtime: bool = True, max_extrapolation_s: float = 0.2,
                  spin_s: float = 0.005):
-        self._send = send            # send(p_body_world, v_world, seq): converts to NED and calls MAVSDK
+        self._send = send            # send(p_body_world, v_world, seq, a_world): converts to NED and calls MAVSDK
         self.period_s = 1.0 / rate_hz
         self._lock = threading.Lock()
         self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
+        self._a_world: np.ndarray | None = None  # acceleration feed-forward, None = not sent
         self._stop = threading.Event()
         self._paused = False
         self._realtime = realtime
@@ -67,9 +68,10 @@ class SetpointStreamer:
         self._thread.start()
         return self
 
-    def set_target(self, p_world, v_world) -> None:
+    def set_target(self, p_world, v_world, a_world=None) -> None:
         with self._lock:
             self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
+            self._a_world = None if a_world is None else np.asarray(a_world, float)
 
     def target_now(self) -> tuple[np.ndarray, np.ndarray]:
         with self._lock:
@@ -88,9 +90,10 @@ class SetpointStreamer:
 
     def _send_now(self) -> None:
         p, v = self.target_now()
+        a = self._a_world
         t = time.monotonic()
         try:
-            self._send(p, v, len(self.send_times))
+            self._send(p, v, len(self.send_times), a)
         except Exception as e:  # noqa: BLE001 - keep the schedule; the control loop sees the errors
             self.errors.append(repr(e))
             return

@@ -80,3 +80,28 @@ async def test_far_from_plan_start_moves_there_first(sim_factory, executor_facto
     assert res.phases[:3] == ["offboard", "approach", "transit"]
     rel = sim.event("released")
     assert np.linalg.norm(np.asarray(rel["p_gripper_world"]) - plan.release_p_world) <= 0.03
+
+
+async def test_acceleration_feedforward_reaches_the_vehicle_when_enabled(sim_factory, executor_factory):
+    sim = sim_factory("--start", "hover")
+    ex = await executor_factory(sim_factory.port, acceleration_feedforward=True)
+    plan = simple_placement_plan(P_STAR)
+    res = await ex.execute(plan)
+    assert res.status == VehicleStatus.DONE, res.message
+    ev = sim.event("accel_ff")
+    assert ev is not None, "no acceleration feed-forward arrived at the vehicle"
+    assert 0.01 < np.linalg.norm(ev["a_ned"]) <= 2.0  # the plan's own accelerations, not noise or a blow-up
+
+
+def test_mission_acceleration_is_the_slope_of_its_velocity():
+    from vehicle.mission import build_mission
+    plan = simple_placement_plan(P_STAR)
+    m = build_mission(plan, plan.p_world[0] + [0.0, 0.0, 0.35], landed=False)
+    ts = np.linspace(m.t_s[0] + 0.01, m.t_s[-1] - 0.01, 400)
+    a = np.array([m.acceleration(t) for t in ts])
+    v = np.array([m.sample(t)[1] for t in ts])
+    # integrating the feed-forward acceleration gives back the velocity profile
+    v_int = v[0] + np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (a[1:] + a[:-1]) * np.diff(ts)[:, None], axis=0)])
+    assert np.max(np.abs(v_int - v)) < 0.02
+    assert np.max(np.abs(a)) > 0.1  # the plan does accelerate
+    assert np.array_equal(m.acceleration(m.t_s[-1] + 1.0), np.zeros(3))

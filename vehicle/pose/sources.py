@@ -80,8 +80,9 @@ class _MocapForwarder(PoseSource):
 
 # PX4 multicopter gains for SIH with a mocap-grade estimate (see SitlTruth); stock in brackets
 SIH_PRECISION_TUNING: dict[str, float] = {
-    "MPC_XY_P": 2.5, "MPC_XY_VEL_P_ACC": 6.0, "MPC_XY_VEL_I_ACC": 4.0, "MPC_XY_VEL_D_ACC": 0.4,  # [0.95, 1.8, 0.4, 0.2]
+    "MPC_XY_P": 2.5, "MPC_XY_VEL_P_ACC": 6.0, "MPC_XY_VEL_I_ACC": 4.0, "MPC_XY_VEL_D_ACC": 0.2,  # [0.95, 1.8, 0.4, 0.2]
     "MC_ROLL_P": 9.0, "MC_PITCH_P": 9.0, "MC_ROLLRATE_P": 0.2, "MC_PITCHRATE_P": 0.2,          # [4 (SIH), 0.15]
+    "MPC_Z_P": 2.0, "MPC_Z_VEL_P_ACC": 6.0,                                                    # [1.0, 4.0]
 }
 
 
@@ -111,18 +112,26 @@ class SitlTruth(_MocapForwarder):
         # exactly, the innovation test ratio sits at PX4's pre-arm limit (COM_ARM_EKF_VEL 0.5) so often that
         # arming is a coin toss (seen: "not ready to arm after 10 s")
         self.sigma_v_declared = max(2.0 * sigma_v_m_s, 0.02)
-        # SIH's IMU is noisy (accelerometer ~1.7 m/s^2, gyro ~0.14 rad/s when armed): EKF2's defaults
+        # SIH's IMU is noisy when armed, per axis (accelerometer x/y/z ~0.4/1.3-1.7/1.0 m/s^2, gyro
+        # 0.22/0.07/0.02 rad/s measured in the air; on the ground 0.07 / 0.007): EKF2's defaults
         # (0.35 / 0.015) trust it too much and its tilt drifts 1-3 degrees off the truth, which PX4's
-        # position loop then flies as a 0.2-0.4 m/s^2 push; the output predictor is tied to the fused
-        # state more tightly (TAU) so the published estimate stays on the vision fix
+        # position loop then flies as a 0.2-0.4 m/s^2 push. The output predictor integrates that IMU
+        # between fusions and is pulled back to the fused state with time constants TAU: at 0.1 s the
+        # published east velocity was 0.029 m/s rms off the truth (north 0.009) and PX4's velocity loop
+        # turned it into roll jitter (2.2 deg rms) that swings the gripper 0.35 m below; at 0.03 / 0.05 s
+        # 0.021 m/s and 1.5-1.9 deg (0.015 s: quieter still, but releases 2.6-3.3 cm off in 2 of 3)
         self.ekf2_params = {**self.ekf2_params, "EKF2_ACC_NOISE": 1.5, "EKF2_GYR_NOISE": 0.1,
-                            "EKF2_TAU_VEL": 0.1, "EKF2_TAU_POS": 0.1}
+                            "EKF2_TAU_VEL": 0.03, "EKF2_TAU_POS": 0.05}
         if velocity:
             self.ekf2_params.update({"EKF2_EV_CTRL": 15, "EKF2_EVV_NOISE": self.sigma_v_declared})  # + velocity
         # SIH's position/attitude tuning is a GPS vehicle's: with a mocap-grade estimate the loops can be
         # stiffer, and they must be - the residual tilt error of EKF2 on SIH's IMU (0.5-0.9 deg in roll)
         # is a 0.1-0.25 m/s^2 push that the stock gains let wander +-10-15 cm (measured: hold rms 12-14 cm
-        # stock, 1.5-2.5 cm with these)
+        # stock, 1.5-2.5 cm with these). The velocity D term back at stock (0.2; 0.4 amplified the same
+        # east-velocity noise). z stiffer: with stock MPC_Z_P / MPC_Z_VEL_P_ACC the vehicle trailed the
+        # 0.25 m/s descent by 4-5 cm, sagged 3-4 cm below the release point when it stopped and took
+        # 2.3-3.3 s to come back within 1 cm (the release gate waited 2-4 s); with these ~1 s
+        # (measured per change in 3-flight batches of scripts/bench_px4.py, docs/vehicle.md)
         self.ekf2_params.update(SIH_PRECISION_TUNING)
         # EKF2 fuses at a delayed-time horizon EKF2_DELAY_MAX behind now (200 ms stock; measured 150 ms on
         # SIH) and its output predictor integrates the IMU across it: with SIH's IMU that put the published

@@ -51,7 +51,7 @@ class Multirotor:
     def place(self, p_ned, on_ground: bool) -> None:
         self.s = MultirotorState(p_ned=np.asarray(p_ned, float).copy(), on_ground=on_ground)
 
-    def _thrust_command(self, p_sp, v_ff) -> np.ndarray:
+    def _thrust_command(self, p_sp, v_ff, a_ff=(0.0, 0.0, 0.0)) -> np.ndarray:
         P, s = self.P, self.s
         v_cmd = v_ff + np.array([P.kp_pos_xy, P.kp_pos_xy, P.kp_pos_z]) * (p_sp - s.p_ned)
         vxy = math.hypot(v_cmd[0], v_cmd[1])
@@ -61,7 +61,7 @@ class Multirotor:
         e_v = v_cmd - s.v_ned
         kp = np.array([P.kp_vel_xy, P.kp_vel_xy, P.kp_vel_z])
         ki = np.array([P.ki_vel_xy, P.ki_vel_xy, P.ki_vel_z])
-        a_cmd = kp * e_v + ki * s.i_vel
+        a_cmd = kp * e_v + ki * s.i_vel + np.asarray(a_ff, float)
         f = a_cmd - np.array([0.0, 0.0, G_M_S2])  # specific thrust needed (points up: negative z)
         # saturate: keep vertical authority first, then limit tilt, then total thrust
         f_max = P.thrust_to_weight * G_M_S2
@@ -77,7 +77,8 @@ class Multirotor:
             saturated = True
         return f, e_v, saturated
 
-    def step(self, dt_s: float, p_sp_ned, v_ff_ned, armed: bool, wind_ned=(0.0, 0.0, 0.0)) -> None:
+    def step(self, dt_s: float, p_sp_ned, v_ff_ned, armed: bool, wind_ned=(0.0, 0.0, 0.0),
+             a_ff_ned=(0.0, 0.0, 0.0)) -> None:
         s, P = self.s, self.P
         if not armed:
             s.v_ned[:] = 0.0
@@ -86,7 +87,7 @@ class Multirotor:
             s.on_ground = True
             s.p_ned[2] = self.ground_down_m
             return
-        f_cmd, e_v, saturated = self._thrust_command(np.asarray(p_sp_ned, float), np.asarray(v_ff_ned, float))
+        f_cmd, e_v, saturated = self._thrust_command(np.asarray(p_sp_ned, float), np.asarray(v_ff_ned, float), a_ff_ned)
         if not saturated:  # anti-windup: integrate only while the command is achievable
             s.i_vel += e_v * dt_s
             s.i_vel = np.clip(s.i_vel, -3.0, 3.0)

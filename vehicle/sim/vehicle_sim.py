@@ -91,6 +91,7 @@ class SimVehicle:
         self.hold_p_ned = np.zeros(3)
         self.sp_p_ned = np.zeros(3)
         self.sp_v_ned = np.zeros(3)
+        self.sp_a_ned = np.zeros(3)  # acceleration feed-forward (PX4 adds it to its velocity loop's output)
         self.last_sp_t = -math.inf
         self.sp_times: list[float] = []
         self.takeoff_target_down = -2.5
@@ -194,6 +195,10 @@ class SimVehicle:
         if not mask & (1 << 10):
             self.sp_yaw = float(m.yaw)
         self.sp_v_ned = np.zeros(3) if mask & 0b111000 else np.array([m.vx, m.vy, m.vz])
+        self.sp_a_ned = np.zeros(3) if mask & 0b111000000 else np.array([m.afx, m.afy, m.afz])
+        if not mask & 0b111000000 and not getattr(self, "_saw_accel", False) and np.linalg.norm(self.sp_a_ned) > 1e-3:
+            self._saw_accel = True  # once: tests check the feed-forward arrived
+            self.emit("accel_ff", a_ned=[round(float(x), 4) for x in self.sp_a_ned])
         now = self.now()
         self.last_sp_t = now
         self.sp_times.append(now)
@@ -463,9 +468,10 @@ class SimVehicle:
                 steps = 0
                 while t_phys + dt <= now and steps < 50:  # fixed-step physics, catching up on wall time
                     p_sp, v_sp = self.target()
+                    a_ff = self.sp_a_ned if self.mode[0] == MAIN_OFFBOARD else np.zeros(3)
                     if self.ramping(p_sp):
-                        p_sp, v_sp = self.body.s.p_ned.copy(), np.zeros(3)
-                    self.body.step(dt, p_sp, v_sp, self.armed, self.wind_ned())
+                        p_sp, v_sp, a_ff = self.body.s.p_ned.copy(), np.zeros(3), np.zeros(3)
+                    self.body.step(dt, p_sp, v_sp, self.armed, self.wind_ned(), a_ff_ned=a_ff)
                     self.step_estimate(dt)
                     t_phys += dt
                     steps += 1
