@@ -70,9 +70,10 @@ async def test_placement_on_sitl_truth_mocap(px4, px4_executor):
     estimate's covariance, the gripper's IN_PROGRESS then ACCEPTED (no crash), setpoints verified
     at the vehicle; the release judged by PX4's ground truth at the instant the gripper was accepted."""
     p = px4(3)
-    # SIH's hover wanders 10-20 cm about the setpoint even on perfect positioning (docs/vehicle.md):
-    # this test is about the path through takeoff, gates, gripper and stream, so its gates are
-    # decimetric; the 3 cm figure is scripts/bench_px4.py's
+    # this test is about the path through takeoff, gates, gripper and stream on a PX4 that was not
+    # rebooted for EKF2_DELAY_MAX (its published estimate is 1.5 cm rms off, max 4) and shares the
+    # CI host with the other test groups, so its gates are decimetric; the 3 cm figure with the lab's
+    # one-time setup + reboot is scripts/bench_px4.py's (docs/vehicle.md: 10 of 10 within 3 cm)
     ex = await px4_executor(p, pose_source="sitl-truth", placement_tolerance_m=0.5, approach_tolerance_m=0.3,
                             approach_max_speed_m_s=0.5, settle_wait_s=10.0, release_tolerance_m=0.15,
                             release_max_speed_m_s=0.2, release_wait_s=10.0, tracking_error_max_m=0.5)
@@ -102,10 +103,9 @@ async def test_placement_on_sitl_truth_mocap(px4, px4_executor):
     i = int(np.argmin(np.abs(t_s - t_rel)))
     body_world = np.array([ned[i, 1], ned[i, 0], -ned[i, 2]])
     err = np.linalg.norm(body_world + np.array([0, 0, -0.35]) - plan.release_p_world)
-    # judged against the placement tolerance this test flies with (0.5 m): the 15 cm release gate
-    # is on the estimate, and SIH's hover drifts 10-40 cm about its setpoint (35.2 cm seen) in the
-    # ~1.07 s the gripper takes; the 3 cm target is scripts/bench_px4.py's (not met on SIH)
-    assert err <= 0.5, f"released {err * 100:.1f} cm from the plan by the ground truth"
+    # judged against the 15 cm release gate this test flies with, plus the drift in the ~1.07 s the
+    # gripper takes (seen 0.3-2 cm with the lab configuration)
+    assert err <= 0.15, f"released {err * 100:.1f} cm from the plan by the ground truth"
 
 
 async def test_abort_during_descent_holds(px4, px4_executor):
