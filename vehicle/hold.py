@@ -34,9 +34,6 @@ class WindowedVelocity:
             return float("inf")
         return float(np.linalg.norm(np.mean([v for _, v in self._hist], axis=0)))
 
-    def clear(self) -> None:
-        self._hist.clear()
-
 
 class HoldTrim:
     """A slow, bounded integral trim of the setpoint at a hold. An autopilot's position loop can leave

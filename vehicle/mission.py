@@ -39,8 +39,8 @@ class Mission:
 
     def acceleration(self, t: float) -> np.ndarray:
         """Feed-forward acceleration at mission time t: the slope of the interpolated velocity (zero
-        outside the mission). Sent with the setpoint so the autopilot decelerates with the profile
-        instead of after it (PX4 on SIH sagged 3-4 cm below the release point after the descent)."""
+        outside the mission), for an autopilot that should decelerate with the profile instead of
+        after it (ExecutorConfig.acceleration_feedforward)."""
         ts = self.t_s
         if t <= ts[0] or t >= ts[-1]:
             return np.zeros(3)
@@ -121,7 +121,6 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
         add(*straight_move(cur, p_plan[0], move_speed_m_s, move_accel_m_s2, dt_s), "approach")
     t_plan0 = t_end
     t_rel, v_plan = _stretch_transit(plan.t_s - plan.t_s[0], plan.v_world, plan.phase, transit_speed_max_m_s)
-    t_rel_release = float(np.interp(plan.t_release_s - plan.t_s[0], plan.t_s - plan.t_s[0], t_rel))
     add(t_rel, p_plan, v_plan, plan.phase)
     i_desc = [i for i, ph in enumerate(plan.phase) if ph == "descent"]
     t_descent = t_plan0 + float(t_rel[max(i_desc[0] - 1, 0)]) if i_desc else None
@@ -130,7 +129,7 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
     keep = np.concatenate([[True], np.diff(t) > 1e-9])
     return Mission(t_s=t[keep], p_body_world=np.concatenate(ps)[keep], v_world=np.concatenate(vs)[keep],
                    phase=tuple(np.array(phs, dtype=object)[keep]),
-                   t_release_s=t_plan0 + t_rel_release,
+                   t_release_s=t_plan0 + float(np.interp(plan.t_release_s - plan.t_s[0], plan.t_s - plan.t_s[0], t_rel)),
                    release_p_world=np.asarray(plan.release_p_world, float), p_body_gripper=off,
                    t_descent_s=t_descent)
 
@@ -152,4 +151,3 @@ def _stretch_transit(t_s: np.ndarray, v_world: np.ndarray, phase, v_max_m_s: flo
     t[n:] = t_s[n:] + (t[n - 1] - t_s[n - 1])
     v[:n] = v_world[:n] / k
     return t, v
-

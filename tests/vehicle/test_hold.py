@@ -26,8 +26,6 @@ def test_windowed_velocity_is_the_mean_over_the_window_only():
     for k in range(50, 56):
         w.add(k * 0.05, [0.1, 0.0, 0.0])
     assert w.speed_m_s() == pytest.approx(0.1, abs=1e-9)
-    w.clear()
-    assert w.speed_m_s() == float("inf")
 
 
 def test_hold_trim_removes_a_steady_offset_slowly_and_within_bounds():

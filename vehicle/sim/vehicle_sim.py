@@ -92,6 +92,7 @@ class SimVehicle:
         self.sp_p_ned = np.zeros(3)
         self.sp_v_ned = np.zeros(3)
         self.sp_a_ned = np.zeros(3)  # acceleration feed-forward (PX4 adds it to its velocity loop's output)
+        self._saw_accel = False
         self.last_sp_t = -math.inf
         self.sp_times: list[float] = []
         self.takeoff_target_down = -2.5
@@ -196,7 +197,7 @@ class SimVehicle:
             self.sp_yaw = float(m.yaw)
         self.sp_v_ned = np.zeros(3) if mask & 0b111000 else np.array([m.vx, m.vy, m.vz])
         self.sp_a_ned = np.zeros(3) if mask & 0b111000000 else np.array([m.afx, m.afy, m.afz])
-        if not mask & 0b111000000 and not getattr(self, "_saw_accel", False) and np.linalg.norm(self.sp_a_ned) > 1e-3:
+        if not mask & 0b111000000 and not self._saw_accel and np.linalg.norm(self.sp_a_ned) > 1e-3:
             self._saw_accel = True  # once: tests check the feed-forward arrived
             self.emit("accel_ff", a_ned=[round(float(x), 4) for x in self.sp_a_ned])
         now = self.now()
