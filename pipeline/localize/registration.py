@@ -45,7 +45,18 @@ class RegistrationConfig:
     better_by: float = 0.02           # the feature path must lower the residual by this much to win
     min_coarse_ncc: float = 0.7       # below this at 64 px wide the per-axis resize is far off: skip the fast ECC
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
-    flow_px: int = 640                # the dense-flow refinement of the keypoint estimate works at this width
+    flow_px: int = 640                # the refinement of the keypoint estimate works at this width
+    # "lk": pyramidal Lucas-Kanade on corners of the input (goodFeaturesToTrack), an affine fitted to
+    # their motion - corners have no aperture problem, and a pass costs ~2 ms; "dis": an affine fitted
+    # to dense DIS flow (the earlier method: ~12 ms a pass at finest scale 1, and its affine fit sees the
+    # aperture problem on flat-shaded scenes, hence flow_fit="both")
+    refine: str = "lk"
+    lk_corners: int = 1500            # corners of the input at flow_px: at most this many, quality level and
+    lk_quality: float = 0.001         # spacing low enough that flat-shaded scenes (few strong corners) give
+    lk_min_distance: int = 4          # a few hundred (600 / 0.005 / 6: 5 of 40 square crops > 1 px off)
+    lk_win: int = 21                  # LK window (px at flow_px; 15: the 640x480 square crop was off by 0.5 px
+    lk_levels: int = 2                # and refused) and pyramid levels: a keypoint fit is within a few px
+    lk_min_points: int = 20           # fewer tracked corners than this (after trimming): no fit
     flow_passes: int = 3              # another pass only when the first moved the estimate by more than
     flow_again_px: float = 0.25       # this (px at the flow's scale, at the far corners): a poor keypoint fit
     flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
@@ -60,6 +71,9 @@ class RegistrationConfig:
     flow_fit: bool | str = "both"     # affine fitted to the whole flow (False), along the gradient (True), both
                                       # (each a candidate; the chain goes on from the one edges agree with best)
     edge_px: int = 480                # the gradient correlation that picks the refinement, at this width (320: too coarse)
+    edge_erode: int = 11              # ...over what the warped edit shows less this band (px at edge_px): the blur and
+                                      # Sobel ring at the edit's edge must be outside it (5: that ring decided the
+                                      # pick; a keypoint fit 1.5 px off beat a flow fit 0.3 px off on square crops)
     precheck_px: int = 160            # ECC at this width first (20 iterations, ~2 ms): a re-framing that got past the
     precheck_iterations: int = 15     # coarse look leaves an implausible warp here, and the full ECC (up to 60
                                       # iterations at max_px, ~35 ms when it does not converge) is skipped; 0: off
@@ -260,37 +274,118 @@ def flow_refine(original, edited, A: np.ndarray, max_px: int = 640,
     ys, xs = ys[::step], xs[::step]
     fx, fy = flow[ys, xs, 0].astype(np.float64), flow[ys, xs, 1].astype(np.float64)
     gx, gy, g2 = (g[ys, xs].astype(np.float64) for g in _grads(go, size))
-    xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     out = []
     for nrm in ((False, True) if normal == "both" else (bool(normal),)):
-        if nrm:
-            # fit the flow's component along the image gradient only: on an edge, flow along the
-            # edge is unobserved (the aperture problem) and DIS fills it from neighbours, which
-            # biases a full fit on scenes of flat surfaces whose texture is their edges
-            gn = np.sqrt(g2)
-            ux, uy = gx / gn, gy / gn
-            X = np.stack([ux * xs, ux * ys, ux, uy * xs, uy * ys, uy], 1)
-            T = ux * (xs + fx) + uy * (ys + fy)
-        else:
-            X = np.stack([xs, ys, np.ones_like(xs)], 1)
-            T = np.stack([xs + fx, ys + fy], 1)
-        m = np.ones(len(xs), bool)
-        D = None
-        for _ in range(3):
-            if m.sum() < 100:
-                D = None
-                break
-            D, *_ = np.linalg.lstsq(X[m], T[m], rcond=None)
-            r = np.abs(X @ D - T) if nrm else np.hypot(*(X @ D - T).T)
-            m = r < max(0.5 if nrm else 1.0, float(np.percentile(r[m], 80)))
-        if D is None:
+        D3 = _robust_affine(xs, ys, fx, fy, gx, gy, g2, size, along_gradient=nrm)  # small input px -> small warped px
+        if D3 is None:
             out.append(None)
             continue
-        D3 = np.vstack([D.reshape(2, 3), [0, 0, 1]]) if nrm else np.vstack([D.T, [0, 0, 1]])  # small input px -> small warped px
         Ws3 = np.vstack([Ws, [0, 0, 1]])
         A_src = (Ws3 @ D3 @ np.diag([s, s, 1.0]))[:2]               # full input px -> (shrunk) edit px
         out.append(np.diag([ge.shape[1] / src.shape[1], ge.shape[0] / src.shape[0]]) @ A_src)
     return out if normal == "both" else out[0]
+
+
+def _corners(go: Grey, size: tuple[int, int], cfg: RegistrationConfig) -> np.ndarray | None:
+    """Corners of the input's grey copy at `size` (N x 1 x 2 float32), found once per image."""
+    key = ("corners", size, cfg.lk_corners, cfg.lk_quality, cfg.lk_min_distance)
+    if key not in go.memo:
+        go.memo[key] = cv2.goodFeaturesToTrack(go.at(size), cfg.lk_corners, cfg.lk_quality, cfg.lk_min_distance,
+                                               blockSize=5)
+    return go.memo[key]
+
+
+def lk_refine(original, edited, A: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()) -> list:
+    """Refine A (input px -> raw edit px) by an affine fitted (robustly, as flow_refine's) to the
+    motion of the input's corners between the input and the edit warped by A, tracked by pyramidal
+    Lucas-Kanade at <= cfg.flow_px. [the refined A] or [None]. Images or `Grey` copies.
+
+    LK assumes equal brightness: the warped edit's grey is first matched to the input's by mean and
+    spread over what it shows (editors shift colours globally)."""
+    go = original if isinstance(original, Grey) else Grey(original)
+    ge = edited if isinstance(edited, Grey) else Grey(edited)
+    h, w = go.shape
+    size, s = _size(w, h, cfg.flow_px)
+    a = go.at(size)
+    src, Ws = _edit_source(ge, A @ np.diag([1 / s, 1 / s, 1.0]))
+    b = cv2.warpAffine(src, Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=0)
+    valid = cv2.warpAffine(np.full(src.shape, 255, np.uint8), Ws, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                           borderValue=0)
+    keep = cv2.erode(valid, np.ones((17, 17), np.uint8))       # corners whose window lies on the edit
+    p0 = _corners(go, size, cfg)
+    if p0 is None:
+        return [None]
+    p0 = p0[keep[p0[:, 0, 1].astype(int), p0[:, 0, 0].astype(int)] > 0]
+    if len(p0) < cfg.lk_min_points:
+        return [None]
+    (ma,), (sa,) = (v.ravel() for v in cv2.meanStdDev(a, mask=keep))
+    (mb,), (sb,) = (v.ravel() for v in cv2.meanStdDev(b, mask=keep))
+    gain = float(sa / max(sb, 1e-6))
+    bn = cv2.addWeighted(b, gain, b, 0.0, float(ma - mb * gain))     # saturates to 0..255
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(a, bn, p0, None, winSize=(cfg.lk_win, cfg.lk_win), maxLevel=cfg.lk_levels,
+                                         criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    ok = st[:, 0] > 0
+    if ok.sum() < cfg.lk_min_points:
+        return [None]
+    xs, ys = p0[ok, 0, 0].astype(np.float64), p0[ok, 0, 1].astype(np.float64)
+    fx, fy = p1[ok, 0, 0] - xs, p1[ok, 0, 1] - ys
+    D3 = _robust_affine(xs, ys, fx, fy, None, None, None, size, along_gradient=False, min_n=cfg.lk_min_points)
+    if D3 is None:
+        return [None]
+    A_src = (np.vstack([Ws, [0, 0, 1]]) @ D3 @ np.diag([s, s, 1.0]))[:2]    # full input px -> (shrunk) edit px
+    return [np.diag([ge.shape[1] / src.shape[1], ge.shape[0] / src.shape[0]]) @ A_src]
+
+
+def _quantile(r: np.ndarray, q: float) -> float:
+    """np.percentile(r, 100 q) (its default linear interpolation) by np.partition: ~10x quicker on
+    the 20000 residuals of a flow fit."""
+    x = (len(r) - 1) * q
+    k = int(np.floor(x))
+    k1 = min(k + 1, len(r) - 1)
+    p = np.partition(r, (k, k1))
+    return float(p[k] + (p[k1] - p[k]) * (x - k))
+
+
+def _robust_affine(xs, ys, fx, fy, gx, gy, g2, size: tuple[int, int], along_gradient: bool, min_n: int = 100) -> np.ndarray | None:
+    """The affine (3x3) p -> p + flow(p) fitted to the flow at pixels (xs, ys), robustly: three passes,
+    each dropping the residuals above the 80th percentile (and above 1 px, or 0.5 px along the gradient).
+    along_gradient: fit the flow's component along the image gradient only - on an edge, flow along the
+    edge is unobserved (the aperture problem) and DIS fills it from neighbours, which biases a full fit
+    on scenes of flat surfaces whose texture is their edges.
+
+    Solved by normal equations (6x6; numpy's lstsq, an SVD, was ~2 ms per solve and 12 solves a call)
+    in coordinates centred on the image and scaled to about +-1, which keeps them well conditioned; the
+    residual tests are in pixels, as before."""
+    c = np.array([size[0] / 2.0, size[1] / 2.0])
+    sc = max(size) / 2.0
+    x, y = (xs - c[0]) / sc, (ys - c[1]) / sc
+    qx, qy = x + fx / sc, y + fy / sc
+    one = np.ones_like(x)
+    if along_gradient:
+        gn = np.sqrt(g2)
+        ux, uy = gx / gn, gy / gn
+        X = np.stack([ux * x, ux * y, ux, uy * x, uy * y, uy], 1)
+        T = ux * qx + uy * qy
+    else:
+        X = np.stack([x, y, one], 1)
+        T = np.stack([qx, qy], 1)
+    m = np.ones(len(x), bool)
+    for it in range(3):
+        if m.sum() < min_n:
+            return None
+        Xm = X[m]
+        try:
+            D = np.linalg.solve(Xm.T @ Xm, Xm.T @ T[m])
+        except np.linalg.LinAlgError:
+            return None
+        if it == 2:
+            break
+        e = X @ D - T
+        r = (np.abs(e) if along_gradient else np.hypot(e[:, 0], e[:, 1])) * sc
+        m = r < max(0.5 if along_gradient else 1.0, _quantile(r[m], 0.8))
+    An = np.vstack([D.reshape(2, 3), [0, 0, 1]]) if along_gradient else np.vstack([D.T, [0, 0, 1]])
+    N = np.array([[1 / sc, 0, -c[0] / sc], [0, 1 / sc, -c[1] / sc], [0, 0, 1]])
+    return np.linalg.solve(N, An @ N)   # back to pixels: N^-1 An N
 
 
 def register_affine(original: np.ndarray, edited: np.ndarray, max_px: int = 320) -> np.ndarray | None:
@@ -464,13 +559,14 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
 
             def score(A: np.ndarray) -> float:
                 if id(A) not in edge:
-                    edge[id(A)] = (A, _edge_residual(go, ge, A, cfg.edge_px))
+                    edge[id(A)] = (A, _edge_residual(go, ge, A, cfg.edge_px, erode=cfg.edge_erode))
                 return edge[id(A)][1]
             for M0 in starts:
                 cands.append((cfg.features, M0))
                 Ar = M0
                 for _ in range(cfg.flow_passes):
-                    fits = flow_refine(go, ge, Ar, cfg.flow_px, flow=dis_flow(cfg), normal=cfg.flow_fit)
+                    fits = (lk_refine(go, ge, Ar, cfg) if cfg.refine == "lk" else
+                            flow_refine(go, ge, Ar, cfg.flow_px, flow=dis_flow(cfg), normal=cfg.flow_fit))
                     fits = [f for f in (fits if isinstance(fits, list) else [fits]) if f is not None
                             and _corner_shift_px(f, M0, we, he) * w / we < 0.04 * w]  # lost: tens of px
                     if not fits:
@@ -524,7 +620,7 @@ def _residual(original: np.ndarray, resized: np.ndarray, warp: np.ndarray, max_p
 
 
 def _edge_residual(original, edited, A: np.ndarray, max_px: int = 480,
-                   edited_grey: np.ndarray | None = None) -> float:
+                   edited_grey: np.ndarray | None = None, erode: int = 11) -> float:
     """1 - correlation of gradient magnitudes under A (input px -> raw edit px): sharper than grey
     correlation on scenes of flat surfaces, where a 1 % scale error hardly changes the grey values.
     Images or `Grey` copies."""
@@ -534,7 +630,7 @@ def _edge_residual(original, edited, A: np.ndarray, max_px: int = 480,
     size, s = _size(w, h, max_px)
     src, Ws = _edit_source(ge, A @ np.diag([1 / s, 1 / s, 1.0]))
     b = cv2.warpAffine(src.astype(np.float32), Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
-    m = cv2.erode((b >= 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    m = cv2.erode((b >= 0).astype(np.uint8), np.ones((erode, erode), np.uint8)) > 0
     g = lambda x: cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))  # noqa: E731
     key = ("gradmag", size)
     if key not in go.memo:
