@@ -53,7 +53,8 @@ class MarkerConfig:
     moved_green_frac: float = 0.3       # original green lost next to a candidate (of its area) -> a moved object
     structure_check: bool = True        # residual optical flow catches warps the intensity test misses
     structure_min: float = 1.5          # residual flow (analysis px, image <= 640 px wide) counted as a local warp
-    structure_min_reframed: float = 2.5 # ...after a re-framing (resampled twice: edges ring and shift by ~1 px more)
+    structure_min_reframed: float = 2.0 # ...after a re-framing (resampled twice: edges ring and shift by ~1 px more;
+                                        # 2.5 while the registration left up to 3 px at the far corners)
     structure_texture: float = 12.0     # ...where the original's grey gradient exceeds this
     structure_diff_grey: float = 6.0    # ...and where the pixels themselves differ by more than this
     structure_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST  # MEDIUM: as good on the editsim set, 3x slower
