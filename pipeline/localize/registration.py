@@ -132,9 +132,23 @@ def shrink(img: np.ndarray, size: tuple[int, int], rest: int = cv2.INTER_LINEAR)
     k = int(min(w / size[0], h / size[1]))
     if k >= 1 and w == size[0] * k and h == size[1] * k:
         return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    if k >= 2 and (w % k or h % k):
+        return _blocks_then_rest(img, k, size, rest)
     if k >= 2:
         img = cv2.resize(img, (w // k, h // k), interpolation=cv2.INTER_AREA)
     return cv2.resize(img, size, interpolation=rest)
+
+
+def _blocks_then_rest(img: np.ndarray, k: int, size: tuple[int, int], rest: int) -> np.ndarray:
+    """shrink() where the image is no whole number of k x k blocks (1024 px by 3; asked for 341 px,
+    the area filter takes its slow path: 2.6 ms for a 1024x1024 grey edit): the mean of each whole
+    block, then the rest by `rest` onto the geometry cv2.resize(img, size) has - result pixel u shows
+    source x = (u + 0.5) w / size - 0.5, and block j's centre is source x = k j + (k - 1) / 2."""
+    h, w = img.shape[:2]
+    small = cv2.resize(img[: h // k * k, : w // k * k], (w // k, h // k), interpolation=cv2.INTER_AREA)
+    M = np.array([[w / (size[0] * k), 0.0, (0.5 * w / size[0] - 0.5 - (k - 1) / 2) / k],
+                  [0.0, h / (size[1] * k), (0.5 * h / size[1] - 0.5 - (k - 1) / 2) / k]])
+    return cv2.warpAffine(small, M, size, flags=rest | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
 
 APPLY_REST = cv2.INTER_LINEAR   # how apply_warp shrinks a magnified edit by the part of c below a whole factor
