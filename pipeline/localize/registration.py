@@ -7,7 +7,7 @@ path does not converge, leaves a wild warp or a residual above `max_fast_residua
 re-framed (centre-cropped to a square, padded/letterboxed, re-framed to 3:2 or 16:9, zoomed,
 slightly rotated): keypoints matched between the input and the raw edited image give a
 RANSAC similarity (crop, pad, zoom and rotation are all similarities: editors keep square pixels),
-which ECC then refines. Which one was used, its residual and how much of the input the edit covers
+refined by an affine fitted to the motion of the input's corners (Lucas-Kanade). Which one was used, its residual and how much of the input the edit covers
 are reported (`Registration`).
 
 Feature backends are a registry (`FEATURES`): ORB (default: the fastest, see docs/registration.md
@@ -57,8 +57,10 @@ class RegistrationConfig:
     lk_win: int = 21                  # LK window (px at flow_px; 15: the 640x480 square crop was off by 0.5 px
     lk_levels: int = 2                # and refused) and pyramid levels: a keypoint fit is within a few px
     lk_min_points: int = 20           # fewer tracked corners than this (after trimming): no fit
-    flow_passes: int = 3              # another pass only when the first moved the estimate by more than
+    flow_passes: int = 2              # another pass only when the first moved the estimate by more than
     flow_again_px: float = 0.25       # this (px at the flow's scale, at the far corners): a poor keypoint fit
+                                      # (lk: a third pass changed no pick on 100 tasks x crop/pad/3:2; dis needed
+                                      # 3 - pad_square task 048 - so set flow_passes=3 with refine="dis")
     flow_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST
     # DIS settings over the preset (None: the preset's): an affine is fitted to the flow, so the
     # variational smoothing is not needed, but the finest pyramid level matters (FAST's finest is 1/4
@@ -562,8 +564,9 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
         he, we = edited.shape[:2]
         init = np.diag([w / we, h / he]) @ M          # input grid -> resized grid
         if _coverage_frac(init, w, h) >= cfg.min_coverage:
-            # refine with an affine fitted to the dense flow left after the keypoint estimate (at
-            # <= 640 px; a second pass only when the first moved the estimate by more than a pixel).
+            # refine with an affine fitted to the motion left after the keypoint estimate (LK on the
+            # input's corners, or dense flow; at <= 640 px; another pass only when one moved the
+            # estimate by more than flow_again_px).
             # Each pass is a candidate beside the keypoint estimate; the one under which edges agree
             # best (gradient correlation) is kept: a pass can diverge from a poor keypoint fit on
             # flat-shaded scenes. ECC from the keypoint estimate drifted by ~1 % in scale there.

@@ -54,7 +54,7 @@ def test_lk_refinement_gives_up_without_corners_on_the_edit(big):
 def test_register_edit_either_refinement_registers_a_square_crop(big, refine):
     h, w = big.shape[:2]
     edited, info = reframe(big, "crop_square", np.random.default_rng(0), [(w / 2, h / 2)])
-    _, reg = R.register_edit(big, edited, R.RegistrationConfig(refine=refine))
+    _, reg = R.register_edit(big, edited, R.RegistrationConfig(refine=refine, flow_passes=3 if refine == "dis" else 2))
     assert reg.kind == "orb+flow", reg.summary()
     A = np.diag([edited.shape[1] / w, edited.shape[0] / h]) @ reg.warp
     assert _worst_px(A, np.array(info["M"]), w, h, edited.shape) < 0.6
