@@ -47,7 +47,7 @@ class RegistrationConfig:
     refine_iterations: int = 30       # ECC from the keypoint estimate (already within a pixel or two)
     flow_px: int = 640                # the refinement of the keypoint estimate works at this width
     # "lk": pyramidal Lucas-Kanade on corners of the input (goodFeaturesToTrack), an affine fitted to
-    # their motion - corners have no aperture problem, and a pass costs ~2 ms; "dis": an affine fitted
+    # their motion - corners have no aperture problem, and a pass costs ~2-4 ms; "dis": an affine fitted
     # to dense DIS flow (the earlier method: ~12 ms a pass at finest scale 1, and its affine fit sees the
     # aperture problem on flat-shaded scenes, hence flow_fit="both")
     refine: str = "lk"
