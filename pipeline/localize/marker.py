@@ -164,11 +164,14 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     dg_up = cv2.subtract(cv2.extractChannel(registered_n, 1), cv2.extractChannel(original, 1))  # saturates at 0
     cand = cv2.bitwise_or(cv2.inRange(dg_up, cfg.faint_green_gain, 255), neon_e)
     cand = cv2.dilate(cand, np.ones((3, 3), np.uint8))
-    idx = np.flatnonzero(cand)
-    if idx.size > 0.15 * h * w:
+    if cv2.countNonZero(cand) > 0.15 * h * w:
         rn, on = registered_n.reshape(-1, 3).astype(np.int16), original.reshape(-1, 3).astype(np.int16)
         idx = slice(None)
     else:
+        # the flat indices np.flatnonzero(cand) gives, ~10x quicker (it was ~2.5 ms at 1280x720)
+        pts = cv2.findNonZero(cand)
+        pts = np.zeros((0, 2), np.int32) if pts is None else pts.reshape(-1, 2)
+        idx = pts[:, 1].astype(np.int64) * w + pts[:, 0]
         rn, on = registered_n.reshape(-1, 3)[idx].astype(np.int16), original.reshape(-1, 3)[idx].astype(np.int16)
     g = (rn[:, 1] - np.maximum(rn[:, 0], rn[:, 2])) - (on[:, 1] - np.maximum(on[:, 0], on[:, 2]))
     d = rn - on
@@ -185,6 +188,20 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     strong[idx] = st.astype(np.uint8) * 255
     faint[idx] = fa.astype(np.uint8) * 255
     return gain.reshape(h, w), strong.reshape(h, w), faint.reshape(h, w)
+
+
+def _close3(mask: np.ndarray) -> np.ndarray:
+    """cv2.morphologyEx(mask, MORPH_CLOSE, 3x3) > 0, computed within the mask's bounding box and
+    2 px around it only (the same result: the dilation reaches 1 px past the box and the erosion
+    reads 1 px past that; the box is usually a dot or two, the frame 0.9 million pixels)."""
+    H, W = mask.shape
+    x, y, bw, bh = cv2.boundingRect(mask)
+    out = np.zeros((H, W), bool)
+    if bw == 0 or bh == 0:
+        return out
+    x0, y0, x1, y1 = max(0, x - 2), max(0, y - 2), min(W, x + bw + 2), min(H, y + bh + 2)
+    out[y0:y1, x0:x1] = cv2.morphologyEx(mask[y0:y1, x0:x1], cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+    return out
 
 
 def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: int) -> tuple[list[dict], list[dict]]:
@@ -318,8 +335,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     registered_n = normalised if r_s is registered else cv2.transform(registered, colour_M)
     gain, strong, faint = _green_change(original, registered_n, neon_e, covered, cfg)
     k3 = np.ones((3, 3), np.uint8)
-    strong = cv2.morphologyEx(strong, cv2.MORPH_CLOSE, k3) > 0
-    faint = cv2.morphologyEx(faint, cv2.MORPH_CLOSE, k3) > 0
+    strong, faint = _close3(strong), _close3(faint)
 
     dots, big_green = _blobs(strong, gain, cfg, area_total)
     dots = _drop_moved_green(dots, original, neon_e > 0, cfg)
