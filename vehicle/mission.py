@@ -44,13 +44,17 @@ class Mission:
         ts = self.t_s
         if t <= ts[0] or t >= ts[-1]:
             return np.zeros(3)
-        i = min(max(int(np.searchsorted(ts, float(t), side="right")) - 1, 0), len(ts) - 2)
+        i = self._segment(t)
         return (self.v_world[i + 1] - self.v_world[i]) / (ts[i + 1] - ts[i])
+
+    def _segment(self, t: float) -> int:
+        """Index i of the samples [i, i + 1] around mission time t (clamped to the first / last)."""
+        return min(max(int(np.searchsorted(self.t_s, float(t), side="right")) - 1, 0), len(self.t_s) - 2)
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, str]:
         ts = self.t_s
         t = min(max(float(t), ts[0]), ts[-1])
-        i = min(max(int(np.searchsorted(ts, t, side="right")) - 1, 0), len(ts) - 2)
+        i = self._segment(t)
         a = (t - ts[i]) / (ts[i + 1] - ts[i])
         p = (1 - a) * self.p_body_world[i] + a * self.p_body_world[i + 1]
         v = (1 - a) * self.v_world[i] + a * self.v_world[i + 1]

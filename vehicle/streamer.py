@@ -49,8 +49,9 @@ class SetpointStreamer:
         self._send = send            # send(p_body_world, v_world, seq, a_world): converts to NED and calls MAVSDK
         self.period_s = 1.0 / rate_hz
         self._lock = threading.Lock()
-        self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
-        self._a_world: np.ndarray | None = None  # acceleration feed-forward, None = not sent
+        # (position, velocity, when set, acceleration feed-forward or None = not sent): one tuple under
+        # the lock, so the thread never sends one target's position with another's acceleration
+        self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic(), None)
         self._stop = threading.Event()
         self._paused = False
         self._realtime = realtime
@@ -70,14 +71,15 @@ class SetpointStreamer:
 
     def set_target(self, p_world, v_world, a_world=None) -> None:
         with self._lock:
-            self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic())
-            self._a_world = None if a_world is None else np.asarray(a_world, float)
+            self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic(),
+                            None if a_world is None else np.asarray(a_world, float))
 
-    def target_now(self) -> tuple[np.ndarray, np.ndarray]:
+    def target_now(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(position extrapolated along the velocity to now, velocity, acceleration or None)."""
         with self._lock:
-            p, v, t = self._target
+            p, v, t, a = self._target
         dt = min(max(time.monotonic() - t, 0.0), self._max_extrap_s)
-        return p + v * dt, v
+        return p + v * dt, v, a
 
     def pause(self) -> None:
         """Stop sending (test hook for 'the setpoint stream stops'); the thread keeps its schedule."""
@@ -89,8 +91,7 @@ class SetpointStreamer:
             self._thread.join(2.0)
 
     def _send_now(self) -> None:
-        p, v = self.target_now()
-        a = self._a_world
+        p, v, a = self.target_now()
         t = time.monotonic()
         try:
             self._send(p, v, len(self.send_times), a)

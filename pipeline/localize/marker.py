@@ -145,7 +145,7 @@ def _max_channel(x: np.ndarray) -> np.ndarray:
 
 
 def _greenness(img: np.ndarray) -> np.ndarray:
-    i = img.astype(np.int16)
+    i = img.astype(np.int16, copy=False)
     return i[..., 1] - np.maximum(i[..., 0], i[..., 2])
 
 
@@ -173,7 +173,7 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
         pts = np.zeros((0, 2), np.int32) if pts is None else pts.reshape(-1, 2)
         idx = pts[:, 1].astype(np.int64) * w + pts[:, 0]
         rn, on = registered_n.reshape(-1, 3)[idx].astype(np.int16), original.reshape(-1, 3)[idx].astype(np.int16)
-    g = (rn[:, 1] - np.maximum(rn[:, 0], rn[:, 2])) - (on[:, 1] - np.maximum(on[:, 0], on[:, 2]))
+    g = _greenness(rn) - _greenness(on)
     d = rn - on
     st = (neon_e.reshape(-1)[idx] > 0) & (g >= cfg.min_green_gain)
     fa = st | ((g >= cfg.faint_green_gain) & (d[:, 1] >= cfg.faint_green_gain) & (d[:, 1] > d[:, 0]) & (d[:, 1] > d[:, 2]))

@@ -22,9 +22,13 @@ ARTEFACTS = {
 }
 
 
+def _with_history(c, job: dict, history: list, revisions: list) -> dict:
+    return {**c.engine.public(job), "history": history, "revisions": revisions}
+
+
 async def _full(c, job: dict) -> dict:
     _, history, revisions = await c.store.call("job_view", job["id"])
-    return {**c.engine.public(job), "history": history, "revisions": revisions}
+    return _with_history(c, job, history, revisions)
 
 
 @router.post("", response_model=Job, status_code=202, dependencies=Auth, responses=responses(401, 404, 409, 422),
@@ -49,8 +53,7 @@ async def list_jobs(c: ConsoleDep, state: Annotated[list[JobState] | None, Query
 
 @router.get("/{job_id}", response_model=Job, responses=responses(404), summary="One job with its history")
 async def get_job(job_id: str, c: ConsoleDep) -> Any:
-    job, history, revisions = await c.engine.job_view(job_id)
-    return {**c.engine.public(job), "history": history, "revisions": revisions}
+    return _with_history(c, *await c.engine.job_view(job_id))
 
 
 @router.post("/{job_id}/override", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),

@@ -196,8 +196,9 @@ class SimVehicle:
         if not mask & (1 << 10):
             self.sp_yaw = float(m.yaw)
         self.sp_v_ned = np.zeros(3) if mask & 0b111000 else np.array([m.vx, m.vy, m.vz])
-        self.sp_a_ned = np.zeros(3) if mask & 0b111000000 else np.array([m.afx, m.afy, m.afz])
-        if not mask & 0b111000000 and not self._saw_accel and np.linalg.norm(self.sp_a_ned) > 1e-3:
+        has_accel = not mask & 0b111000000
+        self.sp_a_ned = np.array([m.afx, m.afy, m.afz]) if has_accel else np.zeros(3)
+        if has_accel and not self._saw_accel and np.linalg.norm(self.sp_a_ned) > 1e-3:
             self._saw_accel = True  # once: tests check the feed-forward arrived
             self.emit("accel_ff", a_ned=[round(float(x), 4) for x in self.sp_a_ned])
         now = self.now()
