@@ -36,6 +36,8 @@ class MarkerConfig:
     min_saturation: int = 90
     min_value: int = 80
     min_green_gain: int = 45      # (G - max(R, B)) must grow by this much vs the original
+    min_green_gain_local: int | None = 15  # a dot needs min_beyond_px pixels greener by this than the original
+    min_beyond_px: int = 3                 # anywhere within 1 px (None: off); see _green_change
     faint_green_gain: int = 30
     faint_min_area_frac: float = 4e-5   # a faint mark's least area (~12 px at 640x480; the simulated faint dot is ~38)
     min_dot_area_frac: float = 8e-6     # of the image area (~2.5 px at 640x480, ~7 px at 1280x720)
@@ -150,11 +152,13 @@ def _greenness(img: np.ndarray) -> np.ndarray:
 
 
 def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.ndarray, covered: np.ndarray | None,
-                  cfg: MarkerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(gain, strong, faint): how much greener each pixel became (int16: G - max(R, B) of the
+                  cfg: MarkerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(gain, strong, faint, beyond): how much greener each pixel became (int16: G - max(R, B) of the
     colour-fitted edit minus the original's), the strong marker mask (neon and greener by
     min_green_gain) and the faint one (G rose by faint_green_gain, more than R and B did, and the
-    pixel became greener by as much), uint8 0/255, both zero where the edit shows no input.
+    pixel became greener by as much), uint8 0/255, both zero where the edit shows no input; and the
+    strong pixels that are also greener than the original's 3x3 around them (uint8 0/1: a dot
+    needs some, see _blobs).
 
     Only pixels that can pass either test are computed - neon ones, and those whose G rose by the
     faint gain - plus one pixel around them (the closings after this reach that far); gain is 0
@@ -173,10 +177,19 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
         pts = np.zeros((0, 2), np.int32) if pts is None else pts.reshape(-1, 2)
         idx = pts[:, 1].astype(np.int64) * w + pts[:, 0]
         rn, on = registered_n.reshape(-1, 3)[idx].astype(np.int16), original.reshape(-1, 3)[idx].astype(np.int16)
-    g = _greenness(rn) - _greenness(on)
+    g_e = _greenness(rn)
+    g = g_e - _greenness(on)
     d = rn - on
     st = (neon_e.reshape(-1)[idx] > 0) & (g >= cfg.min_green_gain)
     fa = st | ((g >= cfg.faint_green_gain) & (d[:, 1] >= cfg.faint_green_gain) & (d[:, 1] > d[:, 0]) & (d[:, 1] > d[:, 2]))
+    beyond = np.zeros(h * w, np.uint8)
+    if cfg.min_green_gain_local is not None and st.any():
+        # greener than the original anywhere within a pixel, too: resampling (a zoom, a re-framing)
+        # blends a thin dark line on a green object with the bright green beside it - greener than
+        # the original at that pixel, never greener than its neighbourhood; a drawn dot is
+        beyond[idx] = (st & ((g_e - _local_max_greenness(original, idx)) >= cfg.min_green_gain_local)).astype(np.uint8)
+    else:
+        beyond[idx] = st.astype(np.uint8)
     if covered is not None:
         cv_ = covered.reshape(-1)[idx]
         st &= cv_
@@ -187,7 +200,24 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     gain[idx] = g
     strong[idx] = st.astype(np.uint8) * 255
     faint[idx] = fa.astype(np.uint8) * 255
-    return gain.reshape(h, w), strong.reshape(h, w), faint.reshape(h, w)
+    return gain.reshape(h, w), strong.reshape(h, w), faint.reshape(h, w), beyond.reshape(h, w)
+
+
+def _local_max_greenness(original: np.ndarray, idx) -> np.ndarray:
+    """The original's greenness, max over the 3x3 around each flat index in `idx` (int16; a slice:
+    every pixel), edge pixels replicated."""
+    H, W = original.shape[:2]
+    if isinstance(idx, slice):
+        return cv2.dilate(_greenness(original), np.ones((3, 3), np.uint8)).reshape(-1)[idx]
+    ys, xs = np.divmod(idx, W)
+    flat = original.reshape(-1, 3)
+    best = None
+    for dy in (-1, 0, 1):
+        yy = np.clip(ys + dy, 0, H - 1) * W
+        for dx in (-1, 0, 1):
+            g = _greenness(flat[yy + np.clip(xs + dx, 0, W - 1)])
+            best = g if best is None else np.maximum(best, g)
+    return best
 
 
 def _close3(mask: np.ndarray) -> np.ndarray:
@@ -204,8 +234,10 @@ def _close3(mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: int) -> tuple[list[dict], list[dict]]:
-    """Plausible dots and too-large green regions among the mask's components."""
+def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: int,
+           beyond: np.ndarray | None = None) -> tuple[list[dict], list[dict]]:
+    """Plausible dots and too-large green regions among the mask's components. With `beyond` (0/1),
+    a dot needs at least cfg.min_beyond_px of its pixels there (its pixels all count for its centre)."""
     mask = mask.astype(np.uint8)
     # components within the mask's bounding box only (the mask is usually a dot or two: labelling
     # the whole 1280x720 frame was 4 ms); labels, stats and centroids are shifted back
@@ -223,6 +255,8 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
     gain = gain[by:by + bh_, bx:bx + bw_]
     fg = labels > 0  # sum over the few labelled pixels, not the whole image
     gain_sum = np.bincount(labels[fg], weights=gain[fg].astype(np.float64), minlength=n)
+    n_beyond = (None if beyond is None else
+                np.bincount(labels[fg], weights=beyond[by:by + bh_, bx:bx + bw_][fg].astype(np.float64), minlength=n))
     min_area = max(3, cfg.min_dot_area_frac * area_total)
     max_area = cfg.max_dot_area_frac * area_total
     for i in range(1, n):
@@ -238,6 +272,8 @@ def _blobs(mask: np.ndarray, gain: np.ndarray, cfg: MarkerConfig, area_total: in
         elong = max(bw, bh) / max(1, min(bw, bh))
         if fill < cfg.min_fill or elong > cfg.max_elongation:
             continue
+        if n_beyond is not None and n_beyond[i] < cfg.min_beyond_px:
+            continue   # greener than the original only where resampling blended its own greens
         blob["score"] = float(area * max(1.0, gain_sum[i] / area))
         dots.append(blob)
     return dots, big
@@ -333,11 +369,11 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     colour_M = _fit_colour(o_s, r_s, excl if cov_s is None else excl | ~cov_s)
     normalised = cv2.transform(r_s, colour_M)  # saturates to uint8
     registered_n = normalised if r_s is registered else cv2.transform(registered, colour_M)
-    gain, strong, faint = _green_change(original, registered_n, neon_e, covered, cfg)
+    gain, strong, faint, beyond = _green_change(original, registered_n, neon_e, covered, cfg)
     k3 = np.ones((3, 3), np.uint8)
     strong, faint = _close3(strong), _close3(faint)
 
-    dots, big_green = _blobs(strong, gain, cfg, area_total)
+    dots, big_green = _blobs(strong, gain, cfg, area_total, beyond)
     dots = _drop_moved_green(dots, original, neon_e > 0, cfg)
     diag = float(np.hypot(w, h))
     dots = _merge_close(dots, cfg.merge_radius_frac * diag)
@@ -368,7 +404,10 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
         changed &= cov_s
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
     scfg = cfg if not reg.reframed else replace(cfg, structure_min=cfg.structure_min_reframed)
-    moved = (_structure_changed(o_s, normalised, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
+    # the flow sees the original where the edit shows no input: DIS fills the flow along a straight edge
+    # (unobservable there) from its neighbours, and black padding beside an edge made that 10-15 px
+    flow_edit = normalised if cov_s is None else np.where(cov_s[..., None], normalised, o_s)
+    moved = (_structure_changed(o_s, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
                                 cfg.region_min_frac * aw * ah)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved

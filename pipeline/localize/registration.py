@@ -80,6 +80,8 @@ class RegistrationConfig:
     precheck_iterations: int = 15     # coarse look leaves an implausible warp here, and the full ECC (up to 60
                                       # iterations at max_px, ~35 ms when it does not converge) is skipped; 0: off
     precheck_below_ncc: float = 0.95  # ...only when the coarse look is below this (clean edits read >= 0.97: as before)
+    keypoints_first_aspect: float = 0.02  # |log| of the edit's aspect over the input's above this (and the coarse look
+                                          # in the precheck's range): keypoints before the precheck, see register_edit
 
 
 @dataclass
@@ -517,15 +519,50 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     go, gr = Grey(original), Grey(resized)   # one grey copy of each, and each smaller copy once
     # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
     coarse = coarse_ncc(go, gr) if cfg.features else 1.0
-    pre_failed = False
-    if (cfg.min_coarse_ncc <= coarse < cfg.precheck_below_ncc and cfg.features and cfg.precheck_px
-            and cfg.precheck_px < min(cfg.max_px, w)):
+    he, we = edited.shape[:2]
+    found: list = []
+    ge_: list[Grey] = []
+
+    def edit_grey() -> Grey:   # the raw edit's grey copies: made only when the keypoints are needed
+        if not ge_:
+            ge_.append(Grey(edited))
+        return ge_[0]
+
+    def keypoints() -> tuple[np.ndarray | None, int, list[np.ndarray], list[str]]:
+        """(best similarity input px -> raw edit px, its inliers, every estimate, what was tried); once."""
+        if not found:
+            ge = edit_grey()
+            M, n_in = feature_similarity(go, ge, cfg)
+            tried, starts = [cfg.features], [] if M is None else [M]
+            if (M is None or n_in < cfg.retry_below_inliers) and cfg.retry_px:
+                # few inliers: keypoints again at a finer scale; both estimates are refined and the
+                # best refinement kept (more inliers is not always the better fit)
+                M2, n2 = feature_similarity(go, ge, replace(cfg, feature_px=cfg.retry_px, n_features=cfg.retry_features))
+                tried.append(f"{cfg.features}@{cfg.retry_px}px")
+                if M2 is not None:
+                    starts.append(M2)
+                    if M is None or n2 > n_in:
+                        M, n_in = M2, n2
+            found.append((M, n_in, starts, tried))
+        return found[0]
+
+    pre_failed, pre_skipped, wp = False, False, None
+    uncertain = cfg.min_coarse_ncc <= coarse < cfg.precheck_below_ncc and bool(cfg.features)
+    if uncertain and abs(np.log((we / he) / (w / h))) > cfg.keypoints_first_aspect:
+        # the edit's aspect ratio is not the input's and the per-axis resize does not line it up:
+        # a crop, pad or re-framing, or a squashed zoom. The keypoints (needed for the first three
+        # anyway) tell which: a similarity that is no small warp of the resized grid skips the ECC
+        # precheck (~4 ms); anything else goes on as below.
+        M = keypoints()[0]
+        if M is not None and not _plausible_small(np.diag([w / we, h / he]) @ M, w, h):
+            pre_failed = pre_skipped = True
+    if (not pre_failed and uncertain and cfg.precheck_px and cfg.precheck_px < min(cfg.max_px, w)):
         wp, _ = ecc_affine(go, gr, None, cfg.precheck_px, iterations=cfg.precheck_iterations)
         pre_failed = wp is None or not _plausible_small(wp, w, h)
 
-    def fast_path() -> Registration:
+    def fast_path(init: np.ndarray | None = None) -> Registration:
         if coarse >= cfg.min_coarse_ncc:
-            warp, cc = ecc_affine(go, gr, None, cfg.max_px)
+            warp, cc = ecc_affine(go, gr, init, cfg.max_px)
         else:
             warp, cc = None, float("nan")
         ok = warp is not None and _plausible_small(warp, w, h)
@@ -540,28 +577,20 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
         return resized, r
 
     if pre_failed:  # a re-framing: the full ECC only if the keypoints find nothing either
-        fast = Registration(f"{kind0}+ecc", None, float("nan"), tried=[f"{kind0}+ecc@{cfg.precheck_px}px"])
+        fast = Registration(f"{kind0}+ecc", None, float("nan"),
+                            tried=[f"{kind0}(keypoints: re-framed)" if pre_skipped else f"{kind0}+ecc@{cfg.precheck_px}px"])
     else:
-        fast = fast_path()
+        # a zoom or rotation the precheck followed: the full ECC goes on from its warp (6-10 % zoom:
+        # ~14 -> ~5 ms at 1280x720, the same warp to 1e-4 px), not from identity again
+        fast = fast_path(wp)
         if fast.warp is not None and fast.residual <= cfg.max_fast_residual or not cfg.features:
             return done(fast)
     # --- the edit was re-framed (or re-rendered): keypoints, then dense flow from their estimate ---
     best = fast
-    ge = Grey(edited)
-    M, n_in = feature_similarity(go, ge, cfg)
-    tried = fast.tried + [cfg.features]
-    starts = [] if M is None else [M]
-    if (M is None or n_in < cfg.retry_below_inliers) and cfg.retry_px:
-        # few inliers: keypoints again at a finer scale; both estimates are refined and the best
-        # refinement kept (more inliers is not always the better fit)
-        M2, n2 = feature_similarity(go, ge, replace(cfg, feature_px=cfg.retry_px, n_features=cfg.retry_features))
-        tried.append(f"{cfg.features}@{cfg.retry_px}px")
-        if M2 is not None:
-            starts.append(M2)
-            if M is None or n2 > n_in:
-                M, n_in = M2, n2
+    M, n_in, starts, tried_kp = keypoints()
+    ge = edit_grey()
+    tried = fast.tried + tried_kp
     if M is not None:
-        he, we = edited.shape[:2]
         init = np.diag([w / we, h / he]) @ M          # input grid -> resized grid
         if _coverage_frac(init, w, h) >= cfg.min_coverage:
             # refine with an affine fitted to the motion left after the keypoint estimate (LK on the

@@ -2,6 +2,7 @@
 JPEG or WebP and a global colour shift: the dot is found where it was drawn, the refusals still
 hold, and a dot where the edit shows no input is `marker_out_of_view`."""
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from pipeline.bench.editsim import REFRAMINGS, reframe
 from pipeline.bench.sample import make_sample_task
 from pipeline.errors import Status
-from pipeline.localize.marker import detect_marker
+from pipeline.localize.marker import MarkerConfig, detect_marker
 from pipeline.task import read_color
 
 from .helpers import draw_dot, gt_pixel
@@ -51,9 +52,6 @@ def _dist(a, b):
 @pytest.mark.parametrize("codec", CODECS)
 @pytest.mark.parametrize("kind", REFRAMINGS)
 def test_reframed_edit_finds_the_dot_on_the_input_grid(scenes, size, codec, kind):
-    if kind == "crop_square" and size == "640x480" and codec == "webp":
-        pytest.xfail("known miss: the 1024 px square crop of the 640x480 sample, as WebP, is refused - residual flow of "
-                     "~2.5 px in a band near the bottom edge after registration (see docs/registration.md); the JPEG one passes")
     img, target = scenes[size]
     r = max(6, img.shape[1] // 100)
     edited, info = edit_like_a_provider(draw_dot(img, *target, r=r), kind, codec, [target])
@@ -124,6 +122,42 @@ def test_dot_cut_by_the_crop_edge_is_marker_out_of_view(scenes):
     edited = cv2.warpAffine(dotted, M, (1024, 1024), flags=cv2.INTER_AREA)
     det = detect_marker(img, edited)
     assert det.status == Status.MARKER_OUT_OF_VIEW, det.message
+
+
+def _green_mug(img):
+    """img with a bright green mug (dark-green seams on it), like the benchmark scenes' green objects."""
+    out = img.copy()
+    cx, cy = 420, 520
+    cv2.circle(out, (cx, cy), 40, (83, 225, 47), -1)
+    for dx in (-20, -6, 8, 22):
+        out[cy - 30:cy + 30, cx + dx:cx + dx + 2] = (44, 121, 25)
+    return out, (cx, cy)
+
+
+def _zoomed_like_a_provider(img, keep):
+    """An 8 % zoom with a brightening colour shift and JPEG 75 (what made the speck below)."""
+    x = (img.astype(np.float32) / 255.0) ** 0.865 * 255.0 * np.array([0.985, 1.026, 1.046]) + np.array([8.6, 7.7, 7.9])
+    out, _ = reframe(np.clip(x, 0, 255).astype(np.uint8), "zoom_in", np.random.default_rng(1), keep)
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 75])
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def test_resampled_green_object_is_no_marker_but_a_dot_on_it_is():
+    # A zoom blends a green object's rim with the colour-shifted background: a few pixels come out
+    # greener than the original *at* those pixels (the marker test without its neighbourhood check
+    # took a 9-px speck there for the marker: ok, 3 cm off on a benchmark task) - but no pixel is
+    # greener than the original's greenest within 1 px, which a drawn dot always is.
+    img, (cx, cy) = _green_mug(make_sample_task(1280, 720).scene.color)
+    edited = _zoomed_like_a_provider(img, [(cx, cy)])
+    old = detect_marker(img, edited, replace(MarkerConfig(), min_green_gain_local=None))
+    assert old.status == Status.OK and old.blobs[0]["area_px"] < 20      # the speck the check is for
+    det = detect_marker(img, edited)
+    assert det.status == Status.NO_MARKER, det.message
+    # dots beside the mug, one touching its rim, are still found where they were drawn
+    for target in ((cx + 50.0, cy + 5.0), (cx + 80.0, cy + 30.0), (cx - 30.0, cy - 45.0)):
+        det = detect_marker(img, _zoomed_like_a_provider(draw_dot(img, *target, r=12), [(cx, cy), target]))
+        assert det.status == Status.OK, det.message
+        assert _dist(det.pixel, target) < 2.0
 
 
 def _real(rgbd_real, folder, name):

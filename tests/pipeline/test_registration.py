@@ -100,3 +100,38 @@ def test_quantile_is_numpys_percentile():
     r = np.random.default_rng(2).exponential(size=1001)
     for q in (0.0, 0.5, 0.8, 1.0):
         assert R._quantile(r, q) == pytest.approx(float(np.percentile(r, 100 * q)))
+
+
+def test_zoom_goes_on_from_the_precheck_and_lands_on_the_true_warp(big):
+    h, w = big.shape[:2]
+    edited, info = edit_like_a_provider(big, "zoom_in", "jpeg", [(w / 2, h / 2)])
+    _, reg = R.register_edit(big, edited)
+    assert reg.kind == "identity+ecc", reg.summary()
+    assert _worst_px(reg.warp, np.array(info["M"]), w, h, edited.shape) < 1.0   # ECC at 320 px: ~0.25 px there
+    # the full ECC started from the 160 px precheck's warp ends where it ends from identity
+    warp0, _ = R.ecc_affine(big, edited, None, 320)
+    assert np.abs(reg.warp - warp0).max() < 0.05
+
+
+def test_keypoints_decide_a_changed_aspect_before_any_ecc(big):
+    # the 3:2 re-framing of the 16:9 sample looks close enough at 64 px for the ECC precheck; the
+    # keypoints, needed anyway, say it is re-framed (crop and pad read below 0.7 there: no ECC at all)
+    h, w = big.shape[:2]
+    edited, info = edit_like_a_provider(big, "reframe_3_2", "webp", [(w / 2, h / 2)])
+    _, reg = R.register_edit(big, edited)
+    assert reg.tried[0] == "resize(keypoints: re-framed)", reg.summary()
+    assert reg.kind == "orb+flow"
+    A = np.diag([edited.shape[1] / w, edited.shape[0] / h]) @ reg.warp
+    assert _worst_px(A, np.array(info["M"]), w, h, edited.shape) < 0.6
+
+
+def test_a_squashed_zoom_still_takes_the_fast_path(big):
+    # an editor that answers 1024x1024 for a 16:9 input by resizing it (no crop), zoomed by 6-10 %:
+    # the aspect changed, but the keypoints' similarity is a small warp of the resized grid
+    h, w = big.shape[:2]
+    zoomed, info = reframe(big, "zoom_in", np.random.default_rng(1), [(w / 2, h / 2)])
+    import cv2
+    squashed = cv2.resize(zoomed, (1024, 1024), interpolation=cv2.INTER_AREA)
+    _, reg = R.register_edit(big, squashed)
+    assert reg.kind == "resize+ecc", reg.summary()
+    assert _worst_px(reg.warp, np.array(info["M"]), w, h, zoomed.shape) < 0.5
