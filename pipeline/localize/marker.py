@@ -342,7 +342,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
         rcfg = replace(rcfg, ecc=cfg.register, max_px=cfg.max_register_px)
     resized, reg = register_edit(original, edited, rcfg)
     warp = reg.warp
-    registered = apply_warp(resized, warp, reframed=reg.reframed, edited=edited)
+    registered = apply_warp(resized, warp, reframed=reg.reframed, edited=edited, size=(w, h))
     # what the edit shows of the input: the part the warp maps onto the edit (on the fast path all
     # but a band that replicated edge pixels fill; a zoom of 10 % makes that band ~60 px wide)
     covered = coverage_mask(warp, w, h) if reg.reframed or _warp_reach_px(warp, w, h) > 1.0 else None
@@ -501,14 +501,14 @@ def _margin_dots(edited: np.ndarray, warp: np.ndarray, w: int, h: int, cfg: Mark
     he, we = edited.shape[:2]
     s = min(1.0, 640.0 / we)
     sz = (max(16, int(round(we * s))), max(16, int(round(he * s))))
-    e = shrink(edited, sz) if s < 1.0 else edited
     # input-grid warp -> edit pixels at this size: x_e = S (warp x) with S = (edit size / input size)
     G = np.diag([sz[0] / w, sz[1] / h]) @ warp
     inside = cv2.warpAffine(np.full((h, w), 255, np.uint8), G, sz, flags=cv2.INTER_NEAREST,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
     outside = cv2.erode((~inside).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     if not outside.any():
-        return []
+        return []   # a crop: every edit pixel shows input (and the edit's shrunk copy is not needed)
+    e = shrink(edited, sz) if s < 1.0 else edited
     neon = (_neon(cv2.cvtColor(e, cv2.COLOR_RGB2HSV), cfg) > 0) & outside
     if not neon.any():
         return []

@@ -507,26 +507,37 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
 
 
 def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()
-                  ) -> tuple[np.ndarray, Registration]:
+                  ) -> tuple[np.ndarray | None, Registration]:
     """(edited image resized per axis to the input grid, Registration). Apply `Registration.warp`
-    with `apply_warp` to get the edit on the input grid."""
+    with `apply_warp` to get the edit on the input grid. The resized image is None when the edit
+    was re-framed (`Registration.reframed`): apply_warp then warps the raw edit."""
     t0 = time.perf_counter()
     h, w = original.shape[:2]
-    resized = map_to_input_grid(edited, w, h)
-    kind0 = "identity" if edited.shape[:2] == original.shape[:2] else "resize"
-    if not cfg.ecc:
-        return resized, Registration(kind0, None, float("nan"), ms=(time.perf_counter() - t0) * 1e3, tried=[kind0])
-    go, gr = Grey(original), Grey(resized)   # one grey copy of each, and each smaller copy once
-    # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
-    coarse = coarse_ncc(go, gr) if cfg.features else 1.0
     he, we = edited.shape[:2]
-    found: list = []
+    kind0 = "identity" if (he, we) == (h, w) else "resize"
+    if not cfg.ecc:
+        return map_to_input_grid(edited, w, h), Registration(kind0, None, float("nan"), ms=(time.perf_counter() - t0) * 1e3,
+                                                             tried=[kind0])
     ge_: list[Grey] = []
 
-    def edit_grey() -> Grey:   # the raw edit's grey copies: made only when the keypoints are needed
+    def edit_grey() -> Grey:   # the raw edit's grey copies: made only when they are needed
         if not ge_:
             ge_.append(Grey(edited))
         return ge_[0]
+
+    aspect_changed = abs(np.log((we / he) / (w / h))) > cfg.keypoints_first_aspect
+    if aspect_changed and cfg.features:
+        # likely a re-framing, which needs the raw edit's grey and never the resized colour image: the
+        # resized grid's grey from the raw grey (the colour resize, ~1.5 ms at 1280x720, only if the
+        # fast path wins)
+        resized, gr = None, Grey(map_to_input_grid(edit_grey().full, w, h))
+    else:
+        resized = map_to_input_grid(edited, w, h)
+        gr = Grey(resized)
+    go = Grey(original)   # one grey copy of each, and each smaller copy once
+    # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
+    coarse = coarse_ncc(go, gr) if cfg.features else 1.0
+    found: list = []
 
     def keypoints() -> tuple[np.ndarray | None, int, list[np.ndarray], list[str]]:
         """(best similarity input px -> raw edit px, its inliers, every estimate, what was tried); once."""
@@ -548,7 +559,7 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
 
     pre_failed, pre_skipped, wp = False, False, None
     uncertain = cfg.min_coarse_ncc <= coarse < cfg.precheck_below_ncc and bool(cfg.features)
-    if uncertain and abs(np.log((we / he) / (w / h))) > cfg.keypoints_first_aspect:
+    if uncertain and aspect_changed:
         # the edit's aspect ratio is not the input's and the per-axis resize does not line it up:
         # a crop, pad or re-framing, or a squashed zoom. The keypoints (needed for the first three
         # anyway) tell which: a similarity that is no small warp of the resized grid skips the ECC
@@ -569,12 +580,13 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
         return Registration(f"{kind0}+ecc", warp if ok else None, 1 - cc if ok else float("nan"),
                             tried=[f"{kind0}+ecc" if coarse >= cfg.min_coarse_ncc else f"{kind0}(coarse ncc {coarse:.2f})"])
 
-    def done(r: Registration) -> tuple[np.ndarray, Registration]:
+    def done(r: Registration) -> tuple[np.ndarray | None, Registration]:
         if r.warp is None:
             r.kind = kind0
         r.coverage = _coverage_frac(r.warp, w, h)
+        out = resized if resized is not None or r.reframed else map_to_input_grid(edited, w, h)
         r.ms = (time.perf_counter() - t0) * 1e3
-        return resized, r
+        return out, r
 
     if pre_failed:  # a re-framing: the full ECC only if the keypoints find nothing either
         fast = Registration(f"{kind0}+ecc", None, float("nan"),
@@ -688,15 +700,16 @@ def _edge_residual(original, edited, A: np.ndarray, max_px: int = 480,
     return float(1 - (x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
 
 
-def apply_warp(resized: np.ndarray, warp: np.ndarray | None, reframed: bool = False,
-               edited: np.ndarray | None = None) -> np.ndarray:
+def apply_warp(resized: np.ndarray | None, warp: np.ndarray | None, reframed: bool = False,
+               edited: np.ndarray | None = None, size: tuple[int, int] | None = None) -> np.ndarray:
     """The edit on the input grid. Fast path: the per-axis resized edit warped by `warp`, edge pixels
     replicated into the few-px band it leaves. Re-framing (`edited` given): straight from the raw
     edit - going through the per-axis resize would squash a square crop of a 16:9 input to 56 % of
-    its rows and blur every edge - black where the edit shows no input (masked out of every test)."""
+    its rows and blur every edge - black where the edit shows no input (masked out of every test);
+    `resized` may then be None, with the input's `size` (w, h) given."""
     if warp is None:
         return resized
-    h, w = resized.shape[:2]
+    w, h = size if size is not None else resized.shape[1::-1]
     if not reframed or edited is None:
         return cv2.warpAffine(resized, warp, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                               borderMode=cv2.BORDER_REPLICATE)
