@@ -187,7 +187,8 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
         # greener than the original anywhere within a pixel, too: resampling (a zoom, a re-framing)
         # blends a thin dark line on a green object with the bright green beside it - greener than
         # the original at that pixel, never greener than its neighbourhood; a drawn dot is
-        beyond[idx] = (st & ((g_e - _local_max_greenness(original, idx)) >= cfg.min_green_gain_local)).astype(np.uint8)
+        i_st = idx[st] if not isinstance(idx, slice) else np.flatnonzero(st)    # the strong pixels only
+        beyond[i_st] = ((g_e[st] - _local_max_greenness(original, i_st)) >= cfg.min_green_gain_local).astype(np.uint8)
     else:
         beyond[idx] = st.astype(np.uint8)
     if covered is not None:
@@ -406,7 +407,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     scfg = cfg if not reg.reframed else replace(cfg, structure_min=cfg.structure_min_reframed)
     # the flow sees the original where the edit shows no input: DIS fills the flow along a straight edge
     # (unobservable there) from its neighbours, and black padding beside an edge made that 10-15 px
-    flow_edit = normalised if cov_s is None else np.where(cov_s[..., None], normalised, o_s)
+    flow_edit = normalised if cov_s is None else cv2.copyTo(normalised, cov_s.astype(np.uint8), o_s.copy())
     moved = (_structure_changed(o_s, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
                                 cfg.region_min_frac * aw * ah)
              if cfg.structure_check else np.zeros_like(changed))
