@@ -383,10 +383,11 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
 
     # --- what changed outside the dot(s), judged at <= 640 px wide (coarse decisions) --------
     faint_s = small(faint.astype(np.uint8)) > 0
-    lo = cv2.erode(o_s, k3).astype(np.int16)
-    hi = cv2.dilate(o_s, k3).astype(np.int16)
-    e = cv2.GaussianBlur(normalised, (3, 3), 0).astype(np.int16)
-    excess = _max_channel(np.maximum(lo - e, e - hi))
+    lo, hi = cv2.erode(o_s, k3), cv2.dilate(o_s, k3)
+    e = cv2.GaussianBlur(normalised, (3, 3), 0)
+    # how far each channel lies outside the original's local range, in uint8: cv2.subtract saturates a
+    # channel inside the range to 0, which the threshold reads as the int16 difference's negative
+    excess = _max_channel(cv2.max(cv2.subtract(lo, e), cv2.subtract(e, hi)))
     changed = excess > cfg.change_threshold
     # The dots (and a margin for their halo/JPEG ringing) are the intended change.
     dot_zone = np.zeros((ah, aw), np.uint8)
