@@ -36,8 +36,8 @@ class MarkerConfig:
     min_saturation: int = 90
     min_value: int = 80
     min_green_gain: int = 45      # (G - max(R, B)) must grow by this much vs the original
-    min_green_gain_local: int | None = 15  # a dot needs min_beyond_px pixels greener by this than the original
-    min_beyond_px: int = 3                 # anywhere within 1 px (None: off); see _green_change
+    min_green_gain_local: int | None = 15  # a dot needs min_beyond_px pixels greener by this than the original's
+    min_beyond_px: int = 3                 # greenest pixel within 1 px (None: no such test); see _green_change
     faint_green_gain: int = 30
     faint_min_area_frac: float = 4e-5   # a faint mark's least area (~12 px at 640x480; the simulated faint dot is ~38)
     min_dot_area_frac: float = 8e-6     # of the image area (~2.5 px at 640x480, ~7 px at 1280x720)

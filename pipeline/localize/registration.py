@@ -509,8 +509,8 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
 def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()
                   ) -> tuple[np.ndarray | None, Registration]:
     """(edited image resized per axis to the input grid, Registration). Apply `Registration.warp`
-    with `apply_warp` to get the edit on the input grid. The resized image is None when the edit
-    was re-framed (`Registration.reframed`): apply_warp then warps the raw edit."""
+    with `apply_warp` to get the edit on the input grid. The resized image may be None when the
+    edit was re-framed (`Registration.reframed`; apply_warp then warps the raw edit)."""
     t0 = time.perf_counter()
     h, w = original.shape[:2]
     he, we = edited.shape[:2]
