@@ -1,7 +1,6 @@
 """Edits that come back re-framed (cropped to a square, padded, 3:2, zoomed, rotated), each with
 JPEG or WebP and a global colour shift: the dot is found where it was drawn, the refusals still
 hold, and a dot where the edit shows no input is `marker_out_of_view`."""
-import json
 from dataclasses import replace
 
 import cv2

@@ -1,5 +1,8 @@
 """The re-framed registration's refinement on its own: Lucas-Kanade on the input's corners (the
-default), the dense-flow fit it replaced (still selectable), and the robust affine fit both use."""
+default), the dense-flow fit it replaced (still selectable), and the robust affine fit both use;
+and which path register_edit takes (a zoom's ECC from the precheck, keypoints first on a changed
+aspect, a squashed zoom still on the fast path)."""
+import cv2
 import numpy as np
 import pytest
 
@@ -130,7 +133,6 @@ def test_a_squashed_zoom_still_takes_the_fast_path(big):
     # the aspect changed, but the keypoints' similarity is a small warp of the resized grid
     h, w = big.shape[:2]
     zoomed, info = reframe(big, "zoom_in", np.random.default_rng(1), [(w / 2, h / 2)])
-    import cv2
     squashed = cv2.resize(zoomed, (1024, 1024), interpolation=cv2.INTER_AREA)
     _, reg = R.register_edit(big, squashed)
     assert reg.kind == "resize+ecc", reg.summary()
