@@ -141,11 +141,12 @@ def _zoomed_like_a_provider(img, keep):
     return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
-def test_resampled_green_object_is_no_marker_but_a_dot_on_it_is():
+def test_resampled_green_object_is_no_marker_but_a_dot_beside_it_is():
     # A zoom blends a green object's rim with the colour-shifted background: a few pixels come out
     # greener than the original *at* those pixels (the marker test without its neighbourhood check
-    # took a 9-px speck there for the marker: ok, 3 cm off on a benchmark task) - but no pixel is
-    # greener than the original's greenest within 1 px, which a drawn dot always is.
+    # took a 9-px speck there for the marker: ok, 47 cm off on benchmark task 047) - but no pixel is
+    # greener than the original's greenest within 1 px, which a drawn dot always is. (A dot drawn on
+    # the mug itself is not found under this colour shift either way: G saturates on both.)
     img, (cx, cy) = _green_mug(make_sample_task(1280, 720).scene.color)
     edited = _zoomed_like_a_provider(img, [(cx, cy)])
     old = detect_marker(img, edited, replace(MarkerConfig(), min_green_gain_local=None))
