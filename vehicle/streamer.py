@@ -43,7 +43,7 @@ def _raise_priority() -> str:
 
 
 class SetpointStreamer:
-    def __init__(self, send: Callable[[np.ndarray, np.ndarray], None], rate_hz: float,
+    def __init__(self, send: Callable[[np.ndarray, np.ndarray, int, np.ndarray | None], None], rate_hz: float,
                  p_world, v_world=(0.0, 0.0, 0.0), realtime: bool = True, max_extrapolation_s: float = 0.2,
                  spin_s: float = 0.005):
         self._send = send            # send(p_body_world, v_world, seq, a_world): converts to NED and calls MAVSDK

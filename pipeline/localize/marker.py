@@ -158,7 +158,7 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     min_green_gain) and the faint one (G rose by faint_green_gain, more than R and B did, and the
     pixel became greener by as much), uint8 0/255, both zero where the edit shows no input; and the
     strong pixels that are also greener than the original's 3x3 around them (uint8 0/1: a dot
-    needs some, see _blobs).
+    needs some, see _blobs; None when cfg.min_green_gain_local is None).
 
     Only pixels that can pass either test are computed - neon ones, and those whose G rose by the
     faint gain - plus one pixel around them (the closings after this reach that far); gain is 0
@@ -182,15 +182,15 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     d = rn - on
     st = (neon_e.reshape(-1)[idx] > 0) & (g >= cfg.min_green_gain)
     fa = st | ((g >= cfg.faint_green_gain) & (d[:, 1] >= cfg.faint_green_gain) & (d[:, 1] > d[:, 0]) & (d[:, 1] > d[:, 2]))
-    beyond = np.zeros(h * w, np.uint8)
-    if cfg.min_green_gain_local is not None and st.any():
+    beyond = None
+    if cfg.min_green_gain_local is not None:
         # greener than the original anywhere within a pixel, too: resampling (a zoom, a re-framing)
         # blends a thin dark line on a green object with the bright green beside it - greener than
         # the original at that pixel, never greener than its neighbourhood; a drawn dot is
-        i_st = idx[st] if not isinstance(idx, slice) else np.flatnonzero(st)    # the strong pixels only
-        beyond[i_st] = ((g_e[st] - _local_max_greenness(original, i_st)) >= cfg.min_green_gain_local).astype(np.uint8)
-    else:
-        beyond[idx] = st.astype(np.uint8)
+        beyond = np.zeros(h * w, np.uint8)
+        if st.any():
+            i_st = idx[st] if not isinstance(idx, slice) else np.flatnonzero(st)    # the strong pixels only
+            beyond[i_st] = (g_e[st] - _local_max_greenness(original, i_st)) >= cfg.min_green_gain_local
     if covered is not None:
         cv_ = covered.reshape(-1)[idx]
         st &= cv_
@@ -201,15 +201,13 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     gain[idx] = g
     strong[idx] = st.astype(np.uint8) * 255
     faint[idx] = fa.astype(np.uint8) * 255
-    return gain.reshape(h, w), strong.reshape(h, w), faint.reshape(h, w), beyond.reshape(h, w)
+    return gain.reshape(h, w), strong.reshape(h, w), faint.reshape(h, w), None if beyond is None else beyond.reshape(h, w)
 
 
-def _local_max_greenness(original: np.ndarray, idx) -> np.ndarray:
-    """The original's greenness, max over the 3x3 around each flat index in `idx` (int16; a slice:
-    every pixel), edge pixels replicated."""
+def _local_max_greenness(original: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """The original's greenness (int16), max over the 3x3 around each flat index in `idx`, edge
+    pixels replicated - gathered at those pixels only (they are the few strong marker pixels)."""
     H, W = original.shape[:2]
-    if isinstance(idx, slice):
-        return cv2.dilate(_greenness(original), np.ones((3, 3), np.uint8)).reshape(-1)[idx]
     ys, xs = np.divmod(idx, W)
     flat = original.reshape(-1, 3)
     best = None

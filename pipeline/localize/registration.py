@@ -19,6 +19,7 @@ to the input size (the "resized grid"), as `registered(x) = resized(warp @ [x, 1
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -518,12 +519,9 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     if not cfg.ecc:
         return map_to_input_grid(edited, w, h), Registration(kind0, None, float("nan"), ms=(time.perf_counter() - t0) * 1e3,
                                                              tried=[kind0])
-    ge_: list[Grey] = []
-
+    @functools.cache
     def edit_grey() -> Grey:   # the raw edit's grey copies: made only when they are needed
-        if not ge_:
-            ge_.append(Grey(edited))
-        return ge_[0]
+        return Grey(edited)
 
     aspect_changed = abs(np.log((we / he) / (w / h))) > cfg.keypoints_first_aspect
     if aspect_changed and cfg.features:
@@ -537,25 +535,23 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     go = Grey(original)   # one grey copy of each, and each smaller copy once
     # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
     coarse = coarse_ncc(go, gr) if cfg.features else 1.0
-    found: list = []
 
+    @functools.cache
     def keypoints() -> tuple[np.ndarray | None, int, list[np.ndarray], list[str]]:
         """(best similarity input px -> raw edit px, its inliers, every estimate, what was tried); once."""
-        if not found:
-            ge = edit_grey()
-            M, n_in = feature_similarity(go, ge, cfg)
-            tried, starts = [cfg.features], [] if M is None else [M]
-            if (M is None or n_in < cfg.retry_below_inliers) and cfg.retry_px:
-                # few inliers: keypoints again at a finer scale; both estimates are refined and the
-                # best refinement kept (more inliers is not always the better fit)
-                M2, n2 = feature_similarity(go, ge, replace(cfg, feature_px=cfg.retry_px, n_features=cfg.retry_features))
-                tried.append(f"{cfg.features}@{cfg.retry_px}px")
-                if M2 is not None:
-                    starts.append(M2)
-                    if M is None or n2 > n_in:
-                        M, n_in = M2, n2
-            found.append((M, n_in, starts, tried))
-        return found[0]
+        ge = edit_grey()
+        M, n_in = feature_similarity(go, ge, cfg)
+        tried, starts = [cfg.features], [] if M is None else [M]
+        if (M is None or n_in < cfg.retry_below_inliers) and cfg.retry_px:
+            # few inliers: keypoints again at a finer scale; both estimates are refined and the
+            # best refinement kept (more inliers is not always the better fit)
+            M2, n2 = feature_similarity(go, ge, replace(cfg, feature_px=cfg.retry_px, n_features=cfg.retry_features))
+            tried.append(f"{cfg.features}@{cfg.retry_px}px")
+            if M2 is not None:
+                starts.append(M2)
+                if M is None or n2 > n_in:
+                    M, n_in = M2, n2
+        return M, n_in, starts, tried
 
     pre_failed, pre_skipped, wp = False, False, None
     uncertain = cfg.min_coarse_ncc <= coarse < cfg.precheck_below_ncc and bool(cfg.features)
