@@ -3,7 +3,10 @@
 
 1. detect_marker p50 at 640x480 and 1280x720 on the generated sample task: a clean edit (resized to
    the provider's size, as Nano Banana returns it) and each re-framing (square crop / pad to
-   1024x1024, 3:2, 6-10 % zoom, 2-3 degree rotation; each with a colour shift and JPEG).
+   1024x1024, 3:2, 6-10 % zoom, 2-3 degree rotation; each with a colour shift and JPEG). Two rows
+   each: from the bare images ("cold"), and from the answer's arrival, the input prepared
+   (`prepare_input`, untimed, a fresh one per run) as the model backends do while the call is in
+   flight.
 2. The registration backends on the re-framings that need keypoints (crop, pad, 3:2) over the first
    N benchmark tasks: error of the dot's position (input px), failures, ms per registration.
 3. The whole registration (register_edit: keypoints + flow refinement) on every re-framing over the
@@ -23,11 +26,12 @@ import cv2
 import numpy as np
 
 
-def _p50(f, runs: int) -> float:
+def _p50(f, runs: int, setup=None) -> float:
     ts = []
     for _ in range(runs + 2):
+        arg = setup() if setup is not None else None
         t0 = time.perf_counter()
-        f()
+        f() if setup is None else f(arg)
         ts.append((time.perf_counter() - t0) * 1e3)
     return float(np.median(ts[2:]))
 
@@ -87,6 +91,10 @@ def main() -> None:
     from pipeline.geometry import project_world
     from pipeline.localize.marker import detect_marker
     try:
+        from pipeline.localize.marker import prepare_input
+    except ImportError:  # an older checkout: cold figures only
+        prepare_input = None
+    try:
         from pipeline.bench.editsim import REFRAMINGS, _codec, _colour, reframe
     except ImportError:  # an older checkout: clean edits only
         REFRAMINGS = ()
@@ -104,17 +112,23 @@ def main() -> None:
         uv = (float(uv[0, 0]), float(uv[0, 1]))
         dotted = draw_dot(img, uv, 0.0055 * w)
         clean = cv2.resize(dotted, (1184, 864) if w == 640 else (1376, 768))
-        row = [f"clean {_p50(lambda: detect_marker(img, clean), args.runs):.1f}"]
+        edits = {"clean": clean}
         for kind in REFRAMINGS:
             rng = np.random.default_rng(0)
             shifted, _ = _colour(dotted, rng)
             out, _ = reframe(shifted, kind, rng, [uv])
-            out = _codec(out, ".jpg", 80)
+            edits[kind] = _codec(out, ".jpg", 80)
+        cold, warm = [], []
+        for kind, out in edits.items():
             det = detect_marker(img, out)
             tag = "" if str(det.status) == "ok" else f" [{det.status}]"
-            row.append(f"{kind} {_p50(lambda: detect_marker(img, out), args.runs):.1f}"
-                       f" ({det.registration.kind}){tag}")
-        print(f"detect_marker p50 ms {w}x{h}: " + ", ".join(row))
+            path = "" if kind == "clean" else f" ({det.registration.kind})"
+            cold.append(f"{kind} {_p50(lambda: detect_marker(img, out), args.runs):.1f}{path}{tag}")
+            if prepare_input is not None:
+                warm.append(f"{kind} {_p50(lambda p: detect_marker(p, out), args.runs, lambda: prepare_input(img)):.1f}")
+        print(f"detect_marker p50 ms {w}x{h} cold: " + ", ".join(cold))
+        if warm:
+            print(f"detect_marker p50 ms {w}x{h} input prepared during the call: " + ", ".join(warm))
     print(f"host reference workload {host_reference_ms():.1f} ms")
 
     if not REFRAMINGS or not args.tasks:

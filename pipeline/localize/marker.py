@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from ..errors import InputError, Status
-from .registration import (Registration, RegistrationConfig, apply_warp, coverage_mask, map_to_input_grid,  # noqa: F401
-                           register_affine, register_edit, shrink)
+from .registration import (Grey, Registration, RegistrationConfig, apply_warp, coverage_mask,  # noqa: F401
+                           map_to_input_grid, prepare_grey, register_affine, register_edit, shrink)
 
 
 @dataclass(frozen=True)
@@ -93,6 +93,96 @@ class MarkerDetection:
                 "registration_residual": None if reg is None or not np.isfinite(reg.residual) else round(float(reg.residual), 4),
                 "coverage": None if reg is None else round(float(reg.coverage), 4),
                 "margin_blobs": self.margin_blobs}
+
+
+class PreparedInput:
+    """The input image and what marker detection derives from it alone: its grey copies, keypoints,
+    corners and gradients (registration), its analysis-size copy, local range, blur and texture mask
+    (the change tests). Each is made once, on demand; `prepare_input` makes them all at once, so a
+    caller can do it while the model call is in flight (~10 ms at 1280x720 then off the time from
+    the answer to the marker). Detection is the same with a prepared input or a bare image. Plain
+    arrays and dicts: it pickles into a worker process."""
+
+    def __init__(self, rgb: np.ndarray):
+        self.rgb = _check_image(rgb, "original image")
+        self.grey = Grey(self.rgb)
+        self._memo: dict[tuple, Any] = {}
+        h, w = self.rgb.shape[:2]
+        s = min(1.0, 640.0 / w)       # the analysis size: <= 640 px wide (coarse decisions)
+        self.analysis_scale = s
+        self.analysis_size = (max(16, int(round(w * s))), max(16, int(round(h * s))))
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.rgb.shape
+
+    # What crosses to a worker process: the image and what is costly to make. The large copies that
+    # are quick to make again (the full grey, the analysis copy, its range and blur: ~2 ms at
+    # 1280x720) stay behind - 7.9 -> 4 MB, and 14 -> 5 ms to send to a worker on this machine.
+    _CARRIED = ("textured",)
+
+    def __getstate__(self) -> dict:
+        st = self.__dict__.copy()
+        st["_memo"] = {k: v for k, v in self._memo.items() if k[0] in self._CARRIED}
+        st["grey"] = (self.grey._at, self.grey.memo)
+        return st
+
+    def __setstate__(self, st: dict) -> None:
+        at, memo = st.pop("grey")
+        self.__dict__.update(st)
+        self.grey = Grey(self.rgb)
+        self.grey._at, self.grey.memo = at, memo
+
+    def _get(self, key: tuple, make):
+        if key not in self._memo:
+            self._memo[key] = make()
+        return self._memo[key]
+
+    def small(self, im: np.ndarray) -> np.ndarray:
+        """An input-grid image at the analysis size."""
+        return cv2.resize(im, self.analysis_size, interpolation=cv2.INTER_AREA) if self.analysis_scale < 1.0 else im
+
+    def rgb_small(self) -> np.ndarray:
+        return self._get(("rgb_small",), lambda: self.small(self.rgb))
+
+    def local_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3x3 minimum, 3x3 maximum) of the analysis copy, per channel."""
+        k3 = np.ones((3, 3), np.uint8)
+        return self._get(("range3",), lambda: (cv2.erode(self.rgb_small(), k3), cv2.dilate(self.rgb_small(), k3)))
+
+    def blurred_small(self) -> np.ndarray:
+        return self._get(("blur1",), lambda: cv2.GaussianBlur(self.rgb_small(), (0, 0), 1.0))
+
+    def grey_small(self) -> np.ndarray:
+        return self._get(("grey_small",), lambda: cv2.cvtColor(self.rgb_small(), cv2.COLOR_RGB2GRAY))
+
+    def textured(self, texture: float) -> np.ndarray:
+        """Where the analysis copy's blurred grey gradient exceeds `texture`, dilated by 2 px (uint8 0/1)."""
+        def make():
+            af = cv2.GaussianBlur(self.grey_small(), (0, 0), 1.0)
+            grad2 = cv2.Sobel(af, cv2.CV_32F, 1, 0, ksize=3) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1, ksize=3) ** 2
+            return cv2.dilate((grad2 > texture ** 2).astype(np.uint8), np.ones((5, 5), np.uint8))
+        return self._get(("textured", float(texture)), make)
+
+
+def prepare_input(original_rgb: np.ndarray | PreparedInput, cfg: "MarkerConfig | None" = None) -> PreparedInput:
+    """Everything detect_marker derives from the input alone, made now (see PreparedInput)."""
+    cfg = cfg or MarkerConfig()
+    prep = original_rgb if isinstance(original_rgb, PreparedInput) else PreparedInput(original_rgb)
+    if cfg.register:
+        prepare_grey(prep.grey, _registration_config(cfg))
+    prep.local_range()
+    if cfg.structure_check:
+        prep.blurred_small()
+        prep.textured(cfg.structure_texture)
+    return prep
+
+
+def _registration_config(cfg: "MarkerConfig") -> RegistrationConfig:
+    rcfg = cfg.registration
+    if not cfg.register or cfg.max_register_px != rcfg.max_px:
+        rcfg = replace(rcfg, ecc=cfg.register, max_px=cfg.max_register_px)
+    return rcfg
 
 
 def _check_image(img, name: str) -> np.ndarray:
@@ -327,19 +417,19 @@ def _merge_close(dots: list[dict], radius_px: float) -> list[dict]:
     return sorted(merged, key=lambda b: -b["score"])
 
 
-def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerConfig = MarkerConfig()) -> MarkerDetection:
-    """Locate the dot on the original's pixel grid and classify the edit (see module doc)."""
+def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarray,
+                  cfg: MarkerConfig = MarkerConfig()) -> MarkerDetection:
+    """Locate the dot on the original's pixel grid and classify the edit (see module doc). The
+    original may be given prepared (`prepare_input`, e.g. while the model call was in flight)."""
     t0 = time.perf_counter()
-    original = _check_image(original_rgb, "original image")
+    prep = original_rgb if isinstance(original_rgb, PreparedInput) else PreparedInput(original_rgb)
+    original = prep.rgb
     edited = _check_image(edited_rgb, "edited image")
     h, w = original.shape[:2]
     area_total = h * w
     timings: dict[str, float] = {}
 
-    rcfg = cfg.registration
-    if not cfg.register or cfg.max_register_px != rcfg.max_px:
-        rcfg = replace(rcfg, ecc=cfg.register, max_px=cfg.max_register_px)
-    resized, reg = register_edit(original, edited, rcfg)
+    resized, reg = register_edit(prep.grey, edited, _registration_config(cfg))
     warp = reg.warp
     registered = apply_warp(resized, warp, reframed=reg.reframed, edited=edited, size=(w, h))
     # what the edit shows of the input: the part the warp maps onto the edit (on the fast path all
@@ -351,10 +441,10 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     # Global colour/lighting first (analysis size, <= 640 px wide; the edit's neon pixels and what it
     # does not show left out of the fit): "became greener" is then judged against the original's
     # colours, so a green-tinted colour shift does not turn yellow or lime things into markers.
-    s = min(1.0, 640.0 / w)
-    aw, ah = max(16, int(round(w * s))), max(16, int(round(h * s)))
-    small = (lambda im: cv2.resize(im, (aw, ah), interpolation=cv2.INTER_AREA)) if s < 1.0 else (lambda im: im)
-    o_s, r_s = small(original), small(registered)
+    s = prep.analysis_scale
+    aw, ah = prep.analysis_size
+    small = prep.small
+    o_s, r_s = prep.rgb_small(), small(registered)
     hsv = cv2.cvtColor(registered, cv2.COLOR_RGB2HSV)
     neon_e = _neon(hsv, cfg)
     cov_s = cov_any = None
@@ -381,7 +471,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
 
     # --- what changed outside the dot(s), judged at <= 640 px wide (coarse decisions) --------
     faint_s = small(faint.astype(np.uint8)) > 0
-    lo, hi = cv2.erode(o_s, k3), cv2.dilate(o_s, k3)
+    lo, hi = prep.local_range()
     e = cv2.GaussianBlur(normalised, (3, 3), 0)
     # how far each channel lies outside the original's local range, in uint8: cv2.subtract saturates a
     # channel inside the range to 0, which the threshold reads as the int16 difference's negative
@@ -407,7 +497,7 @@ def detect_marker(original_rgb: np.ndarray, edited_rgb: np.ndarray, cfg: MarkerC
     # the flow sees the original where the edit shows no input: DIS fills the flow along a straight edge
     # (unobservable there) from its neighbours, and black padding beside an edge made that 10-15 px
     flow_edit = normalised if cov_s is None else cv2.copyTo(normalised, cov_s.astype(np.uint8), o_s.copy())
-    moved = (_structure_changed(o_s, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
+    moved = (_structure_changed(prep, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
                                 cfg.region_min_frac * aw * ah)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved
@@ -528,7 +618,7 @@ def _pub(b: dict) -> dict:
             "score": round(float(b.get("score", 0.0)), 1)}
 
 
-def _structure_changed(original: np.ndarray, edited: np.ndarray, dot_zone: np.ndarray, border_px: int,
+def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.ndarray, border_px: int,
                        cfg: MarkerConfig, min_area_px: float) -> np.ndarray:
     """Where the edit moved scene content locally (a warp), at the analysis size.
 
@@ -539,10 +629,10 @@ def _structure_changed(original: np.ndarray, edited: np.ndarray, dot_zone: np.nd
     away). Motion counts only where the original has texture (flow is undefined on flat regions,
     and a warp there changes nothing) and where the pixels did change (on repeated or weak
     texture flow finds motion where the edit left the pixels as they were)."""
-    h, w = original.shape[:2]
+    h, w = edited.shape[:2]   # the analysis size
     none = np.zeros((h, w), bool)
-    blur = lambda im: cv2.GaussianBlur(im, (0, 0), 1.0)  # noqa: E731 - |blur(e) - blur(o)| = |blur(e - o)|, in uint8
-    diff = _max_channel(cv2.absdiff(blur(edited), blur(original)))
+    # |blur(e) - blur(o)| = |blur(e - o)|, in uint8
+    diff = _max_channel(cv2.absdiff(cv2.GaussianBlur(edited, (0, 0), 1.0), prep.blurred_small()))
     win = 8  # DIS patch size: flow within a patch or two of the border is extrapolated
     keep = np.zeros((h, w), np.uint8)
     m = max(win, border_px)
@@ -551,13 +641,9 @@ def _structure_changed(original: np.ndarray, edited: np.ndarray, dot_zone: np.nd
     differs = cv2.dilate(((diff > cfg.structure_diff_grey) & (keep > 0)).astype(np.uint8), np.ones((5, 5), np.uint8))
     if int(np.count_nonzero(differs)) < min_area_px:
         return none  # too little changed for any region to count: skip the flow
-    a, b = cv2.cvtColor(original, cv2.COLOR_RGB2GRAY), cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
-    flow = cv2.DISOpticalFlow_create(cfg.structure_preset).calc(a, b, None)
+    flow = cv2.DISOpticalFlow_create(cfg.structure_preset).calc(prep.grey_small(), cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY), None)
     fast = (flow[..., 0] ** 2 + flow[..., 1] ** 2) > cfg.structure_min ** 2
-    af = cv2.GaussianBlur(a, (0, 0), 1.0)
-    grad2 = cv2.Sobel(af, cv2.CV_32F, 1, 0, ksize=3) ** 2 + cv2.Sobel(af, cv2.CV_32F, 0, 1, ksize=3) ** 2
-    textured = cv2.dilate((grad2 > cfg.structure_texture ** 2).astype(np.uint8), np.ones((5, 5), np.uint8))
-    moved = (fast & (textured > 0) & (differs > 0) & (keep > 0)).astype(np.uint8)
+    moved = (fast & (prep.textured(cfg.structure_texture) > 0) & (differs > 0) & (keep > 0)).astype(np.uint8)
     return cv2.morphologyEx(moved, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0
 
 

@@ -123,6 +123,9 @@ class Grey:
             return self.full
         g = self._at.get(size)
         if g is None:
+            # (not by way of the half-size copy, though OpenCV's 2x area filter is ~10x quicker than
+            # its 4x: within a grey level, but the fast path's ECC input changed and two editsim
+            # distorted_region refusals became ok - docs/registration.md, fourth round)
             g = self._at[size] = shrink(self.full, size)
         return g
 
@@ -465,22 +468,32 @@ def _sift(cfg: RegistrationConfig):
 FEATURES: dict[str, Callable[[RegistrationConfig], tuple]] = {"orb": _orb, "sift": _sift}
 
 
+def _keypoints(img, size: tuple[int, int], kind: str, cfg: RegistrationConfig) -> tuple[np.ndarray, np.ndarray | None]:
+    """(keypoint positions N x 2 float32, descriptors) of the grey copy at `size`; kept in a `Grey`'s
+    memo (the input's are then found once, before the edit arrives)."""
+    key = ("keypoints", kind, size, cfg.n_features)
+    memo = img.memo if isinstance(img, Grey) else {}
+    if key not in memo:
+        det, _ = FEATURES[kind](cfg)
+        kp, desc = det.detectAndCompute(_grey_small(img, size), None)
+        memo[key] = (np.float32([k.pt for k in kp]).reshape(-1, 2), desc)
+    return memo[key]
+
+
 def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: RegistrationConfig = RegistrationConfig(),
                        kind: str | None = None) -> tuple[np.ndarray | None, int]:
     """RANSAC similarity M (2x3) mapping input pixels to raw edited-image pixels, and its inlier count."""
     kind = kind or cfg.features
-    det, norm = FEATURES[kind](cfg)
+    _, norm = FEATURES[kind](cfg)
     h, w = original.shape[:2]
     he, we = edited.shape[:2]       # images or Grey copies
     so = min(1.0, cfg.feature_px / w)
     # the edit at about the same pixel count as the input's copy: its content scale is then within
     # the pyramid's reach for the framings editors produce
     se = min(1.0, np.sqrt((w * so) * (h * so) / (we * he)))
-    a = _grey_small(original, (max(16, int(round(w * so))), max(16, int(round(h * so)))))
-    b = _grey_small(edited, (max(16, int(round(we * se))), max(16, int(round(he * se)))))
-    ka, da = det.detectAndCompute(a, None)
-    kb, db = det.detectAndCompute(b, None)
-    if da is None or db is None or len(ka) < cfg.min_inliers or len(kb) < cfg.min_inliers:
+    pa_all, da = _keypoints(original, (max(16, int(round(w * so))), max(16, int(round(h * so)))), kind, cfg)
+    pb_all, db = _keypoints(edited, (max(16, int(round(we * se))), max(16, int(round(he * se)))), kind, cfg)
+    if da is None or db is None or len(pa_all) < cfg.min_inliers or len(pb_all) < cfg.min_inliers:
         return None, 0
     matches = cv2.BFMatcher(norm).knnMatch(da, db, k=2)
     good = [m[0] for m in matches if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance]
@@ -493,8 +506,8 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
     good = list(best_for.values())
     if len(good) < cfg.min_inliers:
         return None, 0
-    pa = np.float32([ka[m.queryIdx].pt for m in good])
-    pb = np.float32([kb[m.trainIdx].pt for m in good])
+    pa = pa_all[[m.queryIdx for m in good]]
+    pb = pb_all[[m.trainIdx for m in good]]
     M, inl = cv2.estimateAffinePartial2D(pa, pb, method=cv2.RANSAC, ransacReprojThreshold=cfg.ransac_px,
                                          maxIters=2000, confidence=0.995)
     n_in = int(inl.sum()) if inl is not None else 0
@@ -513,7 +526,7 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     with `apply_warp` to get the edit on the input grid. The resized image may be None when the
     edit was re-framed (`Registration.reframed`; apply_warp then warps the raw edit)."""
     t0 = time.perf_counter()
-    h, w = original.shape[:2]
+    h, w = original.shape[:2]   # an image or its Grey copy (prepare_grey: made while the model call is in flight)
     he, we = edited.shape[:2]
     kind0 = "identity" if (he, we) == (h, w) else "resize"
     if not cfg.ecc:
@@ -532,7 +545,7 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
     else:
         resized = map_to_input_grid(edited, w, h)
         gr = Grey(resized)
-    go = Grey(original)   # one grey copy of each, and each smaller copy once
+    go = original if isinstance(original, Grey) else Grey(original)   # one grey copy of each, each smaller copy once
     # A re-framed edit leaves ECC iterating to its limit without converging: a coarse look first
     coarse = coarse_ncc(go, gr) if cfg.features else 1.0
 
@@ -673,6 +686,35 @@ def _residual(original: np.ndarray, resized: np.ndarray, warp: np.ndarray, max_p
     return float(1 - (x * y).sum() / max(1e-9, np.sqrt((x * x).sum() * (y * y).sum())))
 
 
+def _gradmag(x: np.ndarray) -> np.ndarray:
+    return cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))
+
+
+def _gradmag_of_input(go: Grey, size: tuple[int, int]) -> np.ndarray:
+    key = ("gradmag", size)
+    if key not in go.memo:
+        go.memo[key] = _gradmag(cv2.GaussianBlur(go.at(size).astype(np.float32), (0, 0), 1.0))
+    return go.memo[key]
+
+
+def prepare_grey(original: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()) -> Grey:
+    """The input's grey copy with everything register_edit derives from the input alone made now:
+    the smaller copies, its keypoints, its corners and its gradients (~8 ms at 1280x720). Made while
+    the model call is in flight, these are off the time between the answer and the marker; the
+    registration is the same whether they were made here or on demand."""
+    go = original if isinstance(original, Grey) else Grey(original)
+    h, w = go.shape
+    for px in (64, cfg.precheck_px, cfg.max_px, cfg.feature_px, cfg.edge_px, cfg.flow_px):
+        if px:
+            go.at((px, max(8, int(round(px * h / w)))) if px == 64 else _size(w, h, px)[0])
+    if cfg.ecc and cfg.features:
+        so = min(1.0, cfg.feature_px / w)
+        _keypoints(go, (max(16, int(round(w * so))), max(16, int(round(h * so)))), cfg.features, cfg)
+        _corners(go, _size(w, h, cfg.flow_px)[0], cfg)
+        _gradmag_of_input(go, _size(w, h, cfg.edge_px)[0])
+    return go
+
+
 def _edge_residual(original, edited, A: np.ndarray, max_px: int = 480,
                    edited_grey: np.ndarray | None = None, erode: int = 11) -> float:
     """1 - correlation of gradient magnitudes under A (input px -> raw edit px): sharper than grey
@@ -685,11 +727,7 @@ def _edge_residual(original, edited, A: np.ndarray, max_px: int = 480,
     src, Ws = _edit_source(ge, A @ np.diag([1 / s, 1 / s, 1.0]))
     b = cv2.warpAffine(src.astype(np.float32), Ws, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
     m = cv2.erode((b >= 0).astype(np.uint8), np.ones((erode, erode), np.uint8)) > 0
-    g = lambda x: cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))  # noqa: E731
-    key = ("gradmag", size)
-    if key not in go.memo:
-        go.memo[key] = g(cv2.GaussianBlur(go.at(size).astype(np.float32), (0, 0), 1.0))
-    x, y = go.memo[key][m], g(cv2.GaussianBlur(np.maximum(b, 0), (0, 0), 1.0))[m]
+    x, y = _gradmag_of_input(go, size)[m], _gradmag(cv2.GaussianBlur(np.maximum(b, 0), (0, 0), 1.0))[m]
     if x.size < 100:
         return float("inf")
     x, y = x - x.mean(), y - y.mean()

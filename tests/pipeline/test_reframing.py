@@ -179,3 +179,54 @@ def test_reframed_edits_of_real_frames(rgbd_real, frame, kind, codec):
     # never a placement; on these real frames a colour shift + codec leaves a faint green-ward speck
     # that the faint test reports for confirmation (it does without any re-framing too)
     assert none.status in (Status.NO_MARKER, Status.FAINT_MARKER), none.message
+
+
+def _same_detection(a, b):
+    sa, sb = a.summary(), b.summary()
+    sa["registration"].pop("ms"), sb["registration"].pop("ms")
+    assert sa == sb
+    for m in ("marker_mask", "change_mask", "covered_mask", "registered"):
+        x, y = getattr(a, m), getattr(b, m)
+        assert (x is None and y is None) or np.array_equal(x, y), m
+
+
+@pytest.mark.parametrize("negative", [None, "local_warp"])
+@pytest.mark.parametrize("kind", ("clean",) + REFRAMINGS)
+def test_a_prepared_input_gives_the_same_detection(scenes, kind, negative):
+    """What the backends make of the input while the model call is in flight (prepare_input) is what
+    detection would make of it: the same status, pixel, warp, masks, also after it was pickled into a
+    worker process (which leaves the quick-to-make copies behind and makes them again)."""
+    import pickle
+
+    from pipeline.localize.marker import PreparedInput, prepare_input
+    img, target = scenes["1280x720"]
+    original = img if negative is None else _striped(img)
+    edit = draw_dot(original, *target, r=12)
+    if negative:
+        edit = _wavy_warp(edit, 120, 80, 400, 320, 14.0)
+    edited = cv2.resize(edit, (1376, 768)) if kind == "clean" else edit_like_a_provider(edit, kind, "jpeg", [target])[0]
+    cold = detect_marker(original, edited)
+    assert cold.status == (Status.OK if negative is None else Status.SCENE_DISTORTED), cold.message
+    prep = prepare_input(original)
+    # it did the input's work: keypoints, corners, gradients, the change tests' copies
+    assert {k[0] for k in prep.grey.memo} >= {"keypoints", "corners", "gradmag"}
+    assert {k[0] for k in prep._memo} >= {"rgb_small", "range3", "blur1", "textured"}
+    sent = pickle.loads(pickle.dumps(prep))
+    assert isinstance(sent, PreparedInput) and "range3" not in {k[0] for k in sent._memo}
+    everything = (prep.rgb, prep.grey.full, prep.grey._at, prep.grey.memo, prep._memo)
+    assert len(pickle.dumps(prep)) < 0.6 * len(pickle.dumps(everything))
+    for p in (prep, sent):
+        _same_detection(cold, detect_marker(p, edited))
+
+
+def test_a_prepared_input_serves_another_configuration(scenes):
+    """Prepared with the default settings, detected with others (SIFT keypoints, no flow test): what
+    the preparation made is keyed by its settings, so the rest is made on demand, as without it."""
+    from pipeline.localize.marker import prepare_input
+    from pipeline.localize.registration import RegistrationConfig
+    img, target = scenes["1280x720"]
+    edited, _ = edit_like_a_provider(draw_dot(img, *target, r=12), "pad_square", "jpeg", [target])
+    cfg = MarkerConfig(registration=RegistrationConfig(features="sift"), structure_check=False)
+    cold = detect_marker(img, edited, cfg)
+    assert cold.status == Status.OK and cold.registration.kind.startswith("sift"), cold.summary()["registration"]
+    _same_detection(cold, detect_marker(prepare_input(img), edited, cfg))

@@ -62,3 +62,27 @@ async def _in_pool(pool, img, png, kw):
     import functools
     return await asyncio.get_running_loop().run_in_executor(
         pool, functools.partial(decode_and_detect, img, png, None, keep_image=False, **kw))
+
+
+def test_an_input_prepared_in_a_worker_gives_the_same_detection_there(pool):
+    """What the backends do in the console: the input is prepared in a worker while the model call
+    is in flight, comes back, and goes with the answer to a worker for decode + detection."""
+    from pipeline.bench.editsim import _codec, _colour, draw_dot, reframe
+    from pipeline.localize.marker import PreparedInput, prepare_input
+    task = make_sample_task(1280, 720)
+    img = task.scene.color
+    uv, _ = project_world(task.p_gt_world, task.scene.intrinsics, task.scene.T_world_cam)
+    uv = (float(uv[0, 0]), float(uv[0, 1]))
+    rng = np.random.default_rng(0)
+    edited, _ = reframe(_colour(draw_dot(img, uv, 7.0), rng)[0], "pad_square", rng, [uv])
+    jpeg = encode_image(_codec(edited, ".jpg", 85), "jpeg")
+    kw = dict(max_pixels=40_000_000, what="test image data", framing=None, marker_config=MarkerConfig())
+    prep = pool.submit(prepare_input, img).result(timeout=60)
+    assert isinstance(prep, PreparedInput) and any(k[0] == "keypoints" for k in prep.grey.memo)
+    here = decode_and_detect(img, jpeg, None, **kw)
+    there = asyncio.run(_in_pool(pool, prep, jpeg, kw))
+    assert here.error is None and there.error is None
+    assert str(here.detection.status) == "ok" and str(there.detection.status) == "ok"
+    assert there.detection.pixel == here.detection.pixel
+    assert np.array_equal(there.detection.warp, here.detection.warp)
+    assert there.detection.registration.kind == here.detection.registration.kind

@@ -29,7 +29,7 @@ from ...lru import LRU
 from ...prompt import edit_prompt
 from ..base import LocalizationResult
 from ..calling import ProviderClient, ProviderError, Redactor, limiter, truncate
-from ..marker import MarkerConfig, detect_marker
+from ..marker import MarkerConfig, PreparedInput, detect_marker, prepare_input
 from ..settings import BackendSettings, make_settings
 
 log = logging.getLogger("aermani.localize")
@@ -218,13 +218,14 @@ class _Decoded:
     error: tuple[str, str] | None = None  # (status, message): exceptions with keyword state do not pickle
 
 
-def decode_and_detect(image: np.ndarray, data: bytes | str | None, rgb: np.ndarray | None, *, max_pixels: int,
+def decode_and_detect(image: np.ndarray | PreparedInput, data: bytes | str | None, rgb: np.ndarray | None, *, max_pixels: int,
                       what: str, framing: "Framing | None", marker_config: MarkerConfig,
                       keep_image: bool = True) -> _Decoded:
     """The CPU half of a localization: provider bytes (or base64 text) -> edited image on the input's
     framing -> marker detection. A plain module-level function of picklable arguments, so a server can
     run it in a process pool (the GIL-heavy parts then never stall its event loop). keep_image=False
-    returns no edited array when the provider's PNG is that image (it need not cross processes)."""
+    returns no edited array when the provider's PNG is that image (it need not cross processes).
+    `image` may come prepared (`prepare_input`, made while the model call was in flight)."""
     t0 = time.perf_counter()
     try:
         png = None
@@ -234,7 +235,7 @@ def decode_and_detect(image: np.ndarray, data: bytes | str | None, rgb: np.ndarr
             buf = b64decode_strict(data, what) if isinstance(data, str) else (data or b"")
             raw = decode_image(buf, max_pixels=max_pixels, what=what)
             png = buf if buf[:8] == b"\x89PNG\r\n\x1a\n" else None
-        edited = unframe(raw, framing, image) if framing is not None else raw
+        edited = unframe(raw, framing, image.rgb if isinstance(image, PreparedInput) else image) if framing is not None else raw
         if framing is not None:
             png = None
         t_det = time.perf_counter()
@@ -308,9 +309,13 @@ class EditLocalizer:
         s = self.settings
         timings: dict[str, float] = {}
         meta: dict[str, Any] = {}
+        prep = None
         try:
             framed = self._framing(image)
             pc = self._client()
+            # what detection derives from the input alone is made while the model answers (~10 ms
+            # at 1280x720 off the time from its answer to the marker); where detection runs
+            prep = self._prepare(image)
             sem = limiter(f"{self.name}|{s.base_url}", s.max_concurrency)
             async with sem:
                 t_call = time.perf_counter()
@@ -324,7 +329,8 @@ class EditLocalizer:
             meta["attempts"] = pc.attempts
             if pc.retries_log:
                 meta["retries"] = [{**r, "error": self.redact(r["error"])} for r in pc.retries_log]
-            args = (image, out.image_b64 if out.image_b64 is not None else out.image_bytes, out.image_rgb)
+            args = (await self._prepared(prep, image), out.image_b64 if out.image_b64 is not None else out.image_bytes,
+                    out.image_rgb)
             kw = dict(max_pixels=int(s.max_image_megapixels * 1e6), what=f"{self.name} image data",
                       framing=framed[1] if framed else None, marker_config=self.marker_config)
             if self.cpu_executor is None:
@@ -358,6 +364,26 @@ class EditLocalizer:
                                   evidence={"detection": det.summary(), "provider_meta": meta, "prompt": prompt,
                                             **({"edited_image": edited} if edited is not None else {}),
                                             **({"edited_png": dec.png_bytes} if dec.png_bytes else {})})
+
+    def _prepare(self, image: np.ndarray) -> asyncio.Future:
+        if self.cpu_executor is None:
+            fut = asyncio.ensure_future(asyncio.to_thread(prepare_input, image, self.marker_config))
+        else:
+            fut = asyncio.wrap_future(self.cpu_executor.submit(prepare_input, image, self.marker_config))
+        fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # read when the call failed first
+        return fut
+
+    @staticmethod
+    async def _prepared(prep: asyncio.Future | None, image: np.ndarray) -> np.ndarray | PreparedInput:
+        """The prepared input, or the image itself when preparing failed (detection then makes what
+        it needs on its own: a failure here must not cost the placement)."""
+        if prep is None:
+            return image
+        try:
+            return await prep
+        except Exception as e:  # e.g. a worker process that died
+            log.warning("preparing the input for detection failed (%s); detecting without it", truncate(e, 200))
+            return image
 
     def _redact_meta(self, meta: dict[str, Any]) -> dict[str, Any]:
         def walk(v: Any) -> Any:
