@@ -118,8 +118,8 @@ class PreparedInput:
 
     # What crosses to a worker process: the image and what is costly to make. The large copies that
     # are quick to make again (the full grey, the analysis copy, its range and blur: ~2 ms at
-    # 1280x720) stay behind - 7.9 -> 4 MB, and 14 -> 5 ms to send to a worker on this machine.
-    _CARRIED = ("textured",)
+    # 1280x720) stay behind - 8.8 -> 4.9 MB, and ~14 -> ~6 ms to send to a worker on this machine.
+    _CARRIED = ("textured", "green")
 
     def __getstate__(self) -> dict:
         st = self.__dict__.copy()
@@ -144,6 +144,10 @@ class PreparedInput:
 
     def rgb_small(self) -> np.ndarray:
         return self._get(("rgb_small",), lambda: self.small(self.rgb))
+
+    def green(self) -> np.ndarray:
+        """The input's G channel (full size)."""
+        return self._get(("green",), lambda: cv2.extractChannel(self.rgb, 1))
 
     def local_range(self) -> tuple[np.ndarray, np.ndarray]:
         """(3x3 minimum, 3x3 maximum) of the analysis copy, per channel."""
@@ -172,6 +176,7 @@ def prepare_input(original_rgb: np.ndarray | PreparedInput, cfg: "MarkerConfig |
     if cfg.register:
         prepare_grey(prep.grey, _registration_config(cfg))
     prep.local_range()
+    prep.green()
     if cfg.structure_check:
         prep.blurred_small()
         prep.textured(cfg.structure_texture)
@@ -241,7 +246,8 @@ def _greenness(img: np.ndarray) -> np.ndarray:
     return i[..., 1] - np.maximum(i[..., 0], i[..., 2])
 
 
-def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.ndarray, covered: np.ndarray | None,
+def _green_change(prep: PreparedInput, registered: np.ndarray, colour_M: np.ndarray, registered_n: np.ndarray | None,
+                  neon_e: np.ndarray, covered: np.ndarray | None,
                   cfg: MarkerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(gain, strong, faint, beyond): how much greener each pixel became (int16: G - max(R, B) of the
     colour-fitted edit minus the original's), the strong marker mask (neon and greener by
@@ -253,12 +259,21 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
     Only pixels that can pass either test are computed - neon ones, and those whose G rose by the
     faint gain - plus one pixel around them (the closings after this reach that far); gain is 0
     elsewhere, which no later test reads. On a clean edit that is the dot and a few edge pixels,
-    not 0.9 million int16 triples (the dense computation is used when many pixels qualify)."""
+    not 0.9 million int16 triples (the dense computation is used when many pixels qualify).
+
+    `registered_n` is the colour-fitted edit (cv2.transform(registered, colour_M)) when it was made
+    already; else only its G channel is made whole, and its pixels where they are read (the same
+    values: cv2.transform works pixel by pixel; 0.9 against 2.1 ms at 1280x720)."""
+    original = prep.rgb
     h, w = original.shape[:2]
-    dg_up = cv2.subtract(cv2.extractChannel(registered_n, 1), cv2.extractChannel(original, 1))  # saturates at 0
+    g_n = (cv2.extractChannel(registered_n, 1) if registered_n is not None else
+           cv2.transform(cv2.extractChannel(registered, 1), np.ascontiguousarray(colour_M[1:2, [1, 3]])))
+    dg_up = cv2.subtract(g_n, prep.green())  # saturates at 0
     cand = cv2.bitwise_or(cv2.inRange(dg_up, cfg.faint_green_gain, 255), neon_e)
     cand = cv2.dilate(cand, np.ones((3, 3), np.uint8))
     if cv2.countNonZero(cand) > 0.15 * h * w:
+        if registered_n is None:
+            registered_n = cv2.transform(registered, colour_M)
         rn, on = registered_n.reshape(-1, 3).astype(np.int16), original.reshape(-1, 3).astype(np.int16)
         idx = slice(None)
     else:
@@ -266,7 +281,9 @@ def _green_change(original: np.ndarray, registered_n: np.ndarray, neon_e: np.nda
         pts = cv2.findNonZero(cand)
         pts = np.zeros((0, 2), np.int32) if pts is None else pts.reshape(-1, 2)
         idx = pts[:, 1].astype(np.int64) * w + pts[:, 0]
-        rn, on = registered_n.reshape(-1, 3)[idx].astype(np.int16), original.reshape(-1, 3)[idx].astype(np.int16)
+        rn = (registered_n.reshape(-1, 3)[idx] if registered_n is not None else
+              cv2.transform(registered.reshape(-1, 3)[idx].reshape(-1, 1, 3), colour_M).reshape(-1, 3)).astype(np.int16)
+        on = original.reshape(-1, 3)[idx].astype(np.int16)
     g_e = _greenness(rn)
     g = g_e - _greenness(on)
     d = rn - on
@@ -457,8 +474,8 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     excl = cv2.dilate(small(neon_e), np.ones((5, 5), np.uint8)) > 0
     colour_M = _fit_colour(o_s, r_s, excl if cov_s is None else excl | ~cov_s)
     normalised = cv2.transform(r_s, colour_M)  # saturates to uint8
-    registered_n = normalised if r_s is registered else cv2.transform(registered, colour_M)
-    gain, strong, faint, beyond = _green_change(original, registered_n, neon_e, covered, cfg)
+    gain, strong, faint, beyond = _green_change(prep, registered, colour_M, normalised if r_s is registered else None,
+                                                neon_e, covered, cfg)
     k3 = np.ones((3, 3), np.uint8)
     strong, faint = _close3(strong), _close3(faint)
 
