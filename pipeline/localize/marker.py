@@ -17,7 +17,9 @@ returned so the console can show why.
 """
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -59,6 +61,8 @@ class MarkerConfig:
                                         # 2.5 while the registration left up to 3 px at the far corners)
     structure_texture: float = 12.0     # ...where the original's grey gradient exceeds this
     structure_diff_grey: float = 6.0    # ...and where the pixels themselves differ by more than this
+    early_flow: bool = True             # the local-warp flow on a second thread beside the marker masks when it
+                                        # will almost surely run (same result; see detect_marker)
     structure_preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST  # MEDIUM: as good on the editsim set, 3x slower
     register: bool = True
     max_register_px: int = 320          # ECC works on a copy at most this wide
@@ -474,6 +478,18 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     excl = cv2.dilate(small(neon_e), np.ones((5, 5), np.uint8)) > 0
     colour_M = _fit_colour(o_s, r_s, excl if cov_s is None else excl | ~cov_s)
     normalised = cv2.transform(r_s, colour_M)  # saturates to uint8
+    # the flow sees the original where the edit shows no input: DIS fills the flow along a straight edge
+    # (unobservable there) from its neighbours, and black padding beside an edge made that 10-15 px
+    flow_edit = normalised if cov_s is None else cv2.copyTo(normalised, cov_s.astype(np.uint8), o_s.copy())
+    # The local-warp test's flow runs beside the marker masks (on another core: ~5 ms less at 1280x720)
+    # when it will almost surely be needed: half the least region's pixels differ before the test's
+    # 5x5 dilation, as after a re-framing, zoom or rotation (the double resampling changes pixels along
+    # edges; the sample's clean edit and square crop: ~0.25 of it, 3:2 0.8, pad 4); else as before
+    # (|blur(e) - blur(o)| = |blur(e - o)|, in uint8)
+    diff = _max_channel(cv2.absdiff(cv2.GaussianBlur(flow_edit, (0, 0), 1.0), prep.blurred_small())) if cfg.structure_check else None
+    flow = (_flow_pool().submit(_dis_flow, prep.grey_small(), flow_edit, cfg.structure_preset)
+            if diff is not None and cfg.early_flow and cv2.countNonZero(cv2.compare(diff, cfg.structure_diff_grey, cv2.CMP_GT))
+            >= 0.5 * cfg.region_min_frac * aw * ah else None)
     gain, strong, faint, beyond = _green_change(prep, registered, colour_M, normalised if r_s is registered else None,
                                                 neon_e, covered, cfg)
     k3 = np.ones((3, 3), np.uint8)
@@ -511,11 +527,8 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
         changed &= cov_s
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
     scfg = cfg if not reg.reframed else replace(cfg, structure_min=cfg.structure_min_reframed)
-    # the flow sees the original where the edit shows no input: DIS fills the flow along a straight edge
-    # (unobservable there) from its neighbours, and black padding beside an edge made that 10-15 px
-    flow_edit = normalised if cov_s is None else cv2.copyTo(normalised, cov_s.astype(np.uint8), o_s.copy())
     moved = (_structure_changed(prep, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
-                                cfg.region_min_frac * aw * ah)
+                                cfg.region_min_frac * aw * ah, diff, flow)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved
     # share of what the edit shows (a crop that shows half the input must not halve the figure)
@@ -635,8 +648,25 @@ def _pub(b: dict) -> dict:
             "score": round(float(b.get("score", 0.0)), 1)}
 
 
+_FLOW_POOL: dict[int, ThreadPoolExecutor] = {}
+
+
+def _flow_pool() -> ThreadPoolExecutor:
+    """One thread per process for the early local-warp flow (a forked child gets its own: the parent's
+    thread does not exist there)."""
+    pid = os.getpid()
+    if pid not in _FLOW_POOL:
+        _FLOW_POOL.clear()
+        _FLOW_POOL[pid] = ThreadPoolExecutor(1, thread_name_prefix="marker-flow")
+    return _FLOW_POOL[pid]
+
+
+def _dis_flow(a: np.ndarray, edited_rgb: np.ndarray, preset: int) -> np.ndarray:
+    return cv2.DISOpticalFlow_create(preset).calc(a, cv2.cvtColor(edited_rgb, cv2.COLOR_RGB2GRAY), None)
+
+
 def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.ndarray, border_px: int,
-                       cfg: MarkerConfig, min_area_px: float) -> np.ndarray:
+                       cfg: MarkerConfig, min_area_px: float, diff: np.ndarray, flow=None) -> np.ndarray:
     """Where the edit moved scene content locally (a warp), at the analysis size.
 
     A smooth warp keeps every intensity within the local range of the original (so the intensity
@@ -648,8 +678,6 @@ def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.nda
     texture flow finds motion where the edit left the pixels as they were)."""
     h, w = edited.shape[:2]   # the analysis size
     none = np.zeros((h, w), bool)
-    # |blur(e) - blur(o)| = |blur(e - o)|, in uint8
-    diff = _max_channel(cv2.absdiff(cv2.GaussianBlur(edited, (0, 0), 1.0), prep.blurred_small()))
     win = 8  # DIS patch size: flow within a patch or two of the border is extrapolated
     keep = np.zeros((h, w), np.uint8)
     m = max(win, border_px)
@@ -658,7 +686,7 @@ def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.nda
     differs = cv2.dilate(((diff > cfg.structure_diff_grey) & (keep > 0)).astype(np.uint8), np.ones((5, 5), np.uint8))
     if int(np.count_nonzero(differs)) < min_area_px:
         return none  # too little changed for any region to count: skip the flow
-    flow = cv2.DISOpticalFlow_create(cfg.structure_preset).calc(prep.grey_small(), cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY), None)
+    flow = flow.result() if flow is not None else _dis_flow(prep.grey_small(), edited, cfg.structure_preset)
     fast = (flow[..., 0] ** 2 + flow[..., 1] ** 2) > cfg.structure_min ** 2
     moved = (fast & (prep.textured(cfg.structure_texture) > 0) & (differs > 0) & (keep > 0)).astype(np.uint8)
     return cv2.morphologyEx(moved, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0

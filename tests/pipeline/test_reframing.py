@@ -230,3 +230,41 @@ def test_a_prepared_input_serves_another_configuration(scenes):
     cold = detect_marker(img, edited, cfg)
     assert cold.status == Status.OK and cold.registration.kind.startswith("sift"), cold.summary()["registration"]
     _same_detection(cold, detect_marker(prepare_input(img), edited, cfg))
+
+
+@pytest.mark.parametrize("kind", ("pad_square", "zoom_in"))
+def test_the_early_local_warp_flow_gives_the_same_detection(scenes, kind):
+    """The local-warp test's flow started beside the marker masks (on another thread) decides as the
+    flow made in turn does: a local warp under a re-framing is still refused, a clean one still ok."""
+    img, target = scenes["1280x720"]
+    striped = _striped(img)
+    for original, edit, expected in ((img, draw_dot(img, *target, r=12), Status.OK),
+                                     (striped, _wavy_warp(draw_dot(striped, *target, r=12), 120, 80, 400, 320, 14.0),
+                                      Status.SCENE_DISTORTED)):
+        edited, _ = edit_like_a_provider(edit, kind, "jpeg", [target])
+        early = detect_marker(original, edited)
+        assert early.status == expected, early.message
+        _same_detection(early, detect_marker(original, edited, MarkerConfig(early_flow=False)))
+
+
+def _detect_in_child(img, edited, q):
+    q.put(str(detect_marker(img, edited).status))
+
+
+def test_detection_in_a_forked_child_does_not_wait_on_the_parents_flow_thread(scenes):
+    """The early flow's thread is per process: a child forked after the parent used it (a fork-based
+    multiprocessing pool) gets its own instead of queueing work for a thread that does not exist there."""
+    import multiprocessing as mp
+    img, target = scenes["1280x720"]
+    edited, _ = edit_like_a_provider(draw_dot(img, *target, r=12), "pad_square", "jpeg", [target])
+    assert detect_marker(img, edited).status == Status.OK       # the parent's flow thread now exists
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    child = ctx.Process(target=_detect_in_child, args=(img, edited, q))
+    child.start()
+    child.join(60)
+    alive = child.is_alive()
+    if alive:
+        child.kill()
+    assert not alive and child.exitcode == 0
+    assert q.get(timeout=5) == "ok"
