@@ -56,10 +56,7 @@ class RegistrationConfig:
     lk_quality: float = 0.001         # spacing low enough that flat-shaded scenes (few strong corners) give
     lk_min_distance: int = 4          # a few hundred (600 / 0.005 / 6: 5 of 40 square crops > 1 px off)
     lk_win: int = 21                  # LK window (px at flow_px; 15: the 640x480 square crop was off by 0.5 px
-    lk_levels: int = 2                # and refused) and pyramid levels: a keypoint fit is within a few px;
-    lk_levels_again: int = 0          # the second pass starts within a pixel or so: its own image only (on 300
-                                      # re-framed registrations as accurate as 2 levels - 4 instead of 6 square
-                                      # crops > 0.5 px off - and a pyramid of two images fewer, ~1 ms at 640 px)
+    lk_levels: int = 2                # and refused) and pyramid levels: a keypoint fit is within a few px
     lk_min_points: int = 20           # fewer tracked corners than this (after trimming): no fit
     flow_passes: int = 2              # another pass only when the first moved the estimate by more than
     flow_again_px: float = 0.25       # this (px at the flow's scale, at the far corners): a poor keypoint fit
@@ -320,11 +317,10 @@ def _corners(go: Grey, size: tuple[int, int], cfg: RegistrationConfig) -> np.nda
     return go.memo[key]
 
 
-def lk_refine(original, edited, A: np.ndarray, cfg: RegistrationConfig = RegistrationConfig(), levels: int | None = None) -> list:
+def lk_refine(original, edited, A: np.ndarray, cfg: RegistrationConfig = RegistrationConfig()) -> list:
     """Refine A (input px -> raw edit px) by an affine fitted (robustly, as flow_refine's) to the
     motion of the input's corners between the input and the edit warped by A, tracked by pyramidal
-    Lucas-Kanade at <= cfg.flow_px (`levels` pyramid levels; None: cfg.lk_levels). [the refined A]
-    or [None]. Images or `Grey` copies.
+    Lucas-Kanade at <= cfg.flow_px. [the refined A] or [None]. Images or `Grey` copies.
 
     LK assumes equal brightness: the warped edit's grey is first matched to the input's by mean and
     spread over what it shows (editors shift colours globally)."""
@@ -348,7 +344,7 @@ def lk_refine(original, edited, A: np.ndarray, cfg: RegistrationConfig = Registr
     (mb,), (sb,) = (v.ravel() for v in cv2.meanStdDev(b, mask=keep))
     gain = float(sa / max(sb, 1e-6))
     bn = cv2.addWeighted(b, gain, b, 0.0, float(ma - mb * gain))     # saturates to 0..255
-    p1, st, _ = cv2.calcOpticalFlowPyrLK(a, bn, p0, None, winSize=(cfg.lk_win, cfg.lk_win), maxLevel=cfg.lk_levels if levels is None else levels,
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(a, bn, p0, None, winSize=(cfg.lk_win, cfg.lk_win), maxLevel=cfg.lk_levels,
                                          criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
     ok = st[:, 0] > 0
     if ok.sum() < cfg.lk_min_points:
@@ -635,8 +631,8 @@ def register_edit(original: np.ndarray, edited: np.ndarray, cfg: RegistrationCon
             for M0 in starts:
                 cands.append((cfg.features, M0))
                 Ar = M0
-                for i_pass in range(cfg.flow_passes):
-                    fits = (lk_refine(go, ge, Ar, cfg, None if i_pass == 0 else cfg.lk_levels_again) if cfg.refine == "lk" else
+                for _ in range(cfg.flow_passes):
+                    fits = (lk_refine(go, ge, Ar, cfg) if cfg.refine == "lk" else
                             flow_refine(go, ge, Ar, cfg.flow_px, flow=dis_flow(cfg), normal=cfg.flow_fit))
                     fits = [f for f in (fits if isinstance(fits, list) else [fits]) if f is not None
                             and _corner_shift_px(f, M0, we, he) * w / we < 0.04 * w]  # lost: tens of px
