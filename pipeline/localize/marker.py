@@ -456,6 +456,9 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     # what the edit shows of the input: the part the warp maps onto the edit (on the fast path all
     # but a band that replicated edge pixels fill; a zoom of 10 % makes that band ~60 px wide)
     covered = coverage_mask(warp, w, h) if reg.reframed or _warp_reach_px(warp, w, h) > 1.0 else None
+    # dots where the edit shows no input: the raw edit only, so on the second thread meanwhile
+    margin_f = (_flow_pool().submit(_margin_dots, edited, warp, w, h, cfg, area_total)
+                if reg.reframed and reg.coverage is not None else None)
     t1 = time.perf_counter()
     timings["register"] = (t1 - t0) * 1e3
 
@@ -541,7 +544,7 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     t3 = time.perf_counter()
     timings["change"] = (t3 - t2) * 1e3
 
-    margin = _margin_dots(edited, warp, w, h, cfg, area_total) if reg.reframed and reg.coverage is not None else []
+    margin = margin_f.result() if margin_f is not None else []
     best = dots[0] if dots else None
     det = MarkerDetection(status=Status.OK, pixel=None, message="", blobs=[_pub(b) for b in dots],
                           changed_frac=changed_frac, regions=regions, warp=warp, registered=registered,
@@ -652,8 +655,8 @@ _FLOW_POOL: dict[int, ThreadPoolExecutor] = {}
 
 
 def _flow_pool() -> ThreadPoolExecutor:
-    """One thread per process for the early local-warp flow (a forked child gets its own: the parent's
-    thread does not exist there)."""
+    """One thread per process for the work detect_marker does beside its main line (the margin dots,
+    the early local-warp flow); a forked child gets its own: the parent's thread does not exist there."""
     pid = os.getpid()
     if pid not in _FLOW_POOL:
         _FLOW_POOL.clear()
