@@ -531,7 +531,7 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
     scfg = cfg if not reg.reframed else replace(cfg, structure_min=cfg.structure_min_reframed)
     moved = (_structure_changed(prep, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
-                                cfg.region_min_frac * aw * ah, diff, flow)
+                                cfg.region_min_frac * aw * ah, diff, flow, timings)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved
     # share of what the edit shows (a crop that shows half the input must not halve the figure)
@@ -669,7 +669,8 @@ def _dis_flow(a: np.ndarray, edited_rgb: np.ndarray, preset: int) -> np.ndarray:
 
 
 def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.ndarray, border_px: int,
-                       cfg: MarkerConfig, min_area_px: float, diff: np.ndarray, flow=None) -> np.ndarray:
+                       cfg: MarkerConfig, min_area_px: float, diff: np.ndarray, flow=None,
+                       timings: dict[str, float] | None = None) -> np.ndarray:
     """Where the edit moved scene content locally (a warp), at the analysis size.
 
     A smooth warp keeps every intensity within the local range of the original (so the intensity
@@ -689,7 +690,13 @@ def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.nda
     differs = cv2.dilate(((diff > cfg.structure_diff_grey) & (keep > 0)).astype(np.uint8), np.ones((5, 5), np.uint8))
     if int(np.count_nonzero(differs)) < min_area_px:
         return none  # too little changed for any region to count: skip the flow
-    flow = flow.result() if flow is not None else _dis_flow(prep.grey_small(), edited, cfg.structure_preset)
+    if flow is not None:   # started beside the marker masks: what is left of it to wait for is evidence
+        t0 = time.perf_counter()
+        flow = flow.result()
+        if timings is not None:
+            timings["flow_wait"] = (time.perf_counter() - t0) * 1e3
+    else:
+        flow = _dis_flow(prep.grey_small(), edited, cfg.structure_preset)
     fast = (flow[..., 0] ** 2 + flow[..., 1] ** 2) > cfg.structure_min ** 2
     moved = (fast & (prep.textured(cfg.structure_texture) > 0) & (differs > 0) & (keep > 0)).astype(np.uint8)
     return cv2.morphologyEx(moved, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0

@@ -244,7 +244,10 @@ def test_the_early_local_warp_flow_gives_the_same_detection(scenes, kind):
         edited, _ = edit_like_a_provider(edit, kind, "jpeg", [target])
         early = detect_marker(original, edited)
         assert early.status == expected, early.message
-        _same_detection(early, detect_marker(original, edited, MarkerConfig(early_flow=False)))
+        assert "flow_wait" in early.timings_ms          # the flow was started early, on the other thread
+        in_turn = detect_marker(original, edited, MarkerConfig(early_flow=False))
+        assert "flow_wait" not in in_turn.timings_ms
+        _same_detection(early, in_turn)
 
 
 def _detect_in_child(img, edited, q):
