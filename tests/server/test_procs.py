@@ -85,4 +85,9 @@ def test_an_input_prepared_in_a_worker_gives_the_same_detection_there(pool):
     assert str(here.detection.status) == "ok" and str(there.detection.status) == "ok"
     assert there.detection.pixel == here.detection.pixel
     assert np.array_equal(there.detection.warp, here.detection.warp)
-    assert there.detection.registration.kind == here.detection.registration.kind
+    a, b = here.detection.summary(), there.detection.summary()
+    a["registration"].pop("ms"), b["registration"].pop("ms")
+    assert a == b                                       # the whole outcome and its evidence summary
+    # the full-size arrays stay in the worker (the caller reads none of them); the thread path keeps them
+    assert there.detection.registered is None and there.detection.marker_mask is None
+    assert here.detection.registered is not None and here.detection.marker_mask is not None

@@ -224,7 +224,8 @@ def decode_and_detect(image: np.ndarray | PreparedInput, data: bytes | str | Non
     """The CPU half of a localization: provider bytes (or base64 text) -> edited image on the input's
     framing -> marker detection. A plain module-level function of picklable arguments, so a server can
     run it in a process pool (the GIL-heavy parts then never stall its event loop). keep_image=False
-    returns no edited array when the provider's PNG is that image (it need not cross processes).
+    returns no edited array when the provider's PNG is that image, and a detection without its
+    full-size arrays (registered edit, masks): neither need cross processes.
     `image` may come prepared (`prepare_input`, made while the model call was in flight)."""
     t0 = time.perf_counter()
     try:
@@ -240,6 +241,10 @@ def decode_and_detect(image: np.ndarray | PreparedInput, data: bytes | str | Non
             png = None
         t_det = time.perf_counter()
         det = detect_marker(image, edited, marker_config)
+        if not keep_image:
+            # the caller reads the outcome and summary only: the full-size evidence arrays (the
+            # registered edit, the masks: ~5 MB at 1280x720) need not cross processes (~8 ms here)
+            det.registered = det.marker_mask = det.change_mask = det.covered_mask = None
         keep = keep_image or png is None
         return _Decoded(edited if keep else None, (int(raw.shape[1]), int(raw.shape[0])), det, (t_det - t0) * 1e3, png)
     except ProviderError as e:
