@@ -121,9 +121,9 @@ class PreparedInput:
         return self.rgb.shape
 
     # What crosses to a worker process: the image and what is costly to make. The large copies that
-    # are quick to make again (the full grey, the analysis copy, its range and blur: ~2 ms at
-    # 1280x720) stay behind - 8.8 -> 4.9 MB, and ~14 -> ~6 ms to send to a worker on this machine.
-    _CARRIED = ("textured", "green")
+    # are quick to make again (the full grey, its G channel, the analysis copy, its range and blur:
+    # ~2.5 ms at 1280x720) stay behind - 8.8 -> 4.0 MB, and ~14 -> ~5 ms to send to a worker here.
+    _CARRIED = ("textured",)
 
     def __getstate__(self) -> dict:
         st = self.__dict__.copy()

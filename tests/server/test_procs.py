@@ -64,11 +64,11 @@ async def _in_pool(pool, img, png, kw):
         pool, functools.partial(decode_and_detect, img, png, None, keep_image=False, **kw))
 
 
-def test_an_input_prepared_in_a_worker_gives_the_same_detection_there(pool):
-    """What the backends do in the console: the input is prepared in a worker while the model call
-    is in flight, comes back, and goes with the answer to a worker for decode + detection."""
+def test_a_prepared_input_gives_the_same_detection_in_a_worker(pool):
+    """decode_and_detect takes a prepared input in a worker too (pickled without its quick-to-remake
+    copies), and the worker sends back the outcome without the full-size arrays."""
     from pipeline.bench.editsim import _codec, _colour, draw_dot, reframe
-    from pipeline.localize.marker import PreparedInput, prepare_input
+    from pipeline.localize.marker import prepare_input
     task = make_sample_task(1280, 720)
     img = task.scene.color
     uv, _ = project_world(task.p_gt_world, task.scene.intrinsics, task.scene.T_world_cam)
@@ -77,8 +77,7 @@ def test_an_input_prepared_in_a_worker_gives_the_same_detection_there(pool):
     edited, _ = reframe(_colour(draw_dot(img, uv, 7.0), rng)[0], "pad_square", rng, [uv])
     jpeg = encode_image(_codec(edited, ".jpg", 85), "jpeg")
     kw = dict(max_pixels=40_000_000, what="test image data", framing=None, marker_config=MarkerConfig())
-    prep = pool.submit(prepare_input, img).result(timeout=60)
-    assert isinstance(prep, PreparedInput) and any(k[0] == "keypoints" for k in prep.grey.memo)
+    prep = prepare_input(img)                    # pickled into the worker with what it made
     here = decode_and_detect(img, jpeg, None, **kw)
     there = asyncio.run(_in_pool(pool, prep, jpeg, kw))
     assert here.error is None and there.error is None
