@@ -373,7 +373,7 @@ class EditLocalizer:
     def _prepare(self, image: np.ndarray) -> asyncio.Future | None:
         """Start preparing the input (a thread). Not with a worker pool (the console): there the
         prepared input would cross processes twice (~4 MB at 1280x720) and the keypoints and corners
-        are made for every edit while only re-framed ones use them - measured, +6-18 ms of CPU per
+        are made for every edit while only re-framed ones use them - measured, +6-27 ms of CPU per
         model job and the API's GET p99 nearer its 50 ms limit, for ~9 ms less from the answer."""
         if self.cpu_executor is not None:
             return None
