@@ -103,7 +103,7 @@ class PreparedInput:
     """The input image and what marker detection derives from it alone: its grey copies, keypoints,
     corners and gradients (registration), its analysis-size copy, local range, blur and texture mask
     (the change tests). Each is made once, on demand; `prepare_input` makes them all at once, so a
-    caller can do it while the model call is in flight (~10 ms at 1280x720 then off the time from
+    caller can do it while the model call is in flight (~11 ms at 1280x720 then off the time from
     the answer to the marker). Detection is the same with a prepared input or a bare image. Plain
     arrays and dicts: it pickles into a worker process."""
 
