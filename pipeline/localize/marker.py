@@ -457,7 +457,7 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     # but a band that replicated edge pixels fill; a zoom of 10 % makes that band ~60 px wide)
     covered = coverage_mask(warp, w, h) if reg.reframed or _warp_reach_px(warp, w, h) > 1.0 else None
     # dots where the edit shows no input: the raw edit only, so on the second thread meanwhile
-    margin_f = (_flow_pool().submit(_margin_dots, edited, warp, w, h, cfg, area_total)
+    margin_f = (_side_thread().submit(_margin_dots, edited, warp, w, h, cfg, area_total)
                 if reg.reframed and reg.coverage is not None else None)
     t1 = time.perf_counter()
     timings["register"] = (t1 - t0) * 1e3
@@ -489,10 +489,11 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     # 5x5 dilation, as after a re-framing, zoom or rotation (the double resampling changes pixels along
     # edges; the sample's clean edit and square crop: ~0.25 of it, 3:2 0.8, pad 4); else as before
     # (|blur(e) - blur(o)| = |blur(e - o)|, in uint8)
-    diff = _max_channel(cv2.absdiff(cv2.GaussianBlur(flow_edit, (0, 0), 1.0), prep.blurred_small())) if cfg.structure_check else None
-    flow = (_flow_pool().submit(_dis_flow, prep.grey_small(), flow_edit, cfg.structure_preset)
-            if diff is not None and cfg.early_flow and cv2.countNonZero(cv2.compare(diff, cfg.structure_diff_grey, cv2.CMP_GT))
-            >= 0.5 * cfg.region_min_frac * aw * ah else None)
+    differs = (cv2.compare(_max_channel(cv2.absdiff(cv2.GaussianBlur(flow_edit, (0, 0), 1.0), prep.blurred_small())),
+                           cfg.structure_diff_grey, cv2.CMP_GT) if cfg.structure_check else None)
+    flow = (_side_thread().submit(_dis_flow, prep.grey_small(), flow_edit, cfg.structure_preset)
+            if differs is not None and cfg.early_flow and cv2.countNonZero(differs) >= 0.5 * cfg.region_min_frac * aw * ah
+            else None)
     gain, strong, faint, beyond = _green_change(prep, registered, colour_M, normalised if r_s is registered else None,
                                                 neon_e, covered, cfg)
     k3 = np.ones((3, 3), np.uint8)
@@ -531,7 +532,7 @@ def detect_marker(original_rgb: np.ndarray | PreparedInput, edited_rgb: np.ndarr
     changed = cv2.morphologyEx(changed.astype(np.uint8), cv2.MORPH_OPEN, k3) > 0
     scfg = cfg if not reg.reframed else replace(cfg, structure_min=cfg.structure_min_reframed)
     moved = (_structure_changed(prep, flow_edit, dot_zone if cov_any is None else dot_zone | ~cov_any, border, scfg,
-                                cfg.region_min_frac * aw * ah, diff, flow, timings)
+                                cfg.region_min_frac * aw * ah, differs, flow, timings)
              if cfg.structure_check else np.zeros_like(changed))
     changed |= moved
     # share of what the edit shows (a crop that shows half the input must not halve the figure)
@@ -651,17 +652,17 @@ def _pub(b: dict) -> dict:
             "score": round(float(b.get("score", 0.0)), 1)}
 
 
-_FLOW_POOL: dict[int, ThreadPoolExecutor] = {}
+_SIDE_THREAD: dict[int, ThreadPoolExecutor] = {}
 
 
-def _flow_pool() -> ThreadPoolExecutor:
+def _side_thread() -> ThreadPoolExecutor:
     """One thread per process for the work detect_marker does beside its main line (the margin dots,
     the early local-warp flow); a forked child gets its own: the parent's thread does not exist there."""
     pid = os.getpid()
-    if pid not in _FLOW_POOL:
-        _FLOW_POOL.clear()
-        _FLOW_POOL[pid] = ThreadPoolExecutor(1, thread_name_prefix="marker-flow")
-    return _FLOW_POOL[pid]
+    if pid not in _SIDE_THREAD:
+        _SIDE_THREAD.clear()
+        _SIDE_THREAD[pid] = ThreadPoolExecutor(1, thread_name_prefix="marker-side")
+    return _SIDE_THREAD[pid]
 
 
 def _dis_flow(a: np.ndarray, edited_rgb: np.ndarray, preset: int) -> np.ndarray:
@@ -669,9 +670,11 @@ def _dis_flow(a: np.ndarray, edited_rgb: np.ndarray, preset: int) -> np.ndarray:
 
 
 def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.ndarray, border_px: int,
-                       cfg: MarkerConfig, min_area_px: float, diff: np.ndarray, flow=None,
+                       cfg: MarkerConfig, min_area_px: float, differs_raw: np.ndarray, flow=None,
                        timings: dict[str, float] | None = None) -> np.ndarray:
-    """Where the edit moved scene content locally (a warp), at the analysis size.
+    """Where the edit moved scene content locally (a warp), at the analysis size. `differs_raw`:
+    where the blurred edit differs from the blurred original by more than structure_diff_grey
+    (uint8 0/255); `flow`: the DIS flow's future when it was started early.
 
     A smooth warp keeps every intensity within the local range of the original (so the intensity
     test misses it, above all on low-contrast or periodic texture) but shifts edges by pixels; the
@@ -687,7 +690,7 @@ def _structure_changed(prep: PreparedInput, edited: np.ndarray, dot_zone: np.nda
     m = max(win, border_px)
     keep[m:h - m, m:w - m] = 1
     keep[cv2.dilate(dot_zone.astype(np.uint8), np.ones((4 * win + 1, 4 * win + 1), np.uint8)) > 0] = 0
-    differs = cv2.dilate(((diff > cfg.structure_diff_grey) & (keep > 0)).astype(np.uint8), np.ones((5, 5), np.uint8))
+    differs = cv2.dilate(((differs_raw > 0) & (keep > 0)).astype(np.uint8), np.ones((5, 5), np.uint8))
     if int(np.count_nonzero(differs)) < min_area_px:
         return none  # too little changed for any region to count: skip the flow
     if flow is not None:   # started beside the marker masks: what is left of it to wait for is evidence

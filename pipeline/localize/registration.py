@@ -434,11 +434,15 @@ def coverage_mask(warp: np.ndarray | None, w: int, h: int, size: tuple[int, int]
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
 
 
+def _coarse_size(w: int, h: int, width: int = 64) -> tuple[int, int]:
+    return width, max(8, int(round(width * h / w)))
+
+
 def coarse_ncc(a: np.ndarray, b: np.ndarray, warp: np.ndarray | None = None, width: int = 64) -> float:
     """Normalised correlation of blurred 64-px-wide grey copies (under `warp`): a 1-2 ms look at
     whether two framings agree at all (a few-% shift/zoom is about a pixel here)."""
     h, w = a.shape[:2]
-    size = (width, max(8, int(round(width * h / w))))
+    size = _coarse_size(w, h, width)
     x = cv2.GaussianBlur(_grey_small(a, size).astype(np.float32), (0, 0), 1.0)
     y = _grey_small(b, size).astype(np.float32)
     m = np.ones(size[::-1], bool)
@@ -487,11 +491,11 @@ def feature_similarity(original: np.ndarray, edited: np.ndarray, cfg: Registrati
     _, norm = FEATURES[kind](cfg)
     h, w = original.shape[:2]
     he, we = edited.shape[:2]       # images or Grey copies
-    so = min(1.0, cfg.feature_px / w)
+    size_o, so = _size(w, h, cfg.feature_px)
     # the edit at about the same pixel count as the input's copy: its content scale is then within
     # the pyramid's reach for the framings editors produce
     se = min(1.0, np.sqrt((w * so) * (h * so) / (we * he)))
-    pa_all, da = _keypoints(original, (max(16, int(round(w * so))), max(16, int(round(h * so)))), kind, cfg)
+    pa_all, da = _keypoints(original, size_o, kind, cfg)
     pb_all, db = _keypoints(edited, (max(16, int(round(we * se))), max(16, int(round(he * se)))), kind, cfg)
     if da is None or db is None or len(pa_all) < cfg.min_inliers or len(pb_all) < cfg.min_inliers:
         return None, 0
@@ -704,12 +708,12 @@ def prepare_grey(original: np.ndarray, cfg: RegistrationConfig = RegistrationCon
     registration is the same whether they were made here or on demand."""
     go = original if isinstance(original, Grey) else Grey(original)
     h, w = go.shape
-    for px in (64, cfg.precheck_px, cfg.max_px, cfg.feature_px, cfg.edge_px, cfg.flow_px):
+    go.at(_coarse_size(w, h))                       # the coarse look and the ECCs' copies
+    for px in (cfg.precheck_px, cfg.max_px):
         if px:
-            go.at((px, max(8, int(round(px * h / w)))) if px == 64 else _size(w, h, px)[0])
-    if cfg.ecc and cfg.features:
-        so = min(1.0, cfg.feature_px / w)
-        _keypoints(go, (max(16, int(round(w * so))), max(16, int(round(h * so)))), cfg.features, cfg)
+            go.at(_size(w, h, px)[0])
+    if cfg.ecc and cfg.features:                    # the re-framed path's (each makes its own copy)
+        _keypoints(go, _size(w, h, cfg.feature_px)[0], cfg.features, cfg)
         _corners(go, _size(w, h, cfg.flow_px)[0], cfg)
         _gradmag_of_input(go, _size(w, h, cfg.edge_px)[0])
     return go
