@@ -5,9 +5,6 @@ import argparse
 import sys
 from pathlib import Path
 
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
-
-
 def register(sub) -> None:
     p = sub.add_parser("serve", help="run the operator console and REST API",
                        description="The web console (open the printed URL) and the REST API under /api/v1 "
@@ -50,10 +47,12 @@ def _serve(args) -> int:
     settings = ServerSettings(**overrides)
     token_configured = settings.token is not None and bool(settings.token.get_secret_value())
     token = settings.ensure_token()
-    if settings.host not in LOOPBACK:
-        msg = "binding to a non-loopback interface: anyone who can reach it can read jobs"
+    read_token = settings.ensure_read_token()
+    if not settings.loopback:
+        msg = ("binding beyond loopback: reads need a token too, but traffic is plain HTTP - put a TLS reverse "
+               "proxy in front (docs/api.md, Security)")
         if not token_configured:
-            msg += " - and the token was generated, not configured (set AERMANI_SERVE_TOKEN)"
+            msg += "; the token was generated, not configured (set AERMANI_SERVE_TOKEN)"
         print(f"WARNING: {msg}", file=sys.stderr)
     logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.WARNING),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -66,7 +65,10 @@ def _serve(args) -> int:
         print(f"AERMANI-PLACE console: http://{shown}:{settings.port}/{frag}", flush=True)
         if token_configured:
             print("  token: from AERMANI_SERVE_TOKEN (send it as 'Authorization: Bearer <token>')", flush=True)
-        print(f"  API: http://{shown}:{settings.port}/docs    3D view: {console.view_url() or 'off'}", flush=True)
+        if settings.reads_protected:
+            print(f"  reads need a token here; a watcher's URL: http://{shown}:{settings.port}/#read={read_token}", flush=True)
+        view = "in the page (through /view3d/, ticketed)" if console.view_url() else "off"
+        print(f"  API: http://{shown}:{settings.port}/docs    3D view: {view}", flush=True)
         if console.sim is not None:
             print(f"  simulated vehicle: {console.sim.url} (child process {console.sim.proc.pid})", flush=True)
         elif settings.vehicle_url:
@@ -76,8 +78,10 @@ def _serve(args) -> int:
         print("  Ctrl-C stops the console and everything it started.", flush=True)
 
     console.announce = announce
+    # ws_max_size: the 3D view's relay is the only WebSocket; what a browser sends it is small (its
+    # own limit is 64 kB), so a huge frame is refused before it is buffered whole
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=args.log_level, access_log=False,
-                            lifespan="on", timeout_graceful_shutdown=5)
+                            lifespan="on", timeout_graceful_shutdown=5, ws_max_size=1024 * 1024)
     server = uvicorn.Server(config)
     try:
         server.run()

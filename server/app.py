@@ -10,10 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fastapi import APIRouter, FastAPI, Request
+from fastapi import APIRouter, FastAPI, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -30,7 +30,15 @@ from .vehicle_link import SimChild, VehicleManager
 
 log = logging.getLogger("aermani.console")
 STATIC = Path(__file__).resolve().parents[1] / "static"
-VERSION = "0.2.0"
+
+
+def package_version() -> str:
+    """The installed distribution's version (pyproject.toml), one source for the API and the CLI."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("aermani-place")
+    except PackageNotFoundError:   # run from a source tree that was never installed
+        return "0+unknown"
 
 
 class ViewBridge:
@@ -43,6 +51,7 @@ class ViewBridge:
         self.shown: tuple[str, int] | None = None    # (job, revision) drawn now
         import threading
         self._lock = threading.Lock()                  # the loop and the routes' threads both draw
+        self._clicks: set[asyncio.Task] = set()
 
     def _frame(self, scene_id: str):
         return self.c.scenes.task(scene_id).scene
@@ -89,27 +98,33 @@ class ViewBridge:
         except Exception:  # noqa: BLE001
             log.exception("3D view vehicle update failed")
 
-    def on_click(self, p_world: np.ndarray) -> None:
-        """Viser thread: a click on the scene in 3D -> pixel -> override of the shown job."""
+    def on_click_ray(self, ray_origin_world, ray_direction_world, session: str) -> None:
+        """Event loop (the 3D view's door): a click of an authenticated 3D view session -> ray cast
+        (a thread) -> pixel -> override of the shown job, recorded as made by that session."""
         job_id = self.job_id
-        if job_id is None or self.c.loop is None:
+        if job_id is None:
             return
         from pipeline.geometry import project_world
 
         async def go():
             try:
+                p_world = await asyncio.to_thread(self.view.handle_click_ray, ray_origin_world, ray_direction_world)
+                if p_world is None:
+                    return     # the ray hit nothing
                 job = await self.c.engine.get(job_id)
                 frame = self._frame(job["scene_id"])
                 uv, z = project_world(np.asarray(p_world, float)[None], frame.intrinsics, frame.T_world_cam)
                 if z[0] <= 0:
                     return
-                await self.c.engine.override(job_id, [float(uv[0, 0]), float(uv[0, 1])])
+                await self.c.engine.override(job_id, [float(uv[0, 0]), float(uv[0, 1])], via="3d", session=session)
             except ApiError as e:
                 await self.c.engine.emit(job_id, "notice", {"message": f"3D click not used: {e.detail}"}, persist=False)
             except Exception:  # noqa: BLE001
                 log.exception("3D click override failed")
 
-        asyncio.run_coroutine_threadsafe(go(), self.c.loop)
+        task = asyncio.ensure_future(go())
+        self._clicks.add(task)               # held until done (the loop keeps only weak references)
+        task.add_done_callback(self._clicks.discard)
 
 
 def _scene_cfg():
@@ -123,6 +138,9 @@ class Console:
     def __init__(self, settings: ServerSettings):
         self.settings = settings
         self.token = settings.ensure_token()
+        self.read_token = settings.ensure_read_token()
+        self.version = package_version()
+        self.door = None       # the 3D view's one door (server/view3d_door.py), when the view runs
         self.hub = EventHub()
         self.loop: asyncio.AbstractEventLoop | None = None
         self.sim: SimChild | None = None
@@ -155,17 +173,25 @@ class Console:
         self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo)
         if s.view3d:
             try:
+                import secrets
+
                 from .view3d import View3D
-                self.view = View3D(host=s.view3d_host or s.host, port=s.view3d_port, max_scene_points=s.view3d_max_points)
+                # loopback only, and only for the console's relay (the secret): the browser comes in
+                # through /view3d/ on the console's own origin, with a ticket
+                upstream_secret = secrets.token_urlsafe(32)
+                self.view = View3D(host="127.0.0.1", port=s.view3d_port, max_scene_points=s.view3d_max_points,
+                                   upstream_secret=upstream_secret)
             except Exception as e:  # noqa: BLE001 - the console works without the 3D view
                 log.warning("3D view disabled: %s", e)
                 self.view = None
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
                                 s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
         if self.view is not None:
+            from .view3d_door import View3DDoor
             self.bridge = ViewBridge(self, self.view)
             self.engine.view = self.bridge
-            self.view.on_scene_click(self.bridge.on_click)
+            self.view.enable_clicks()     # the client sends clicks; the door takes them out of the stream
+            self.door = View3DDoor(self.view.port, upstream_secret, self.bridge.on_click_ray, s.allowed_origins)
         interrupted = await self.engine.recover()
         if interrupted:
             log.warning("interrupted at restart (not resumed): %s", ", ".join(interrupted))
@@ -200,7 +226,8 @@ class Console:
         self.cpu_pool.shutdown(wait=False, cancel_futures=True)
 
     def view_url(self) -> str | None:
-        return None if self.view is None else self.view.url()
+        """Where the 3D view is: a path on the console's own origin (the page adds a ticket)."""
+        return None if self.door is None else "/view3d/"
 
     # -- helpers the routes call (CPU, run in threads)
     def overlay_png(self, job: dict[str, Any], revision: int) -> bytes:
@@ -280,6 +307,25 @@ def _problem_422_in_openapi(app: FastAPI) -> None:
     app.openapi = openapi
 
 
+def _mount_view3d_door(app: FastAPI, console: Console) -> None:
+    """/view3d/...: the 3D view's page and WebSocket, answered by the door once the lifespan made it
+    (404 until then, or when the view is off)."""
+    @app.get("/view3d/t/{ticket}/", include_in_schema=False)
+    async def view3d_page(ticket: str):
+        if console.door is None:
+            raise ApiError(404, "not_found", "the 3D view is not running on this console")
+        # viser's client, static: the ticket matters only to the WebSocket the page then opens
+        return HTMLResponse(console.door.client_page(), headers={
+            "Cache-Control": "no-store", "Referrer-Policy": "no-referrer", "X-Content-Type-Options": "nosniff"})
+
+    @app.websocket("/view3d/t/{ticket}")
+    async def view3d_ws(websocket: WebSocket, ticket: str):
+        if console.door is None:
+            await websocket.close(code=1008, reason="the 3D view is not running")
+            return
+        await console.door.relay(websocket, ticket)
+
+
 def create_app(settings: ServerSettings | None = None) -> FastAPI:
     settings = settings or ServerSettings()
     console = Console(settings)
@@ -292,10 +338,11 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         finally:
             await console.stop()
 
-    app = FastAPI(title="AERMANI-PLACE console API", version=VERSION, lifespan=lifespan,
+    app = FastAPI(title="AERMANI-PLACE console API", version=console.version, lifespan=lifespan,
                   description="Language-guided placement for aerial manipulators: scenes, placement jobs (localize -> "
                               "ground -> object -> refine -> plan), operator override and confirm, the vehicle, and SSE "
-                              "event streams. Mutating calls need `Authorization: Bearer <token>`. See docs/api.md.",
+                              "event streams. Mutating calls need `Authorization: Bearer <token>`; when the console binds "
+                              "beyond loopback, reads need a token too. See docs/api.md, Security.",
                   generate_unique_id_function=lambda r: f"{r.tags[0]}-{r.name}" if r.tags else r.name)
     app.state.console = console
     if settings.cors_origins:
@@ -334,12 +381,17 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         return JSONResponse(ApiError(500, "internal_error", "the console hit an unexpected error; it is logged on the "
                                                             "server. Nothing was flown.").problem(), status_code=500)
 
+    from fastapi import Depends
+
+    from .deps import require_read
     from .routes import events, info, jobs, localizers, scenes, vehicle
     api = APIRouter(prefix="/api/v1")
     for mod in (scenes, jobs, events, vehicle, localizers, info):
-        api.include_router(mod.router)
+        # reads beyond loopback need a token too (require_read passes everything on loopback)
+        api.include_router(mod.router, dependencies=[Depends(require_read)])
 
     app.include_router(api)
+    _mount_view3d_door(app, console)
     _problem_422_in_openapi(app)
 
     @app.get("/", include_in_schema=False)

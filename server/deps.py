@@ -27,3 +27,47 @@ def require_token(request: Request, authorization: Annotated[str | None, Header(
 
 Auth = [Depends(require_token)]
 ConsoleDep = Annotated[object, Depends(console)]
+
+
+READ_COOKIE = "aermani_read"
+
+
+def _bearer(authorization: str | None) -> str | None:
+    if authorization and authorization.startswith("Bearer "):
+        return authorization[7:].strip()
+    return None
+
+
+def _same(a: str | None, b: str) -> bool:
+    return a is not None and secrets.compare_digest(a.encode(), b.encode())
+
+
+def require_read(request: Request, authorization: Annotated[str | None, Header(include_in_schema=False)] = None) -> None:
+    """Reads (GETs, SSE, images) when the console is reachable from the network: the operator's
+    token, the read-only token, or the read cookie that `POST /api/v1/session` sets (a browser cannot
+    put a header on an EventSource or an <img>). On loopback, reads stay open."""
+    c = request.app.state.console
+    if not c.settings.reads_protected:
+        return
+    given = _bearer(authorization)
+    if _same(given, c.token) or _same(given, c.read_token) or _same(request.cookies.get(READ_COOKIE), c.read_token):
+        return
+    raise ApiError(401, "unauthorized", "this console is reachable from the network, so reads need a token too: send "
+                                        "'Authorization: Bearer <token>' (the operator's or the read-only one "
+                                        "`aermani-place serve` printed), or open the page through the printed URL",
+                   headers={"WWW-Authenticate": "Bearer"})
+
+
+def session_role(request: Request, authorization: str | None) -> str:
+    """'operator' or 'watcher' for a bearer token; 401 otherwise."""
+    c = request.app.state.console
+    given = _bearer(authorization)
+    if _same(given, c.token):
+        return "operator"
+    if _same(given, c.read_token):
+        return "watcher"
+    raise ApiError(401, "unauthorized", "send 'Authorization: Bearer <token>' (the operator's or the read-only token)",
+                   headers={"WWW-Authenticate": "Bearer"})
+
+
+Read = [Depends(require_read)]

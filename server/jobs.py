@@ -375,7 +375,8 @@ class JobEngine:
 
     # ------------------------------------------------------------------ planning
     async def _plan_locked(self, job: dict[str, Any], *, pixel=None, localization: LocalizationResult | None = None,
-                           source: str, event: str, localize_ms: float | None = None) -> dict[str, Any]:
+                           source: str, event: str, localize_ms: float | None = None,
+                           made_by: dict[str, Any] | None = None) -> dict[str, Any]:
         """Run ground .. plan, store the new revision, move the job (caller holds the job's lock)."""
         job_id = job["id"]
         task = await self._cpu_call(self.scenes.task, job["scene_id"])
@@ -402,6 +403,7 @@ class JobEngine:
             if localization is not None and localization.evidence.get("detection") is not None:
                 doc["detection"] = localization.evidence["detection"]
             doc["source"] = source
+            doc["made_by"] = made_by or {"via": "localizer", "session": None}
             if task.p_gt_world is not None and result.p_star_world is not None:
                 doc["pe_cm"] = round(float(np.linalg.norm(result.p_star_world - task.p_gt_world) * 100), 3)
             self._write_revision_files(rd, result, doc, task)
@@ -418,8 +420,10 @@ class JobEngine:
         summary = {"status": doc["status"], "message": doc["message"], "stage": doc["stage"], "pixel": doc["pixel"],
                    "p_init_world": doc["p_init_world"], "p_star_world": doc["p_star_world"], "stages": stages,
                    "localization": doc.get("localization"), "result": doc}
-        job = await self._move(job, event, f"revision {revision} from {source}", summary, revision=revision)
-        await self.emit(job_id, "revision", {"revision": revision, "source": source, "status": doc["status"],
+        by = doc["made_by"]
+        who = by["via"] + (f" session {by['session']}" if by.get("session") else "")
+        job = await self._move(job, event, f"revision {revision} from {source} ({who})", summary, revision=revision)
+        await self.emit(job_id, "revision", {"revision": revision, "source": source, "made_by": by, "status": doc["status"],
                                              "message": doc["message"], "pixel": doc["pixel"]})
         if self.view is not None:
             self.view.job_planned(job, result)
@@ -443,7 +447,9 @@ class JobEngine:
             (rd / "object_at_x_init.ply").write_bytes(artefacts.ply_bytes(p))
 
     # ------------------------------------------------------------------ operator actions
-    async def override(self, job_id: str, pixel) -> dict[str, Any]:
+    async def override(self, job_id: str, pixel, via: str = "api", session: str | None = None) -> dict[str, Any]:
+        """Plan again from `pixel`; `via` (page, 3d, api) and the 3D view's `session` are recorded
+        with the new revision."""
         async with self._lock(job_id):
             job = await self.get(job_id)
             if allowed(job["state"], "override") is None:
@@ -463,7 +469,8 @@ class JobEngine:
                 job = await self.get(job_id)
             await self.emit(job_id, "stage", {"stage": "localize", "state": "done", "ms": 0.0, "status": "ok",
                                               "backend": "click"})
-            return await self._plan_locked(job, pixel=px, source="click", event="override")
+            return await self._plan_locked(job, pixel=px, source="click", event="override",
+                                           made_by={"via": via, "session": session})
 
     async def confirm(self, job_id: str, plan_revision: int) -> tuple[dict[str, Any], bool]:
         """Returns (job, started). A second confirm of the same revision returns the same execution."""
@@ -636,9 +643,11 @@ class JobEngine:
                 loc = LocalizationResult(det.pixel, det.status, "replay-of-" + job["localizer"]["name"], message=det.message,
                                          timings_ms=det.timings_ms, evidence={"detection": det.summary()})
                 await self._cpu_call(artefacts.write_png, self.job_dir(new["id"]) / "edited.png", img)
-                new = await self._plan_locked(new, localization=loc, source=f"replay of {job_id}", event="override")
+                new = await self._plan_locked(new, localization=loc, source=f"replay of {job_id}", event="override",
+                                               made_by={"via": "replay", "session": None})
             elif job.get("pixel") is not None:
-                new = await self._plan_locked(new, pixel=job["pixel"], source=f"replay of {job_id}", event="override")
+                new = await self._plan_locked(new, pixel=job["pixel"], source=f"replay of {job_id}", event="override",
+                                               made_by={"via": "replay", "session": None})
         return new, True
 
     async def shutdown(self) -> None:

@@ -87,6 +87,16 @@ class JobCreate(StrictModel):
 
 class Pixel(StrictModel):
     pixel: tuple[PixelCoord, PixelCoord] = Field(description="(u, v) on the scene image, pixels (u right, v down)")
+    via: Literal["page", "api"] = Field("api", description="what made this override, recorded with the revision: the "
+                                                           "operator page says `page`; a planner leaves the default "
+                                                           "(`3d` is set by the console for clicks in its 3D view)")
+
+
+class MadeBy(BaseModel):
+    via: Literal["localizer", "page", "3d", "api", "replay"] = Field(
+        description="what made the revision: the job's localizer, a click on the page's scene image, a click in "
+                    "the 3D view, an API call, or a replay")
+    session: str | None = Field(None, description="the 3D view session (from its ticket) that clicked")
 
 
 class Confirm(StrictModel):
@@ -112,6 +122,8 @@ class RevisionInfo(BaseModel):
     pixel: list[float] | None = None
     status: str | None = None
     message: str | None = None
+    made_by: MadeBy | None = Field(None, description="who/what made this revision (absent on revisions stored "
+                                                     "before the console recorded it)")
 
 
 class Job(BaseModel):
@@ -195,9 +207,27 @@ class Info(BaseModel):
     name: str = "AERMANI-PLACE console"
     version: str
     demo: bool
-    view3d_url: str | None = None
+    view3d: bool = Field(False, description="the 3D view runs: open it with POST /api/v1/view3d/ticket")
+    view3d_url: str | None = Field(None, description="the 3D view's path on this origin, without a ticket "
+                                                     "(the WebSocket needs one)")
+    bind: Literal["loopback", "network"] = Field(description="loopback: only this machine can connect; network: "
+                                                             "reads need a token too")
+    reads_protected: bool = Field(description="GETs, event streams and images need a token (or the session cookie)")
     sqlite_version: str | None = None
-    auth: str = "Bearer token on every mutating call (POST); GETs are open on the bound interface"
+    auth: str
+
+
+class SessionInfo(BaseModel):
+    role: Literal["operator", "watcher"] = Field(description="operator: the bearer token; watcher: the read-only one")
+    reads_protected: bool
+    bind: Literal["loopback", "network"]
+
+
+class ViewTicket(BaseModel):
+    path: str = Field(description="load this path (on this origin) in the page's 3D view frame")
+    session: str = Field(description="the 3D view session's id: recorded with every revision its clicks make")
+    expires_in_s: float = Field(description="the ticket opens connections for this long")
+    reconnect_grace_s: float = Field(description="once used, it re-opens a dropped connection for this long")
 
 
 class ViewShow(StrictModel):

@@ -18,6 +18,10 @@ class ServerSettings(BaseSettings):
     scenes_dir: Path | None = None                    # scene library (task directories); default data_dir/scenes
     database_url: str | None = None                   # default sqlite:///<data_dir>/console.db
     token: SecretStr | None = None                    # bearer token for mutating calls; generated when unset
+    read_token: SecretStr | None = None               # read-only token (GETs, SSE, images) when reads are protected
+    protect_reads: bool | None = None                 # reads need a token: default on unless bound to loopback
+    allowed_origins: list[str] = Field(default_factory=list)   # origins besides the console's own that may open
+                                                      # the 3D view (a reverse proxy's public https origin)
     vehicle_url: str | None = None                    # MAVLink URL to connect at start (None: plans only)
     demo: bool = False                                # demo scene library + simulated vehicle child process
     demo_vehicle_port: int = 0                        # 0: a free UDP port
@@ -29,8 +33,7 @@ class ServerSettings(BaseSettings):
     cpu_processes: bool = True                        # the backends' decode + marker detection in worker processes
     abort_action: str = "hold"                        # what an abort during a flight does: hold | climb
     view3d: bool = True                               # the viser 3D view on its own port
-    view3d_port: int = 0                              # 0: a free port
-    view3d_host: str | None = None                    # default: same as host
+    view3d_port: int = 0                              # 0: a free port (viser binds 127.0.0.1 only, reached through /view3d/)
     view3d_max_points: int = 30_000                   # scene cloud budget: software WebGL draws 100k points in ~1 s, 30k in ~0.4 s
 
     @property
@@ -41,7 +44,31 @@ class ServerSettings(BaseSettings):
     def db_url(self) -> str:
         return self.database_url or f"sqlite:///{self.data_dir / 'console.db'}"
 
+    @property
+    def loopback(self) -> bool:
+        return is_loopback(self.host)
+
+    @property
+    def reads_protected(self) -> bool:
+        return (not self.loopback) if self.protect_reads is None else bool(self.protect_reads)
+
+    def ensure_read_token(self) -> str:
+        if self.read_token is None or not self.read_token.get_secret_value():
+            self.read_token = SecretStr(secrets.token_urlsafe(24))
+        return self.read_token.get_secret_value()
+
     def ensure_token(self) -> str:
         if self.token is None or not self.token.get_secret_value():
             self.token = SecretStr(secrets.token_urlsafe(24))
         return self.token.get_secret_value()
+
+
+def is_loopback(host: str) -> bool:
+    """127.0.0.0/8, ::1 or localhost: only this machine can connect."""
+    import ipaddress
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False

@@ -25,6 +25,7 @@ import logging
 import math
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -244,15 +245,60 @@ class _Scene:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
+_SERVE_PATCH_LOCK = threading.Lock()
+UPSTREAM_SECRET_HEADER = "X-Aermani-View3d-Secret"
+
+
+@contextmanager
+def only_with_secret(secret: str):
+    """While a ViserServer is constructed inside this block, its listening socket answers only
+    WebSocket upgrades that carry `secret` in UPSTREAM_SECRET_HEADER; every other request (viser's
+    own page included) gets 403. viser offers no hook for this, so the websockets `serve` it calls
+    is wrapped for the duration of the construction (viser binds before its constructor returns);
+    the lock keeps two constructions from interleaving. tests/server/test_view3d_door.py checks
+    that the guard holds with the pinned viser/websockets versions."""
+    import hmac
+    from http import HTTPStatus
+
+    import websockets.asyncio.server as ws_server
+
+    original = ws_server.serve
+
+    def guarded_serve(handler, *args, process_request=None, **kwargs):
+        def check(connection, request):
+            given = request.headers.get(UPSTREAM_SECRET_HEADER, "")
+            if request.headers.get("Upgrade", "").lower() != "websocket" or not hmac.compare_digest(
+                    given.encode(), secret.encode()):
+                return connection.respond(HTTPStatus.FORBIDDEN, "the 3D view is reached through the console\n")
+            return process_request(connection, request) if process_request is not None else None
+        return original(handler, *args, process_request=check, **kwargs)
+
+    with _SERVE_PATCH_LOCK:
+        ws_server.serve = guarded_serve
+        try:
+            yield
+        finally:
+            ws_server.serve = original
+
+
 class View3D:
     """One viser server showing one scene, one plan and the live vehicle to every connected tab."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *, max_scene_points: int = 150_000,
-                 click_modifier: str | None = None, label: str | None = "AERMANI-PLACE 3D view"):
+                 click_modifier: str | None = None, label: str | None = "AERMANI-PLACE 3D view",
+                 upstream_secret: str | None = None):
+        """`upstream_secret`: viser then answers only WebSocket upgrades that carry it (the console's
+        relay, server/view3d_door.py) and serves no page of its own; without it (tests, scripts)
+        viser is open on its port as viser always is."""
         import viser  # lazy: ~0.5 s import
 
         self._host = host
-        self._server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        if upstream_secret is None:
+            self._server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        else:
+            with only_with_secret(upstream_secret):
+                self._server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        self.guarded = upstream_secret is not None
         self._server.scene.set_up_direction("+z")
         # No HDR environment map: its PMREM pass is the slowest step of a tab's first picture (tens
         # of seconds under software WebGL, canvas faded meanwhile); the default lights suffice for
@@ -638,7 +684,19 @@ class View3D:
                 self._click_registered = True
                 self._server.scene.on_click(modifier=self._click_modifier)(self._on_viser_click)
 
+    def enable_clicks(self) -> None:
+        """Make viser's client send scene clicks without acting on any that reach viser itself: the
+        console's door takes clicks out of the relayed stream and calls handle_click_ray with the
+        session that clicked, so a click that arrives here came around the door and changes nothing."""
+        with self._lock:
+            if not self._click_registered:
+                self._click_registered = True
+                self._server.scene.on_click(modifier=self._click_modifier)(self._on_viser_click)
+
     def _on_viser_click(self, event) -> None:
+        if self.guarded:
+            log.warning("a 3D click reached viser directly (not through the console's door): ignored")
+            return
         self.handle_click_ray(event.ray_origin, event.ray_direction)
 
     def handle_click_ray(self, ray_origin_world, ray_direction_world) -> np.ndarray | None:

@@ -48,7 +48,7 @@ function showAlert(msg) {
 // ------------------------------------------------------------------------------------ boot
 function readHash() {
   const h = new URLSearchParams(location.hash.slice(1));
-  return { token: h.get("token"), job: h.get("job") };
+  return { token: h.get("token"), read: h.get("read"), job: h.get("job") };
 }
 function writeHash(jobId) {
   const h = new URLSearchParams();
@@ -60,10 +60,13 @@ async function boot() {
   const hs = readHash();
   if (hs.token) sessionStorage.setItem("aermani-token", hs.token);
   S.token = sessionStorage.getItem("aermani-token");
+  if (hs.read) sessionStorage.setItem("aermani-read", hs.read);
   writeHash(hs.job);
   bindControls();
   try {
+    await startSession();
     S.info = await get("/api/v1/info");
+    renderAccess();
     const [sc, lo] = await Promise.all([get("/api/v1/scenes"), get("/api/v1/localizers")]);
     S.scenes = sc.scenes; S.localizers = lo.localizers;
   } catch (e) { showAlert(e.message); return; }
@@ -72,6 +75,22 @@ async function boot() {
   openVehicleStream();
   await refreshHistory();
   if (hs.job) await openJob(hs.job); else { renderJob(null); await onSceneChange(); }
+}
+
+// The read cookie (HttpOnly) lets this page's event streams and images load where the console
+// protects reads (bound beyond loopback); harmless on loopback. A watcher's URL carries #read=.
+async function startSession() {
+  const bearer = S.token || sessionStorage.getItem("aermani-read");
+  if (!bearer) return;
+  const r = await fetch("/api/v1/session", { method: "POST", headers: { Authorization: `Bearer ${bearer}` } });
+  if (!r.ok && r.status !== 404) throw new Error(`the console refused this page's token (HTTP ${r.status}): open the URL that \`aermani-place serve\` printed`);
+}
+function renderAccess() {
+  const el = $("access-mode"), i = S.info;
+  if (!el || !i) return;
+  el.textContent = i.reads_protected ? "network · reads need a token" : "loopback · reads open";
+  el.className = `access ${i.reads_protected ? "access-protected" : "access-open"}`;
+  el.title = i.auth;
 }
 
 function fillScenes() {
@@ -274,6 +293,12 @@ function renderEdit(job) {
 
 const fmt = (a, n = 3) => (a ? `(${a.map((x) => Number(x).toFixed(n)).join(", ")})` : "–");
 
+const MADE_BY = { localizer: "by the localizer", page: "click on this page", "3d": "click in the 3D view", api: "API call", replay: "replay" };
+function madeBy(m) {
+  if (!m) return "origin not recorded";
+  return (MADE_BY[m.via] || m.via) + (m.session ? ` · view session ${m.session}` : "");
+}
+
 function renderPlan(job) {
   const box = $("plan");
   const r = job && job.result;
@@ -281,7 +306,7 @@ function renderPlan(job) {
   const rf = r.refinement || {};
   const moved = rf.offset_m ? Math.hypot(...rf.offset_m) : null;
   const rows = [
-    ["Revision", `<span class="rev" data-testid="plan-revision">${job.revision}</span> (${esc(r.source || "")})`],
+    ["Revision", `<span class="rev" data-testid="plan-revision">${job.revision}</span> (${esc(r.source || "")}, ${esc(madeBy(r.made_by))})`],
     ["Status", `<span class="code">${esc(r.status)}</span>`],
     ["Pixel", fmt(r.pixel, 0)],
     ["P_init", fmt(r.p_init_world)],
@@ -458,7 +483,11 @@ function openVehicleStream() {
   patch("battery", (d) => { S.vehicle.battery = d; });
   patch("link", (d) => { S.vehicle.link_ok = d.ok; });
   es.onerror = () => { S.streamDown = es.readyState !== EventSource.OPEN; renderVehicle(); };
-  es.onopen = () => { S.streamDown = false; renderVehicle(); };
+  es.onopen = () => {
+    const wasDown = S.streamDown;
+    S.streamDown = false; renderVehicle();
+    if (wasDown) setup3D();    // the console came back: its old 3D tickets are gone with it
+  };
   setInterval(renderVehicle, 1000);
 }
 
@@ -516,7 +545,7 @@ async function onSceneClick(ev) {
   const job = S.job;
   try {
     if (job && job.scene_id === $("scene").value && job.allowed_actions.includes("override")) {
-      const j = await post(`/api/v1/jobs/${job.id}/override`, { pixel: px });
+      const j = await post(`/api/v1/jobs/${job.id}/override`, { pixel: px, via: "page" });
       showAlert(null); renderJob(j); refreshHistory();
     } else if (!job || job.terminal || job.scene_id !== $("scene").value || ["done", "aborted"].includes(job.state)) {
       await createJob({ name: "click", config: { pixel: px } });
@@ -591,16 +620,24 @@ async function objectUp(ev) {
 function webglAvailable() {
   try { const c = document.createElement("canvas"); return !!(c.getContext("webgl2") || c.getContext("webgl")); } catch { return false; }
 }
-function setup3D() {
+// The 3D view comes through the console's own origin (/view3d/t/<ticket>/): a ticket from an
+// authenticated POST opens its WebSocket, since a browser cannot send the token on one.
+async function setup3D() {
   const frame = $("view3d"), off = $("view3d-off");
-  const url = S.info && S.info.view3d_url;
-  if (!url) { frame.hidden = true; off.hidden = false; off.textContent = "3D view off on this server; everything else works."; return; }
-  if (!webglAvailable()) { frame.hidden = true; off.hidden = false; off.textContent = "3D view unavailable: this browser has no WebGL. Everything else on this page works."; $("view3d-note").textContent = "disabled"; return; }
-  frame.src = url;
-  $("view3d-note").textContent = "click the scene here to override the point too";
+  const say = (text, note) => { frame.hidden = true; off.hidden = false; off.textContent = text; if (note) $("view3d-note").textContent = note; };
+  if (!S.info || !S.info.view3d) return say("3D view off on this server; everything else works.");
+  if (!webglAvailable()) return say("3D view unavailable: this browser has no WebGL. Everything else on this page works.", "disabled");
+  if (!S.token) return say("3D view needs the operator's token: open the URL that `aermani-place serve` printed.", "no token");
+  try {
+    const t = await post("/api/v1/view3d/ticket");
+    frame.src = `${t.path}?hideViserLogo`;
+    frame.hidden = false; off.hidden = true;
+    S.viewShown = null;
+    $("view3d-note").textContent = `click the scene here to override the point too · view session ${t.session}`;
+  } catch (e) { say(`3D view not opened: ${e.message}`, "not opened"); }
 }
 async function show3D(job) {
-  if (!job || !S.token || !S.info || !S.info.view3d_url) return;
+  if (!job || !S.token || !S.info || !S.info.view3d) return;
   const key = `${job.id}:${job.revision}`;
   if (S.viewShown === key) return;
   S.viewShown = key;

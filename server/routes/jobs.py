@@ -59,7 +59,7 @@ async def get_job(job_id: str, c: ConsoleDep) -> Any:
 @router.post("/{job_id}/override", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),
              summary="Plan again from this pixel (a new plan revision); Click mode's localization")
 async def override(job_id: str, body: Pixel, c: ConsoleDep) -> Any:
-    return await _full(c, await c.engine.override(job_id, list(body.pixel)))
+    return await _full(c, await c.engine.override(job_id, list(body.pixel), via=body.via))
 
 
 @router.post("/{job_id}/confirm", response_model=Job, status_code=202, dependencies=Auth,

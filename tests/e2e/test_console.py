@@ -96,6 +96,7 @@ def test_c_override_makes_a_new_revision_and_that_one_flies(page_factory, consol
     _pick(page, scene, "replay")
     page.get_by_role("button", name="Run", exact=True).click()
     expect(page.get_by_test_id("plan-revision")).to_have_text("1")
+    expect(_state(page)).to_have_text("awaiting confirmation")   # "planned" comes first, and refuses a click
     u, v = gt_pixel(console, scene)
     click_scene_pixel(page, u + 12, v + 6, 640, 480)
     expect(page.get_by_test_id("plan-revision")).to_have_text("2")
@@ -212,6 +213,8 @@ def test_g_3d_view_in_the_page_draws_the_plan_and_a_3d_click_overrides(page_fact
             continue
     job = httpx.get(console3d.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
     assert job["revision"] == before + 1 and job["result"]["source"] == "click"
+    assert job["result"]["made_by"]["via"] == "3d" and job["result"]["made_by"]["session"]   # the view's session
+    expect(page.locator("#plan")).to_contain_text("click in the 3D view")
     shot(page, "g-3d-click-override")
 
 
