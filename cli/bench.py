@@ -57,6 +57,16 @@ def register(sub) -> None:
     e.add_argument("--workers", type=int, default=None)
     e.set_defaults(func=_editsim)
 
+    rl = bs.add_parser("real", help="the real-depth benchmark: labelled targets on real RGB-D frames, PE / PS by category")
+    rl.add_argument("--data", default=None, help="the real frames (default: ../shared/data/rgbd-real, or $AERMANI_SHARED_DATA/rgbd-real)")
+    rl.add_argument("--targets", default=None, help="targets file (default: pipeline/bench/real_targets.json)")
+    rl.add_argument("--method", "-m", action="append", default=None,
+                    help="pixel (the target pixel, no edit) or an edit-simulator artefact; repeat (default: all)")
+    rl.add_argument("--seed", type=int, default=0, help="edit-simulator seed")
+    rl.add_argument("--limit", type=int, default=None)
+    rl.add_argument("--out", default=None, help="write real_report.md, summary.json and results.jsonl here")
+    rl.set_defaults(func=_real)
+
     sg = bs.add_parser("segment", help="object masks: a segmenter's IoU on the tasks' object views, and the placement it gives")
     sg.add_argument("tasks_dir")
     sg.add_argument("--backend", default="tabletop", help="segmenter (tabletop, sam-http, sam)")
@@ -128,6 +138,42 @@ def _editsim(args) -> int:
     if args.evaluate:
         rep = evaluate_editsim(args.tasks_dir, args.out, click_report=args.click_report, workers=args.workers)
         print(rep["markdown"])
+    return 0
+
+
+def _real_data(arg: str | None):
+    import os
+    from pathlib import Path
+    if arg:
+        return Path(arg)
+    shared = os.environ.get("AERMANI_SHARED_DATA")
+    if shared:
+        return Path(shared) / "rgbd-real"
+    return Path(__file__).resolve().parents[1].parent / "shared" / "data" / "rgbd-real"
+
+
+def _real(args) -> int:
+    import json
+    from pathlib import Path
+    from pipeline.bench.real import METHODS, TARGETS_FILE, real_markdown, run_real_benchmark, summarize_real
+    data = _real_data(args.data)
+    if not data.is_dir():
+        raise SystemExit(f"real RGB-D frames not found at {data}: give --data DIR (or set AERMANI_SHARED_DATA)")
+    methods = tuple(args.method or METHODS)
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise SystemExit(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+    rows = run_real_benchmark(data, methods, args.targets or TARGETS_FILE, seed=args.seed, limit=args.limit,
+                              progress=True)
+    summary = summarize_real(rows)
+    md = real_markdown(summary)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "real_report.md").write_text(md + "\n")
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+        (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    print(md)
     return 0
 
 
