@@ -189,6 +189,15 @@ def place_with_localization(scene: RGBDFrame, obj: ObjectObservation | None, loc
     return place(scene, obj, localization=loc, config=config, scene_model=scene_model, start_p_world=start_p_world)
 
 
+def config_for_task(task: PlacementTask, config: PlaceConfig = PlaceConfig()) -> PlaceConfig:
+    """config with the scene model of the task's sensor (task.json scene.sensor), when it names one."""
+    if task.sensor is None or task.sensor == config.scene.sensor:
+        return config
+    from dataclasses import replace
+    return replace(config, scene=replace(config.scene, sensor=task.sensor))
+
+
 def place_task(task: PlacementTask, pixel=None, edited=None, config: PlaceConfig = PlaceConfig(),
                start_p_world=None) -> PlacementResult:
-    return place(task.scene, task.object, pixel=pixel, edited=edited, config=config, start_p_world=start_p_world)
+    return place(task.scene, task.object, pixel=pixel, edited=edited, config=config_for_task(task, config),
+                 start_p_world=start_p_world)

@@ -33,6 +33,46 @@ from .geometry import RGBDFrame, depth_to_points_cam, invert_pose, transform_poi
 
 
 @dataclass(frozen=True)
+class SensorModel:
+    """What a depth sensor's readings mean for the free-space test (docs/scene-model.md).
+
+    noise: sigma(z) = sigma0_m + sigma_z2 * z^2 - structured light and stereo both measure a
+    disparity, so a disparity error becomes a depth error growing with range squared.
+    holes: besides surfaces that return nothing (a black board: unseen), a sensor leaves thin holes
+    that are no surface - the projector's shadow beside a depth edge (structured light), occlusion
+    borders and weak-texture speckle (stereo), dropouts between leaves or on far floors. An enclosed
+    hole no wider than 2 * hole_thin_px (pooled px at 640 wide) takes the nearest reading on its rim
+    (conservative: a point is free only in front of that); a wider one stays unseen."""
+    name: str
+    sigma0_m: float = 0.0
+    sigma_z2: float = 0.0            # 1/m: sigma grows as sigma_z2 * z^2
+    n_sigmas: float = 3.0            # a point is free this many sigmas in front of the reading
+    flying_sigmas: float = 6.0       # a 3x3 depth range above this many sigmas is an edge (flying pixels)
+    hole_thin_px: float = 0.0        # half-width of the widest sensor-artefact hole (0: every enclosed hole is unseen)
+
+    def sigma_m(self, z_m):
+        return self.sigma0_m + self.sigma_z2 * np.square(z_m)
+
+
+# Kinect v1 / PrimeSense / RealSense D4xx-like: 1/8-px disparity steps and ~0.1 px matching noise
+# give ~1.5-2 mm at 1 m, ~1 cm at 2.3 m (the TUM desk frames' 1.5 cm depth steps there); ZED-like
+# stereo (12 cm baseline, HD720): the generator's StereoNoiseModel, 0.85 mm at 1 m.
+SENSORS = {
+    "zed": SensorModel("zed", sigma0_m=0.0005, sigma_z2=0.00085, hole_thin_px=6.0),
+    "kinect": SensorModel("kinect", sigma0_m=0.0005, sigma_z2=0.002, hole_thin_px=6.0),
+}
+DEFAULT_SENSOR = "zed"   # the synthetic benchmark's camera; a scene names its own (task.json scene.sensor)
+
+
+def sensor_model(name: str | None) -> SensorModel:
+    if name is None:
+        name = DEFAULT_SENSOR
+    if name not in SENSORS:
+        raise InputError("scene.sensor", f"unknown sensor {name!r}; known: {', '.join(sorted(SENSORS))}")
+    return SENSORS[name]
+
+
+@dataclass(frozen=True)
 class SceneModelConfig:
     cell_m: float = 0.01
     max_points: int = 100_000      # pick the depth stride to stay under this (~7 mm spacing at 2 m)
@@ -44,7 +84,8 @@ class SceneModelConfig:
     visibility: bool = True        # keep the camera + depth for the free-space test (unseen_top)
     free_pool_px: int = 640        # the free-space test's depth copy is at most this wide (min-pooled)
     free_margin_m: float = 0.005   # a point is free when it lies this much (+ free_margin_rel * depth)
-    free_margin_rel: float = 0.005 # in front of the nearest surface in its (pooled) pixel: ~3 noise sigmas at 2.5 m
+    free_margin_rel: float = 0.005 # in front of the nearest surface in its (pooled) pixel (pooling, 1 cm cells),
+    sensor: str = DEFAULT_SENSOR   # ...or the sensor's n_sigmas * sigma(depth) where that is larger
 
 
 @dataclass(eq=False)
@@ -63,11 +104,19 @@ class HeightMap:
     free_depth_m: np.ndarray | None = None  # float32, nearest depth in each pooled pixel; NaN = no reading (unseen), inf = beyond range
     free_margin_m: float = 0.005
     free_margin_rel: float = 0.005
+    sensor: SensorModel = field(default_factory=lambda: SENSORS[DEFAULT_SENSOR])
     _unknown: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def has_visibility(self) -> bool:
         return self.free_depth_m is not None
+
+    def _margin(self, d: np.ndarray) -> np.ndarray:
+        """How far in front of a reading d a point must be to count as seen free."""
+        df = np.where(np.isfinite(d), d, 0).astype(np.float32)
+        lin = np.float32(self.free_margin_m) + np.float32(self.free_margin_rel) * df
+        sm = self.sensor
+        return np.maximum(lin, np.float32(sm.n_sigmas) * (np.float32(sm.sigma0_m) + np.float32(sm.sigma_z2) * df * df))
 
     def observed_free(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(free, in_view) per world point (N, 3): in_view = projects into the image; free = in view
@@ -89,7 +138,8 @@ class HeightMap:
         d[in_view] = self.free_depth_m[v[in_view], u[in_view]]
         # NaN: no reading inside the scene (a dark or specular surface): nothing along that ray is
         # seen free. inf: no reading in a region open to the image border (beyond range, sky)
-        free = in_view & ~np.isnan(d) & (z < d - (self.free_margin_m + self.free_margin_rel * np.where(np.isfinite(d), d, 0.0)))
+        with np.errstate(invalid="ignore"):
+            free = in_view & (z < d - self._margin(d))
         return free, in_view
 
     def unseen_top(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
@@ -131,10 +181,10 @@ class HeightMap:
         u = np.floor(xc * inv * np.float32(K[0, 0]) + np.float32(K[0, 2] + 0.5)).astype(np.int32)
         v = np.floor(yc * inv * np.float32(K[1, 1]) + np.float32(K[1, 2] + 0.5)).astype(np.int32)
         in_view = pos & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        d = self.free_depth_m[np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)]
-        margin = np.float32(self.free_margin_m) + np.float32(self.free_margin_rel) * np.where(np.isfinite(d), d, 0).astype(np.float32)
+        vc, uc = np.clip(v, 0, H - 1), np.clip(u, 0, W - 1)
+        d = self.free_depth_m[vc, uc]
         with np.errstate(invalid="ignore"):
-            free = zc < d - margin                                        # NaN d -> False (unseen)
+            free = zc < d - self._margin(d)                               # NaN d -> False (unseen)
         unseen = in_view & ~free & (levels[None, :] >= z_lo[:, None])
         any_u = unseen.any(axis=1)
         if any_u.any():
@@ -220,21 +270,27 @@ class HeightMap:
         return self.x0, self.y0, self.x0 + nx * self.cell_m, self.y0 + ny * self.cell_m
 
 
-def filter_flying_pixels(depth_m: np.ndarray, jump_m: float, jump_rel: float) -> np.ndarray:
-    """Valid-depth mask without pixels on depth discontinuities (and next to holes)."""
+def filter_flying_pixels(depth_m: np.ndarray, jump_m: float, jump_rel: float,
+                         sensor: SensorModel | None = None) -> np.ndarray:
+    """Valid-depth mask without pixels on depth discontinuities (and next to holes). With a sensor,
+    the threshold is at least its flying_sigmas * sigma(depth): far noisy readings are no edge."""
     d = np.nan_to_num(depth_m, nan=0.0).astype(np.float32)
     valid = d > 0
     big = np.where(valid, d, np.float32(1e4))
     k = np.ones((3, 3), np.uint8)
     dmax = cv2.dilate(d, k)
     dmin = cv2.erode(big, k)
-    return valid & ((dmax - dmin) <= jump_m + jump_rel * d)
+    thr = jump_m + jump_rel * d
+    if sensor is not None:
+        thr = np.maximum(thr, sensor.flying_sigmas * sensor.sigma_m(d))
+    return valid & ((dmax - dmin) <= thr)
 
 
 def build_scene_model(frame: RGBDFrame, cfg: SceneModelConfig = SceneModelConfig()) -> HeightMap:
     h, w = frame.depth_m.shape
+    sensor = sensor_model(cfg.sensor)
     stride = max(1, int(np.ceil(np.sqrt(h * w / cfg.max_points))))
-    keep = filter_flying_pixels(frame.depth_m, cfg.edge_jump_m, cfg.edge_jump_rel)
+    keep = filter_flying_pixels(frame.depth_m, cfg.edge_jump_m, cfg.edge_jump_rel, sensor)
     keep &= frame.depth_m <= cfg.max_range_m
     p_cam, _ = depth_to_points_cam(frame.depth_m, frame.intrinsics, keep, stride=stride)
     if len(p_cam) < 10:
@@ -263,12 +319,14 @@ def build_scene_model(frame: RGBDFrame, cfg: SceneModelConfig = SceneModelConfig
                    count=count.reshape(n[1], n[0]))
     if cfg.visibility:
         hm.T_cam_world = invert_pose(frame.T_world_cam)
-        hm.K_free, hm.free_depth_m = free_space_depth(frame.depth_m, keep, frame.intrinsics, cfg.free_pool_px)
-        hm.free_margin_m, hm.free_margin_rel = cfg.free_margin_m, cfg.free_margin_rel
+        hm.K_free, hm.free_depth_m = free_space_depth(frame.depth_m, keep, frame.intrinsics, cfg.free_pool_px,
+                                                      sensor.hole_thin_px)
+        hm.free_margin_m, hm.free_margin_rel, hm.sensor = cfg.free_margin_m, cfg.free_margin_rel, sensor
     return hm
 
 
-def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int) -> tuple[np.ndarray, np.ndarray]:
+def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int,
+                     thin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """A conservative small copy of the depth image for the free-space test: each pixel holds the
     nearest valid reading of its k x k block (so a point beside a silhouette counts as behind the
     nearer surface, and sparse holes do not open the view); blocks without a reading are NaN
@@ -295,6 +353,29 @@ def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int) 
         n, lab = cv2.connectedComponents(holes.astype(np.uint8), connectivity=4)
         edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
         enclosed = holes & ~np.isin(lab, edge[edge > 0])
-        d[enclosed] = np.nan
+        if thin_px > 0 and enclosed.any():
+            _fill_thin_holes(d, enclosed, lab, n, thin_px * d.shape[1] / 640.0)
+        d[enclosed & ~np.isfinite(d)] = np.nan
     K = np.array([[intr.fx / k, 0, (intr.cx + 0.5) / k - 0.5], [0, intr.fy / k, (intr.cy + 0.5) / k - 0.5], [0, 0, 1.0]])
     return K, d
+
+
+
+def _fill_thin_holes(d: np.ndarray, enclosed: np.ndarray, lab: np.ndarray, n: int, thin_px: float) -> None:
+    """In place: enclosed holes whose widest point is at most 2 * thin_px take the nearest reading
+    on their rim (sensor artefacts, not surfaces; see SensorModel)."""
+    dist = cv2.distanceTransform(enclosed.astype(np.uint8), cv2.DIST_L2, 3)
+    width = np.zeros(n, np.float32)
+    np.maximum.at(width, lab[enclosed], dist[enclosed])
+    thin = width <= thin_px
+    thin[0] = False
+    if not thin.any():
+        return
+    # the rim: readings within 2 px of each hole (labels spread by a max filter; a reading between
+    # two holes counts for the larger label, which is conservative enough for a minimum)
+    grown = cv2.dilate(np.where(enclosed, lab, 0).astype(np.float32), np.ones((5, 5), np.uint8)).astype(np.int64)
+    rim = np.isfinite(d) & (grown > 0)
+    near = np.full(n, np.inf, np.float32)
+    np.minimum.at(near, grown[rim], d[rim])
+    fill = enclosed & thin[lab]
+    d[fill] = near[lab[fill]]

@@ -66,6 +66,7 @@ class PlacementTask:
     category: str | None = None
     ground_truth: dict[str, Any] | None = None
     task_id: str = "task"
+    sensor: str | None = None     # the scene camera's kind (scene_model.SENSORS); None = the default
 
     def __post_init__(self) -> None:
         if not isinstance(self.instruction, str) or not self.instruction.strip():
@@ -194,8 +195,15 @@ def load_task(task_dir: str | Path, segmenter: str | None = None) -> PlacementTa
     gt = doc.get("ground_truth")
     if gt is not None and not isinstance(gt, dict):
         raise InputError("ground_truth", "must be an object")
+    sensor = doc["scene"].get("sensor")
+    if sensor is not None:
+        from .scene_model import sensor_model
+        if not isinstance(sensor, str):
+            raise InputError("scene.sensor", f"must be a sensor name, got {sensor!r}")
+        sensor_model(sensor)          # raises InputError naming the known sensors
     return PlacementTask(instruction=doc.get("instruction", ""), scene=scene, object=obj,
-                         category=doc.get("category"), ground_truth=gt, task_id=doc.get("task_id", root.name))
+                         category=doc.get("category"), ground_truth=gt, task_id=doc.get("task_id", root.name),
+                         sensor=sensor)
 
 
 def segment_object_view(frame: RGBDFrame, od: dict, instruction: str, segmenter: str | None = None) -> ObjectObservation:
@@ -263,6 +271,8 @@ def save_task(task: PlacementTask, task_dir: str | Path, depth_scale: float = 10
     if task.category:
         doc["category"] = task.category
     doc["scene"] = frame_doc(task.scene, "scene")
+    if task.sensor is not None:
+        doc["scene"]["sensor"] = task.sensor
     if task.object is not None:
         od = frame_doc(task.object.frame, "object")
         cv2.imwrite(str(root / "object_mask.png"), task.object.mask.astype(np.uint8) * 255)

@@ -182,8 +182,11 @@ WITHIN_CM = 1.0
 
 
 def _scene_config(sensor: str):
+    """The placement config for a frame: its sensor's scene model."""
+    from dataclasses import replace
     from ..place import PlaceConfig
-    return PlaceConfig()
+    cfg = PlaceConfig()
+    return replace(cfg, scene=replace(cfg.scene, sensor=sensor))
 
 
 def run_real_benchmark(root: str | Path, methods=METHODS, targets_path: str | Path = TARGETS_FILE, seed: int = 0,
@@ -238,15 +241,17 @@ def run_real_benchmark(root: str | Path, methods=METHODS, targets_path: str | Pa
 
 
 def summarize_real(rows: list[dict[str, Any]], ps_threshold_cm: float = 5.0) -> dict[str, Any]:
-    """Per method and category: n, PS (% of all with PE <= 5 cm), mean PE where placed, statuses;
-    per method the share of open-surface targets placed within 1 cm of the marker (P* vs P_init)."""
+    """Per method and category: n, PS (% of all that end `ok` with PE <= 5 cm), mean PE over those
+    placed (`ok`), statuses; per method the share of open-surface targets whose refined P* lies
+    within 1 cm of P_init (the scene model's verdict: counted where refinement gave a P*, even if
+    the plan then refused the vehicle's body clearance - that is the vehicle's size, listed apart)."""
     out: dict[str, Any] = {}
     for m in dict.fromkeys(r["method"] for r in rows):
         mr = [r for r in rows if r["method"] == m]
         cats = {}
         for c in [c for c in CATEGORIES if any(r["category"] == c for r in mr)] + ["all"]:
             cr = mr if c == "all" else [r for r in mr if r["category"] == c]
-            pes = [r["pe_cm"] for r in cr if r["pe_cm"] is not None]
+            pes = [r["pe_cm"] for r in cr if r["pe_cm"] is not None and r["status"] == "ok"]
             shifts = [r["shift_cm"] for r in cr if r["shift_cm"] is not None]
             statuses: dict[str, int] = {}
             for r in cr:
@@ -259,6 +264,7 @@ def summarize_real(rows: list[dict[str, Any]], ps_threshold_cm: float = 5.0) -> 
         op = [r for r in mr if r["category"] in OPEN_CATEGORIES]
         within = sum(1 for r in op if r["shift_cm"] is not None and r["shift_cm"] <= WITHIN_CM)
         out[m] = {"categories": cats, "open_n": len(op),
+                  "open_plan_failed": sum(1 for r in op if r["status"] == "plan_failed"),
                   "open_within_1cm_pct": round(100.0 * within / len(op), 1) if op else None}
     return out
 
@@ -272,8 +278,12 @@ def real_markdown(summary: dict[str, Any]) -> str:
             x = s["categories"].get(c)
             cells.append("" if x is None else f"{x['ps']:.0f} % / {x['pe_mean_cm'] if x['pe_mean_cm'] is not None else '-'} cm")
         lines.append(f"| {m} | " + " | ".join(cells) + f" | {s['open_within_1cm_pct']:.0f} % |")
+    first = next(iter(summary.values()))
     n = {c: next(iter(summary.values()))["categories"][c]["n"] for c in cats}
     lines.append("")
-    lines.append("Cells: PS@5cm / mean PE where placed. Targets per category: "
-                 + ", ".join(f"{c} {n[c]}" for c in cats) + ".")
+    lines.append("Cells: PS@5cm (status ok and PE <= 5 cm) / mean PE where placed. Open within 1 cm: refined P* "
+                 f"within 1 cm of P_init over the {first['open_n']} open_table + textured targets "
+                 f"({first['open_plan_failed']} of them then plan_failed on the vehicle body's clearance). "
+                 "Targets per category: " + ", ".join(f"{c} {n[c]}" for c in cats) + ". Statuses (all targets, first method): "
+                 + ", ".join(f"{k} {v}" for k, v in first["categories"]["all"]["statuses"].items()) + ".")
     return "\n".join(lines)

@@ -114,8 +114,8 @@ def score(task: PlacementTask, loc: LocalizationResult, res, method: str) -> dic
 
 
 def _place(task: PlacementTask, loc: LocalizationResult):
-    from ..place import place_with_localization
-    return place_with_localization(task.scene, task.object, loc)
+    from ..place import config_for_task, place_with_localization
+    return place_with_localization(task.scene, task.object, loc, config=config_for_task(task))
 
 
 def _work_local(args) -> dict:

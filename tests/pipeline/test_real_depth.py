@@ -1,0 +1,79 @@
+"""The real-depth benchmark (issue #21) and the sensor model, on the real frames of
+../shared/data/rgbd-real (skipped with a reason when they are absent)."""
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.bench.real import CATEGORIES, OPEN_CATEGORIES, load_real_frame, load_targets, make_task, run_real_benchmark
+from pipeline.errors import InputError
+from pipeline.geometry import CameraIntrinsics
+from pipeline.scene_model import SENSORS, free_space_depth, sensor_model
+
+
+def test_targets_file_labels_every_category():
+    doc = load_targets()
+    cats = [t["category"] for t in doc["targets"]]
+    assert len(cats) >= 60
+    assert set(cats) == set(CATEGORIES)
+    assert len({t["id"] for t in doc["targets"]}) == len(cats)
+    assert all(doc["frames"][f]["sensor"] in SENSORS for f in doc["frames"])
+
+
+def test_every_target_sees_its_ground_truth_surface(rgbd_real):
+    doc = load_targets()
+    frames = {}
+    for t in doc["targets"]:
+        if t["frame"] not in frames:
+            frames[t["frame"]] = load_real_frame(rgbd_real, t["frame"], doc["frames"][t["frame"]])
+        task = make_task(frames[t["frame"]], t, None)
+        fit = task.ground_truth["fit"]
+        assert fit["n_readings"] >= 20 and fit["residual_mm"] < 5, (t["id"], fit)
+        if t["gt"]["kind"] == "table_plane":
+            assert abs(task.p_gt_world[2]) < 0.02, t["id"]     # on the fitted table plane (z = 0)
+
+
+def test_open_surface_placements_stay_at_the_marker(rgbd_real):
+    """The issue's bug: on open table the visibility model shoved the object 2-10 cm sideways
+    (thin depth holes behind the descent column read as unseen surfaces)."""
+    rows = run_real_benchmark(rgbd_real, methods=("pixel",))
+    open_rows = [r for r in rows if r["category"] in OPEN_CATEGORIES]
+    within = [r for r in open_rows if r["shift_cm"] is not None and r["shift_cm"] <= 1.0]
+    assert len(within) >= 0.95 * len(open_rows), [(r["id"], r["shift_cm"], r["message"]) for r in open_rows
+                                                   if r not in within]
+    placed = [r["pe_cm"] for r in rows if r["status"] == "ok"]
+    assert np.mean(placed) <= 1.5
+
+
+def test_unknown_sensor_is_refused_with_the_known_names(tmp_path, sample_task):
+    from pipeline.task import load_task, save_task
+    save_task(sample_task, tmp_path / "t")
+    doc = json.loads((tmp_path / "t" / "task.json").read_text())
+    doc["scene"]["sensor"] = "lidar9000"
+    (tmp_path / "t" / "task.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="kinect"):
+        load_task(tmp_path / "t")
+    doc["scene"]["sensor"] = "kinect"
+    (tmp_path / "t" / "task.json").write_text(json.dumps(doc))
+    assert load_task(tmp_path / "t").sensor == "kinect"
+    with pytest.raises(InputError):
+        sensor_model("nope")
+
+
+def test_thin_holes_take_their_rim_and_wide_ones_stay_unseen():
+    intr = CameraIntrinsics(500, 500, 319.5, 239.5, 640, 480)
+    depth = np.full((480, 640), 2.0, np.float32)
+    depth[100:300, 200:206] = 0          # a 6 px band: a projector shadow beside an edge
+    depth[100:300, 400:480] = 0          # an 80 px wide patch: a surface that returned nothing
+    depth[200:300, 300:340] = 1.5        # something nearer beside the band's rim does not matter here
+    valid = depth > 0
+    _, d_old = free_space_depth(depth, valid, intr, 640)
+    _, d_new = free_space_depth(depth, valid, intr, 640, thin_px=sensor_model("kinect").hole_thin_px)
+    assert np.isnan(d_old[200, 203]) and d_new[200, 203] == pytest.approx(2.0)
+    assert np.isnan(d_new[200, 440])     # a wide hole is still unseen (the dark shelf board)
+
+
+def test_noise_margin_grows_with_range_squared():
+    k = sensor_model("kinect")
+    assert k.sigma_m(2.0) / k.sigma_m(1.0) == pytest.approx((k.sigma0_m + 4 * k.sigma_z2) / (k.sigma0_m + k.sigma_z2))
+    assert k.sigma_m(1.0) > sensor_model("zed").sigma_m(1.0)
