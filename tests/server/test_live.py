@@ -279,11 +279,12 @@ def test_non_loopback_bind_warns(tmp_path, scenes_dir):
     sp.start()
     try:
         out = sp.output()
-        assert "WARNING: binding to a non-loopback interface" in out and "generated, not configured" in out
+        assert "WARNING: binding beyond loopback: reads need a token too" in out and "generated, not configured" in out
         tok = out.split("#token=")[1].split()[0]
         assert len(tok) >= 24
         c = httpx.Client(base_url=sp.base)
         assert c.post("/api/v1/jobs", json={"scene_id": "demo-sample"}).status_code == 401
+        assert c.get("/api/v1/jobs").status_code == 401                     # reads need it too here
         assert c.post("/api/v1/jobs", json={"scene_id": "demo-sample"}, headers={"Authorization": f"Bearer {tok}"}).status_code == 202
     finally:
         sp.stop()
