@@ -90,147 +90,177 @@ def footprint_kernel(obj: ObjectGeometry, cell_m: float, margin_m: float) -> tup
     return k.astype(bool), int(half[0]), int(half[1])
 
 
-def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
-           cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0) -> Refinement:
-    """noise_m: depth noise (1 sigma, metres) on the marker's surface, from the grounding stage."""
-    p_init = np.asarray(p_init_world, float)
-    c = hmap.cell_m
-    kernel, ax, ay = footprint_kernel(obj, c, cfg.footprint_margin_m)
-    n = int(np.ceil(cfg.search_radius_m / c))
-    # local crop: candidate offsets [-n, n] around P_init's cell, plus the kernel's reach
+# ---------------------------------------------------------------------------------------------
+# The height maps below are all on the local crop around P_init, one value per cell, world z in
+# metres:
+#   seen_top_m      highest observed surface (the scene model's height map); NaN = never observed
+#   collision_top_m what the object's prism must clear: seen_top_m, raised to the top of the space
+#                   the camera did not see free when the scene model has visibility; -1e6 where
+#                   nothing was observed (nothing to collide with)
+#   support_top_m   what the object can rest on: seen_top_m, plus unseen cells filled from the lowest
+#                   seen surface nearby (occlusions); NaN = no support known
+@dataclass(frozen=True, eq=False)
+class _Crop:
+    seen_top_m: np.ndarray   # (rows, cols) float32
+    col0: int                # height-map column of crop column 0
+    row0: int                # height-map row of crop row 0
+    mid_col: int             # crop column of P_init's cell
+    mid_row: int             # crop row of P_init's cell
+
+    @property
+    def seen(self) -> np.ndarray:
+        return ~np.isnan(self.seen_top_m)
+
+
+@dataclass(frozen=True)
+class _Tolerances:
+    lift_m: float            # resting this much above P_init is still "at P_init"
+    contact_m: float         # a cell this close below the rest height touches the object
+    unseen_margin_m: float   # unseen space this close above a surface is not an obstacle
+
+
+@dataclass(frozen=True, eq=False)
+class _Candidates:
+    """Candidate offsets (cells) from P_init within the search radius, nearest first."""
+    off_x: np.ndarray        # (m,) cells
+    off_y: np.ndarray
+    rows: np.ndarray         # (m,) crop rows / columns of the base point at each candidate
+    cols: np.ndarray
+    rest_z_m: np.ndarray     # (m,) float64 rest height of the base at each candidate
+    known_frac: np.ndarray   # (m,) share of the footprint over cells with known support
+    fp_dy: np.ndarray        # (k,) footprint cells relative to the base point's kernel cell
+    fp_dx: np.ndarray
+    half_ext_cells: float    # the footprint's smaller half extent (cells), >= 1
+
+
+def _crop(hmap: HeightMap, p_init: np.ndarray, n: int, kernel: np.ndarray) -> _Crop:
+    """Candidate offsets [-n, n] around P_init's cell, plus the kernel's reach."""
     cx, cy = (int(v) for v in hmap.cell_of(p_init[0], p_init[1]))
     mx, my = n + kernel.shape[1], n + kernel.shape[0]
     ny_, nx_ = hmap.shape
-    H = np.full((2 * my + 1, 2 * mx + 1), np.nan, np.float32)
+    seen_top_m = np.full((2 * my + 1, 2 * mx + 1), np.nan, np.float32)
     sx0, sy0 = cx - mx, cy - my
     a0, a1 = max(0, sx0), min(nx_, cx + mx + 1)
     b0, b1 = max(0, sy0), min(ny_, cy + my + 1)
     if a0 < a1 and b0 < b1:
-        H[b0 - sy0:b1 - sy0, a0 - sx0:a1 - sx0] = hmap.height[b0:b1, a0:a1]
-    known = ~np.isnan(H)
+        seen_top_m[b0 - sy0:b1 - sy0, a0 - sx0:a1 - sx0] = hmap.height[b0:b1, a0:a1]
+    return _Crop(seen_top_m, sx0, sy0, mx, my)
+
+
+def _tolerances(cfg: RefineConfig, noise_m: float) -> _Tolerances:
     sigma = float(noise_m) if np.isfinite(noise_m) else 0.0
-    lift_tol = max(cfg.lift_tol_m, cfg.noise_sigmas * sigma)
-    contact_tol = max(cfg.contact_tol_m, cfg.noise_sigmas * sigma)
-    Hf = np.where(known, H, _NEG).astype(np.float32)
-    z_init = p_init[2]
-    # Visibility: the highest space in each column (up to free_column_m above the marker's surface)
-    # that the camera did not see free acts as an obstacle, so "lift until free" also lifts out of
-    # shadows. Cells within a margin above their observed surface are exempt (depth noise, and a
-    # ray grazing a surface sees little just above it).
-    top = None
-    if cfg.visibility and getattr(hmap, "has_visibility", False):
-        margin = max(cfg.unseen_margin_m, cfg.noise_sigmas * sigma)
-        lowest = float(np.nanmin(H)) if known.any() else z_init
-        # an empty cell's surface: its seen neighbours' (most empty cells are gaps between the
-        # sub-sampled depth points), else the lowest seen nearby, else the lowest in the crop
-        big = np.where(known, H, np.float32(1e6)).astype(np.float32)
-        near = cv2.erode(big, np.ones((5, 5), np.uint8))
-        r_f = max(1, int(round(cfg.fill_radius_m / c)))
-        wide = cv2.erode(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_f + 1, 2 * r_f + 1)))
-        base = np.where(known, H, np.where(near < 1e5, near, np.where(wide < 1e5, wide, min(lowest, z_init - cfg.max_drop_m))))
-        # the exemption follows the highest surface seen in the cell or next to it: a cell whose
-        # one sub-sampled reading is the floor, seen past a crate's open side, is still at the crate's top
-        base = np.maximum(base, cv2.dilate(np.where(known, H, _NEG).astype(np.float32), np.ones((3, 3), np.uint8)))
-        base = base.astype(np.float64) + margin
-        rows, cols = np.mgrid[0:H.shape[0], 0:H.shape[1]]
-        top = hmap.unseen_top(cols.ravel() + sx0, rows.ravel() + sy0, base.ravel(),
-                              z_init + lift_tol + cfg.free_column_m, cfg.visibility_step_m,
-                              z_fine=z_init + lift_tol + cfg.fine_column_m,
-                              fine_band_m=cfg.fine_column_m).reshape(H.shape)
-        Hv = np.where(np.isnan(top), Hf, np.maximum(Hf, top.astype(np.float32))).astype(np.float32)
-    else:
-        Hv = Hf
-    # Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
-    # continue the lower neighbouring surface. For *support* only, fill unseen cells within
-    # fill_radius_m of seen ones with the lowest seen height nearby; collision uses seen cells only,
-    # so no obstacle is ever invented or erased.
-    r_fill = int(round(cfg.fill_radius_m / c))
-    if r_fill > 0:
-        k_fill = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_fill + 1, 2 * r_fill + 1))
-        low = cv2.erode(np.where(known, H, np.float32(1e6)).astype(np.float32), k_fill)
-        fill = (low < 1e5) & ~known
-        if top is not None and fill.any():
-            # ...but not where the camera saw through that height (a point just below it is seen
-            # free): beyond a table's edge nothing is there; behind a box or between the sub-sampled
-            # depth points the ray ended on a surface instead
-            fy_, fx_ = np.nonzero(fill)
-            cxs, cys = hmap.cell_center(fx_ + sx0, fy_ + sy0)
-            below = low[fy_, fx_].astype(np.float64) - max(cfg.unseen_margin_m, cfg.noise_sigmas * sigma)
-            seen_through, _ = hmap.observed_free(np.stack([cxs, cys, below], 1))
-            fill[fy_[seen_through], fx_[seen_through]] = False
-        Hs = np.where(known, H, np.where(fill, low, np.nan)).astype(np.float32)
-    else:
-        Hs = H
-    known_s = ~np.isnan(Hs)
-    k8 = kernel.astype(np.uint8)
-    rest = cv2.dilate(Hv, k8, anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT, borderValue=float(_NEG))
-    known_cnt = cv2.filter2D(known_s.astype(np.float32), -1, kernel.astype(np.float32), anchor=(ax, ay),
-                             borderType=cv2.BORDER_CONSTANT)
-    n_fp = float(kernel.sum())
-    # candidate offsets (cells) sorted by distance from P_init
+    wide = cfg.noise_sigmas * sigma
+    return _Tolerances(max(cfg.lift_tol_m, wide), max(cfg.contact_tol_m, wide), max(cfg.unseen_margin_m, wide))
+
+
+def _seen_or_floor(crop: _Crop) -> np.ndarray:
+    """seen_top_m with never-observed cells at -1e6 (nothing to collide with there)."""
+    return np.where(crop.seen, crop.seen_top_m, _NEG).astype(np.float32)
+
+
+def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, cfg: RefineConfig) -> np.ndarray:
+    """Per cell, the highest z (up to free_column_m above the marker's surface) the camera did not
+    see free, NaN where the column was seen free. Cells within a margin above their observed surface
+    are exempt (depth noise, and a ray grazing a surface sees little just above it)."""
+    seen_m, known, c = crop.seen_top_m, crop.seen, hmap.cell_m
+    lowest = float(np.nanmin(seen_m)) if known.any() else z_init
+    # an empty cell's surface: its seen neighbours' (most empty cells are gaps between the
+    # sub-sampled depth points), else the lowest seen nearby, else the lowest in the crop
+    big = np.where(known, seen_m, np.float32(1e6)).astype(np.float32)
+    near = cv2.erode(big, np.ones((5, 5), np.uint8))
+    r_f = max(1, int(round(cfg.fill_radius_m / c)))
+    wide = cv2.erode(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_f + 1, 2 * r_f + 1)))
+    surface_m = np.where(known, seen_m, np.where(near < 1e5, near, np.where(wide < 1e5, wide,
+                                                                        min(lowest, z_init - cfg.max_drop_m))))
+    # the exemption follows the highest surface seen in the cell or next to it: a cell whose
+    # one sub-sampled reading is the floor, seen past a crate's open side, is still at the crate's top
+    surface_m = np.maximum(surface_m, cv2.dilate(np.where(known, seen_m, _NEG).astype(np.float32), np.ones((3, 3), np.uint8)))
+    exempt_to_m = surface_m.astype(np.float64) + tol.unseen_margin_m
+    rows, cols = np.mgrid[0:seen_m.shape[0], 0:seen_m.shape[1]]
+    return hmap.unseen_top(cols.ravel() + crop.col0, rows.ravel() + crop.row0, exempt_to_m.ravel(),
+                           z_init + tol.lift_m + cfg.free_column_m, cfg.visibility_step_m,
+                           z_fine=z_init + tol.lift_m + cfg.fine_column_m,
+                           fine_band_m=cfg.fine_column_m).reshape(seen_m.shape)
+
+
+def _support_tops(hmap: HeightMap, crop: _Crop, unseen_top_m: np.ndarray | None, tol: _Tolerances,
+                  cfg: RefineConfig) -> np.ndarray:
+    """Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
+    continue the lower neighbouring surface. For *support* only, fill unseen cells within
+    fill_radius_m of seen ones with the lowest seen height nearby; collision uses seen cells only,
+    so no obstacle is ever invented or erased."""
+    seen_m, known = crop.seen_top_m, crop.seen
+    r_fill = int(round(cfg.fill_radius_m / hmap.cell_m))
+    if r_fill <= 0:
+        return seen_m
+    k_fill = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_fill + 1, 2 * r_fill + 1))
+    low = cv2.erode(np.where(known, seen_m, np.float32(1e6)).astype(np.float32), k_fill)
+    fill = (low < 1e5) & ~known
+    if unseen_top_m is not None and fill.any():
+        # ...but not where the camera saw through that height (a point just below it is seen
+        # free): beyond a table's edge nothing is there; behind a box or between the sub-sampled
+        # depth points the ray ended on a surface instead
+        fy_, fx_ = np.nonzero(fill)
+        cxs, cys = hmap.cell_center(fx_ + crop.col0, fy_ + crop.row0)
+        below = low[fy_, fx_].astype(np.float64) - tol.unseen_margin_m
+        seen_through, _ = hmap.observed_free(np.stack([cxs, cys, below], 1))
+        fill[fy_[seen_through], fx_[seen_through]] = False
+    return np.where(known, seen_m, np.where(fill, low, np.nan)).astype(np.float32)
+
+
+def _rest_heights(top_m: np.ndarray, kernel: np.ndarray, ax: int, ay: int) -> np.ndarray:
+    """Rest height of the base at every crop cell: the highest top under the footprint there."""
+    return cv2.dilate(top_m, kernel.astype(np.uint8), anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT,
+                      borderValue=float(_NEG))
+
+
+def _candidates(crop: _Crop, collision_top_m: np.ndarray, support_top_m: np.ndarray, kernel: np.ndarray,
+                ax: int, ay: int, n: int) -> _Candidates:
+    rest = _rest_heights(collision_top_m, kernel, ax, ay)
+    known_cnt = cv2.filter2D((~np.isnan(support_top_m)).astype(np.float32), -1, kernel.astype(np.float32),
+                             anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT)
     oy, ox = np.mgrid[-n:n + 1, -n:n + 1]
     d2 = ox ** 2 + oy ** 2
     inside = d2 <= n * n
     ox, oy, d2 = ox[inside], oy[inside], d2[inside]
     order = np.argsort(d2, kind="stable")
     ox, oy = ox[order], oy[order]
-    ri, rj = my + oy, mx + ox               # rows/cols in the crop
-    rest_c = rest[ri, rj].astype(np.float64)
-    known_frac = known_cnt[ri, rj] / n_fp
+    ri, rj = crop.mid_row + oy, crop.mid_col + ox
     fy, fx = np.nonzero(kernel)
     fy, fx = fy - ay, fx - ax
-
     half_ext = max(1.0, float(min(np.abs(fx).max(), np.abs(fy).max())))
+    return _Candidates(ox, oy, ri, rj, rest[ri, rj].astype(np.float64), known_cnt[ri, rj] / float(kernel.sum()),
+                       fy, fx, half_ext)
 
-    def support(idx: np.ndarray) -> np.ndarray:
-        """Support score per candidate (0 when unstable).
 
-        Supported share of the observed footprint cells, zeroed when the touching cells' centroid is
-        far from the base point: an object resting on one wall or edge tips over."""
-        vals = Hs[ri[idx, None] + fy[None, :], rj[idx, None] + fx[None, :]]   # (m, n_fp)
-        obs = ~np.isnan(vals)
-        touch = obs & (vals >= rest_c[idx, None] - contact_tol)
-        nt = touch.sum(1)
-        frac = nt / np.maximum(1, obs.sum(1))
-        cxm = (touch * fx[None, :]).sum(1) / np.maximum(1, nt)
-        cym = (touch * fy[None, :]).sum(1) / np.maximum(1, nt)
-        return np.where(np.hypot(cxm, cym) <= cfg.max_support_offset * half_ext, frac, 0.0)
+def _support(cd: _Candidates, support_top_m: np.ndarray, idx: np.ndarray, tol: _Tolerances,
+             cfg: RefineConfig) -> np.ndarray:
+    """Support score per candidate (0 when unstable).
 
-    rest_seen_cache: list = []
+    Supported share of the observed footprint cells, zeroed when the touching cells' centroid is
+    far from the base point: an object resting on one wall or edge tips over."""
+    vals = support_top_m[cd.rows[idx, None] + cd.fp_dy[None, :], cd.cols[idx, None] + cd.fp_dx[None, :]]  # (m, k)
+    obs = ~np.isnan(vals)
+    touch = obs & (vals >= cd.rest_z_m[idx, None] - tol.contact_m)
+    nt = touch.sum(1)
+    frac = nt / np.maximum(1, obs.sum(1))
+    cxm = (touch * cd.fp_dx[None, :]).sum(1) / np.maximum(1, nt)
+    cym = (touch * cd.fp_dy[None, :]).sum(1) / np.maximum(1, nt)
+    return np.where(np.hypot(cxm, cym) <= cfg.max_support_offset * cd.half_ext_cells, frac, 0.0)
 
-    def rest_seen_at(i) -> np.ndarray:
-        """Rest height from the observed surfaces alone (what the map said before visibility)."""
-        if not rest_seen_cache:
-            rest_seen_cache.append(cv2.dilate(Hf, k8, anchor=(ax, ay), borderType=cv2.BORDER_CONSTANT,
-                                              borderValue=float(_NEG))[ri, rj].astype(np.float64))
-        return rest_seen_cache[0][i]
 
-    def _hidden_candidate() -> str:
-        """Why the search found nothing, when spots that look free were all in unseen space."""
-        rs = rest_seen_at(slice(None))
-        cand = np.nonzero((rs <= z_init + lift_tol) & (rest_c > z_init + lift_tol) & (known_frac >= cfg.min_known_frac)
-                          & (rs > float(_NEG) / 2))[0]
-        if not len(cand):
-            return ""
-        i = int(cand[0])
-        if i == 0:
-            return ("; the space above the object at the marker is where the scene camera could not see (hidden "
-                    "behind something nearer), so the descent there is not known to be free")
-        dz = (rs[i] - z_init) * 100
-        return (f"; the nearest spot that looks free, {np.hypot(ox[i], oy[i]) * c * 100:.1f} cm away and "
-                f"{abs(dz):.0f} cm {'below' if dz < 0 else 'above'} the marker's surface, is where the scene camera could "
-                "not see (hidden behind something nearer), so the space above it is unknown")
+def _contact_z(cd: _Candidates, crop: _Crop, i: int, tol: _Tolerances) -> float:
+    """Median height of the seen cells the object touches at candidate i (robust to noise)."""
+    vals = crop.seen_top_m[cd.rows[i] + cd.fp_dy, cd.cols[i] + cd.fp_dx]
+    t = ~np.isnan(vals) & (vals >= cd.rest_z_m[i] - tol.contact_m)
+    return float(np.median(vals[t])) if t.any() else float(cd.rest_z_m[i])
 
-    def contact_z(i: int) -> float:
-        """Median height of the seen cells the object touches at candidate i (robust to noise)."""
-        vals = H[ri[i] + fy, rj[i] + fx]
-        t = ~np.isnan(vals) & (vals >= rest_c[i] - contact_tol)
-        return float(np.median(vals[t])) if t.any() else float(rest_c[i])
 
-    sup0 = support(np.array([0]))
-    rest0, kn0 = rest_c[0], known_frac[0]
-    if kn0 < cfg.min_known_frac or rest0 <= float(_NEG) / 2:
-        seen0 = float(np.mean(~np.isnan(H[my + fy, mx + fx])))
+def _check_at_p_init(cd: _Candidates, crop: _Crop, z_init: float, cfg: RefineConfig) -> None:
+    """off_surface when nothing observed, or nothing near P_init's height, lies under the object there."""
+    rest0 = cd.rest_z_m[0]
+    if cd.known_frac[0] < cfg.min_known_frac or rest0 <= float(_NEG) / 2:
+        seen0 = float(np.mean(crop.seen[crop.mid_row + cd.fp_dy, crop.mid_col + cd.fp_dx]))
         raise StageFailure(Status.OFF_SURFACE, f"no observed surface under the object at P_init (only {seen0:.0%} of "
                                                "its footprint was seen by the scene camera): the point is off the "
                                                "mapped scene - pick a point on a surface the camera sees")
@@ -238,48 +268,109 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         raise StageFailure(Status.OFF_SURFACE, f"nothing supports the object at P_init: the highest surface under it is "
                                                f"{(z_init - rest0) * 100:.0f} cm lower (the marker is on a vertical face or "
                                                "floats in the air) - pick a point on a horizontal surface")
-    ok0 = rest0 <= z_init + lift_tol and sup0[0] >= cfg.min_support_frac
-    if ok0:
-        best, frac, searched = 0, sup0[0], False
+
+
+def _nearest_supported(cd: _Candidates, support_top_m: np.ndarray, z_init: float, tol: _Tolerances,
+                       cfg: RefineConfig) -> tuple[int, float] | None:
+    """The nearest candidate that rests no higher than P_init + lift tolerance, supported; None if none."""
+    cand = np.nonzero((cd.rest_z_m <= z_init + tol.lift_m) & (cd.known_frac >= cfg.min_known_frac)
+                      & (cd.rest_z_m > float(_NEG) / 2))[0]
+    for chunk in np.array_split(cand, max(1, len(cand) // 64)) if len(cand) else []:
+        fr = _support(cd, support_top_m, chunk, tol, cfg)
+        good = np.nonzero(fr >= cfg.min_support_frac)[0]
+        if len(good):
+            return int(chunk[good[0]]), fr[good[0]]
+    return None
+
+
+def _no_free_point(cd: _Candidates, crop: _Crop, kernel: np.ndarray, ax: int, ay: int, sup0: float, z_init: float,
+                   tol: _Tolerances, has_unseen: bool, cell_m: float, cfg: RefineConfig) -> StageFailure:
+    rest0 = cd.rest_z_m[0]
+    why = "lifted" if rest0 > z_init + tol.lift_m else "unsupported"
+    hidden = ""
+    if has_unseen:
+        # rest heights from the observed surfaces alone (what the map said before visibility)
+        rest_seen = _rest_heights(_seen_or_floor(crop), kernel, ax, ay)[cd.rows, cd.cols].astype(np.float64)
+        if rest0 > z_init + tol.lift_m and rest_seen[0] <= z_init + tol.lift_m:
+            why = "lifted out of space the camera did not see"
+        hidden = _hidden_note(cd, rest_seen, z_init, tol, cell_m, cfg)
+    return StageFailure(Status.NO_COLLISION_FREE_POINT,
+                        f"no collision-free, supported spot for the object within {cfg.search_radius_m * 100:.0f} cm "
+                        f"of the marker (at the marker it would be {why}: resting "
+                        f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0:.0%} supported){hidden} - "
+                        "choose another point")
+
+
+def _hidden_note(cd: _Candidates, rest_seen: np.ndarray, z_init: float, tol: _Tolerances, cell_m: float,
+                 cfg: RefineConfig) -> str:
+    """Why the search found nothing, when spots that look free were all in unseen space."""
+    cand = np.nonzero((rest_seen <= z_init + tol.lift_m) & (cd.rest_z_m > z_init + tol.lift_m)
+                      & (cd.known_frac >= cfg.min_known_frac) & (rest_seen > float(_NEG) / 2))[0]
+    if not len(cand):
+        return ""
+    i = int(cand[0])
+    if i == 0:
+        return ("; the space above the object at the marker is where the scene camera could not see (hidden "
+                "behind something nearer), so the descent there is not known to be free")
+    dz = (rest_seen[i] - z_init) * 100
+    return (f"; the nearest spot that looks free, {np.hypot(cd.off_x[i], cd.off_y[i]) * cell_m * 100:.1f} cm away and "
+            f"{abs(dz):.0f} cm {'below' if dz < 0 else 'above'} the marker's surface, is where the scene camera could "
+            "not see (hidden behind something nearer), so the space above it is unknown")
+
+
+def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
+           cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0) -> Refinement:
+    """noise_m: depth noise (1 sigma, metres) on the marker's surface, from the grounding stage."""
+    p_init = np.asarray(p_init_world, float)
+    c = hmap.cell_m
+    z_init = p_init[2]
+    kernel, ax, ay = footprint_kernel(obj, c, cfg.footprint_margin_m)
+    n = int(np.ceil(cfg.search_radius_m / c))
+    crop = _crop(hmap, p_init, n, kernel)
+    tol = _tolerances(cfg, noise_m)
+    # Visibility: the highest space in each column that the camera did not see free acts as an
+    # obstacle, so "lift until free" also lifts out of shadows.
+    unseen_top_m = None
+    collision_top_m = _seen_or_floor(crop)
+    if cfg.visibility and getattr(hmap, "has_visibility", False):
+        unseen_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg)
+        collision_top_m = np.where(np.isnan(unseen_top_m), collision_top_m,
+                                   np.maximum(collision_top_m, unseen_top_m.astype(np.float32))).astype(np.float32)
+    support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg)
+    cd = _candidates(crop, collision_top_m, support_top_m, kernel, ax, ay, n)
+
+    sup0 = _support(cd, support_top_m, np.array([0]), tol, cfg)[0]
+    _check_at_p_init(cd, crop, z_init, cfg)
+    searched = not (cd.rest_z_m[0] <= z_init + tol.lift_m and sup0 >= cfg.min_support_frac)
+    if not searched:
+        best, frac = 0, sup0
     else:
-        cand = np.nonzero((rest_c <= z_init + lift_tol) & (known_frac >= cfg.min_known_frac)
-                          & (rest_c > float(_NEG) / 2))[0]
-        best = None
-        for chunk in np.array_split(cand, max(1, len(cand) // 64)) if len(cand) else []:
-            fr = support(chunk)
-            good = np.nonzero(fr >= cfg.min_support_frac)[0]
-            if len(good):
-                best, frac = int(chunk[good[0]]), fr[good[0]]
-                break
-        if best is None:
-            why = "lifted" if rest0 > z_init + lift_tol else "unsupported"
-            if top is not None and rest0 > z_init + lift_tol and rest_seen_at(0) <= z_init + lift_tol:
-                why = "lifted out of space the camera did not see"
-            hidden = "" if top is None else _hidden_candidate()
-            raise StageFailure(Status.NO_COLLISION_FREE_POINT,
-                               f"no collision-free, supported spot for the object within {cfg.search_radius_m * 100:.0f} cm "
-                               f"of the marker (at the marker it would be {why}: resting "
-                               f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0[0]:.0%} supported){hidden} - "
-                               "choose another point")
-        searched = True
-    dx, dy = ox[best] * c, oy[best] * c
-    z_star = contact_z(best)
-    if not searched and abs(z_star - z_init) <= contact_tol:
+        found = _nearest_supported(cd, support_top_m, z_init, tol, cfg)
+        if found is None:
+            raise _no_free_point(cd, crop, kernel, ax, ay, sup0, z_init, tol, unseen_top_m is not None, c, cfg)
+        best, frac = found
+    return _result(obj, p_init, cd, crop, best, frac, searched, tol, unseen_top_m is not None, c)
+
+
+def _result(obj: ObjectGeometry, p_init: np.ndarray, cd: _Candidates, crop: _Crop, best: int, frac: float,
+            searched: bool, tol: _Tolerances, has_unseen: bool, cell_m: float) -> Refinement:
+    z_init = p_init[2]
+    dx, dy = cd.off_x[best] * cell_m, cd.off_y[best] * cell_m
+    z_star = _contact_z(cd, crop, best, tol)
+    if not searched and abs(z_star - z_init) <= tol.contact_m:
         z_star = z_init  # resting on the marker's own surface: its median depth beats a max of cells
     p_star = np.array([p_init[0] + dx, p_init[1] + dy, z_star])
-    offset = p_star - p_init
-    t = p_star - obj.base_point_world
     msg = ("placed at the marker" if not searched else
            f"moved {np.hypot(dx, dy) * 100:.1f} cm sideways to the nearest collision-free, supported spot")
     if abs(z_star - z_init) > obj.height_m:
         # another surface: allowed only because the column down to it was seen free (unseen space
         # lifts the rest height); say so, it is not where the marker was
-        msg += (f", on another surface {abs(z_star - z_init) * 100:.0f} cm {'below' if z_star < z_init else 'above'} the "
-                "marker's (the camera saw the space down to it free)")
-        if top is None:
+        where = f"{abs(z_star - z_init) * 100:.0f} cm {'below' if z_star < z_init else 'above'} the marker's"
+        msg += f", on another surface {where} (the camera saw the space down to it free)"
+        if not has_unseen:
             raise StageFailure(Status.NO_COLLISION_FREE_POINT,
-                               f"the nearest free, supported spot is on another surface {abs(z_star - z_init) * 100:.0f} cm "
-                               f"{'below' if z_star < z_init else 'above'} the marker's, and the scene model has no "
-                               "visibility to tell whether the column down to it is free - choose another point")
-    return Refinement(p_star_world=p_star, offset_m=offset, support_frac=float(frac), known_frac=float(known_frac[best]),
-                      searched=searched, n_candidates=int(len(rest_c)), message=msg, p_object_world=obj.p_world + t)
+                               f"the nearest free, supported spot is on another surface {where}, and the scene model "
+                               "has no visibility to tell whether the column down to it is free - choose another point")
+    return Refinement(p_star_world=p_star, offset_m=p_star - p_init, support_frac=float(frac),
+                      known_frac=float(cd.known_frac[best]), searched=searched, n_candidates=int(len(cd.rest_z_m)),
+                      message=msg, p_object_world=obj.p_world + (p_star - obj.base_point_world))
