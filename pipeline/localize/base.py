@@ -1,13 +1,13 @@
 """The Localizer interface, its result type and the backend registry."""
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import InputError, Status
+from .. import registry
+from ..errors import Status
 
 
 @dataclass
@@ -61,49 +61,74 @@ class Localizer(Protocol):
     async def localize(self, image_rgb: np.ndarray, instruction: str, **context: Any) -> LocalizationResult: ...
 
 
-# name -> "module:attr" (lazy) or a factory. Backends in other modules add themselves here.
-_REGISTRY: dict[str, str | Callable[..., Localizer]] = {
-    "click": "pipeline.localize.click:ClickLocalizer",
+_LOC = "localizer"
+_S = "pipeline.localize.settings:"
+_O = "pipeline.localize.options:"
+_HTTP = ("settings", "transport", "marker_config")   # in-process objects an HTTP backend also takes
+# name, factory, config class, family, description
+_BACKENDS = [
+    ("click", "pipeline.localize.click:ClickLocalizer", _O + "ClickOptions", "click",
+     "the operator's click (User-Click baseline)"),
     # image-edit backends (pipeline/localize/editors)
-    "gemini": "pipeline.localize.editors.gemini:GeminiEditLocalizer",
-    "openai": "pipeline.localize.editors.openai:OpenAIEditLocalizer",
-    "fal": "pipeline.localize.editors.fal:FalEditLocalizer",
-    "replicate": "pipeline.localize.editors.replicate:ReplicateEditLocalizer",
-    "http": "pipeline.localize.editors.http:HttpEditLocalizer",
-    "replay": "pipeline.localize.editors.replay:ReplayLocalizer",
+    ("gemini", "pipeline.localize.editors.gemini:GeminiEditLocalizer", _S + "GeminiSettings", "editor",
+     "Gemini image edit (Nano Banana Pro by default)"),
+    ("openai", "pipeline.localize.editors.openai:OpenAIEditLocalizer", _S + "OpenAISettings", "editor",
+     "OpenAI Images edits (gpt-image-1 family)"),
+    ("fal", "pipeline.localize.editors.fal:FalEditLocalizer", _S + "FalSettings", "editor",
+     "fal.ai queue (model selects Qwen-Image-Edit / FLUX Kontext / Kling)"),
+    ("replicate", "pipeline.localize.editors.replicate:ReplicateEditLocalizer", _S + "ReplicateSettings", "editor",
+     "Replicate predictions (flux-kontext-pro, qwen-image-edit-plus)"),
+    ("http", "pipeline.localize.editors.http:HttpEditLocalizer", _S + "HttpEditSettings", "editor",
+     "self-hosted editor (scripts/serve_diffusers_editor.py)"),
+    ("replay", "pipeline.localize.editors.replay:ReplayLocalizer", _O + "ReplayOptions", "replay",
+     "stored edits of an earlier run (needs folder=...)"),
     # pointing backends (pipeline/localize/pointers)
-    "gemini-er": "pipeline.localize.pointers.gemini_er:GeminiERPointLocalizer",
-    "molmo": "pipeline.localize.pointers.molmo:MolmoPointLocalizer",
-    "robopoint": "pipeline.localize.pointers.robopoint:RoboPointLocalizer",
+    ("gemini-er", "pipeline.localize.pointers.gemini_er:GeminiERPointLocalizer", _O + "GeminiEROptions", "pointer",
+     "pointing: Gemini Robotics-ER, [y, x] in 0-1000"),
+    ("molmo", "pipeline.localize.pointers.molmo:MolmoPointLocalizer", _O + "MolmoOptions", "pointer",
+     "pointing: Molmo-style <point x y> in percent (OpenAI-compatible server)"),
+    ("robopoint", "pipeline.localize.pointers.robopoint:RoboPointLocalizer", _O + "RoboPointOptions", "pointer",
+     "pointing: RoboPoint-style [(x, y)] normalised (OpenAI-compatible server)"),
     # N samples of any backend, clustered
-    "consensus": "pipeline.localize.consensus:ConsensusLocalizer",
+    ("consensus", "pipeline.localize.consensus:ConsensusLocalizer", _O + "ConsensusOptions", "consensus",
+     "N samples of another backend, clustered (backend=..., n=...)"),
     # aliases: a backend with its model preset
-    "nano-banana-pro": "pipeline.localize.editors.gemini:nano_banana_pro",
-    "nano-banana": "pipeline.localize.editors.gemini:nano_banana",
-    "gpt-image": "pipeline.localize.editors.openai:OpenAIEditLocalizer",
-    "qwen-image-edit": "pipeline.localize.editors.fal:qwen_image_edit",
-    "qwen-image-edit-plus": "pipeline.localize.editors.fal:qwen_image_edit_plus",
-    "flux-kontext": "pipeline.localize.editors.fal:flux_kontext",
-    "kling": "pipeline.localize.editors.fal:kling",
-    "replicate-flux-kontext": "pipeline.localize.editors.replicate:flux_kontext_pro",
-    "replicate-qwen-image-edit": "pipeline.localize.editors.replicate:qwen_image_edit_plus",
-}
+    ("nano-banana-pro", "pipeline.localize.editors.gemini:nano_banana_pro", _S + "GeminiSettings", "editor",
+     "alias: gemini, model gemini-3-pro-image-preview"),
+    ("nano-banana", "pipeline.localize.editors.gemini:nano_banana", _S + "GeminiSettings", "editor",
+     "alias: gemini, model gemini-2.5-flash-image"),
+    ("gpt-image", "pipeline.localize.editors.openai:OpenAIEditLocalizer", _S + "OpenAISettings", "editor",
+     "alias: openai"),
+    ("qwen-image-edit", "pipeline.localize.editors.fal:qwen_image_edit", _S + "FalSettings", "editor",
+     "alias: fal, fal-ai/qwen-image-edit"),
+    ("qwen-image-edit-plus", "pipeline.localize.editors.fal:qwen_image_edit_plus", _S + "FalSettings", "editor",
+     "alias: fal, fal-ai/qwen-image-edit-plus"),
+    ("flux-kontext", "pipeline.localize.editors.fal:flux_kontext", _S + "FalSettings", "editor",
+     "alias: fal, fal-ai/flux-pro/kontext"),
+    ("kling", "pipeline.localize.editors.fal:kling", _S + "FalSettings", "editor", "alias: fal, fal-ai/kling-image/o1"),
+    ("replicate-flux-kontext", "pipeline.localize.editors.replicate:flux_kontext_pro", _S + "ReplicateSettings",
+     "editor", "alias: replicate, black-forest-labs/flux-kontext-pro"),
+    ("replicate-qwen-image-edit", "pipeline.localize.editors.replicate:qwen_image_edit_plus", _S + "ReplicateSettings",
+     "editor", "alias: replicate, qwen/qwen-image-edit-plus"),
+]
+_PASSTHROUGH = {"editor": _HTTP, "pointer": ("settings", "transport"), "replay": ("marker_config",), "click": (),
+                "consensus": ()}
+for _name, _target, _config, _family, _desc in _BACKENDS:
+    registry.register(registry.Backend(_LOC, _name, _target, _config, _desc, _family, _PASSTHROUGH[_family],
+                                       needs_options=_family in ("click", "replay", "consensus")))
 
 
-def register_localizer(name: str, factory: str | Callable[..., Localizer]) -> None:
+def register_localizer(name: str, factory: str | Callable[..., Localizer], config: str | type | None = None,
+                       description: str = "", family: str = "editor") -> None:
     """Register a backend factory (a callable, or 'module:attr' imported on first use)."""
-    _REGISTRY[name] = factory
+    registry.register(registry.Backend(_LOC, name, factory, config or registry.AnyOptions, description, family))
 
 
 def available_localizers() -> list[str]:
-    return sorted(_REGISTRY)
+    return registry.names(_LOC)
 
 
 def get_localizer(name: str, **config: Any) -> Localizer:
-    if name not in _REGISTRY:
-        raise InputError("localizer", f"unknown backend {name!r}; available: {', '.join(available_localizers())}")
-    factory = _REGISTRY[name]
-    if isinstance(factory, str):
-        mod, attr = factory.split(":")
-        factory = getattr(importlib.import_module(mod), attr)
-    return factory(**config)
+    """The backend built with config as given: each validates its own settings, and ignores keys it
+    does not know (the server refuses those first; registry.validate_options is the strict check)."""
+    return registry.factory(_LOC, name)(**config)

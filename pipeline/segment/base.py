@@ -8,13 +8,13 @@ status with an actionable message, never an exception; a malformed prompt is an 
 """
 from __future__ import annotations
 
-import importlib
 import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from .. import registry
 from ..errors import InputError, Status
 from ..geometry import RGBDFrame
 
@@ -127,37 +127,37 @@ class Segmenter(Protocol):
     async def segment(self, frame: RGBDFrame, prompt: SegmentPrompt) -> SegmentationResult: ...
 
 
-# name -> "module:attr" (lazy) or a factory.
-_REGISTRY: dict[str, str | Callable[..., Segmenter]] = {
-    "tabletop": "pipeline.segment.tabletop:TabletopSegmenter",
-    "sam-http": "pipeline.segment.sam_http:SamHttpSegmenter",
-    "sam": "pipeline.segment.sam:SamSegmenter",
-}
+_SEG = "segmenter"
+for _name, _target, _config, _desc, _passthrough in (
+        ("tabletop", "pipeline.segment.tabletop:TabletopSegmenter", "pipeline.segment.tabletop:TabletopConfig",
+         "geometric: support plane, clusters above it, GrabCut (CPU)", ()),
+        ("sam-http", "pipeline.segment.sam_http:SamHttpSegmenter", "pipeline.segment.options:SamHttpOptions",
+         "a client of scripts/serve_sam.py (SAM 3 on a GPU machine)", ()),
+        ("sam", "pipeline.segment.sam:SamSegmenter", "pipeline.segment.options:SamOptions",
+         "SAM 3 / SAM 2 in-process through transformers", ("engine",))):
+    registry.register(registry.Backend(_SEG, _name, _target, _config, _desc, passthrough=_passthrough))
 DEFAULT_SEGMENTER = "tabletop"
 
 
-def register_segmenter(name: str, factory: str | Callable[..., Segmenter]) -> None:
-    """Register a backend factory (a callable, or 'module:attr' imported on first use)."""
-    _REGISTRY[name] = factory
+def register_segmenter(name: str, factory: str | Callable[..., Segmenter], config: str | type | None = None,
+                       description: str = "") -> None:
+    """Register a backend factory (a callable, or 'module:attr' imported on first use); without a
+    config class its factory gets whatever options it is given."""
+    registry.register(registry.Backend(_SEG, name, factory, config or registry.AnyOptions, description))
 
 
 def available_segmenters() -> list[str]:
-    return sorted(_REGISTRY)
+    return registry.names(_SEG)
 
 
 def get_segmenter(name: str, **config: Any) -> Segmenter:
-    if name not in _REGISTRY:
-        raise InputError("segmenter", f"unknown backend {name!r}; available: {', '.join(available_segmenters())}")
-    factory = _REGISTRY[name]
-    if isinstance(factory, str):
-        mod, attr = factory.split(":")
-        factory = getattr(importlib.import_module(mod), attr)
-    return factory(**config)
+    """The backend, its options validated by its config class (InputError naming a bad one)."""
+    return registry.create(_SEG, name, **config)
 
 
 def segmenter_configured(name: str) -> tuple[bool, str]:
     """(usable here?, why not). Cheap: checks imports and settings, loads no model."""
-    if name not in _REGISTRY:
+    if name not in available_segmenters():
         return False, f"unknown backend {name!r}; available: {', '.join(available_segmenters())}"
     if name == "tabletop":
         return True, ""

@@ -9,11 +9,7 @@ import time
 
 import numpy as np
 
-from .base import PoseSource, PoseSourceError, VehicleEstimate, cov21, euler_to_quat, geodetic_to_ned, quat_to_euler
-from .registry import register
-
-register("vehicle")(VehicleEstimate)
-
+from .base import PoseSource, PoseSourceError, cov21, euler_to_quat, geodetic_to_ned, quat_to_euler
 
 class _MocapForwarder(PoseSource):
     """Shared part: send one pose (NED, rad) to PX4 as VISION_POSITION_ESTIMATE via MAVSDK Mocap."""
@@ -92,7 +88,6 @@ def _untruncate(v: float) -> float:
     return v + 0.5 if v > 0 else v - 0.5 if v < 0 else v
 
 
-@register("sitl-truth")
 class SitlTruth(_MocapForwarder):
     """PX4 SITL's ground truth (HIL_STATE_QUATERNION, asked for at rate_hz) + white noise of sigma_m /
     sigma_rad, forwarded as motion capture. The frame is local NED about SIH's origin
@@ -229,7 +224,6 @@ class SitlTruth(_MocapForwarder):
         self.forward_odometry(self._link, p, a, v_ned, self.sigma_v_declared)
 
 
-@register("udp-pose")
 class UdpPose(_MocapForwarder):
     """A motion-capture / VIO bridge sends JSON datagrams to 127.0.0.1:port (default 14600):
     {"p_ned": [n, e, d], "rpy": [roll, pitch, yaw]} (metres / rad, the lab frame as local NED)

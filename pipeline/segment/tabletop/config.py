@@ -1,11 +1,17 @@
 """The tabletop segmenter's options."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict
 
 
-@dataclass(frozen=True)
-class TabletopConfig:
+class TabletopConfig(BaseModel):
+    """Validated: CLI and API values arrive as strings ("0.5", "false") and are coerced by type;
+    an unknown option or a wrong type is refused naming the field."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
     plane_dist_m: float = 0.008       # RANSAC inlier distance
     plane_iters: int = 60
     plane_points: int = 8000          # RANSAC on about this many pixels (a regular subsample) ...
@@ -14,7 +20,7 @@ class TabletopConfig:
     min_plane_frac: float = 0.04      # of the sampled points; smaller planes are object faces
     min_local_plane_frac: float = 0.12  # the same in the window around the prompt
     up_max_angle_deg: float = 20.0    # the support's normal within this of up (world +z, or the largest plane's)
-    use_gravity: str | bool = "auto"  # auto: when T_world_cam is not the identity
+    use_gravity: Literal["auto"] | bool = "auto"  # auto: when T_world_cam is not the identity
     min_height_m: tuple[float, float] = (0.004, 0.015)   # adaptive above-plane threshold, clamped
     max_height_m: float = 1.0
     on_plane_gap_m: float = 0.08      # a click on a plane with the next support this far below: on the table

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import asyncio
 import time
-from dataclasses import replace
 from typing import Any, ClassVar
 
 import cv2
@@ -27,20 +26,8 @@ class TabletopSegmenter:
     name: ClassVar[str] = NAME
 
     def __init__(self, **config: Any):
-        fields = TabletopConfig.__dataclass_fields__
-        unknown = set(config) - set(fields)
-        if unknown:
-            from ...errors import InputError
-            raise InputError("segmenter.tabletop", f"unknown option(s) {sorted(unknown)}; known: {', '.join(fields)}")
-        cfg = TabletopConfig()
-        for k, v in config.items():   # CLI/API values arrive as strings
-            t = type(getattr(cfg, k))
-            if isinstance(v, str) and t in (int, float):
-                v = t(v)
-            elif isinstance(v, str) and t is bool:
-                v = v.lower() in ("1", "true", "yes", "on")
-            cfg = replace(cfg, **{k: v})
-        self.config = cfg
+        from ...registry import validate_options
+        self.config = TabletopConfig(**validate_options("segmenter", NAME, config))
 
     async def segment(self, frame: RGBDFrame, prompt: SegmentPrompt) -> SegmentationResult:
         # ~0.1 s of CPU: off the event loop so an API serving other requests stays responsive
