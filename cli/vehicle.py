@@ -7,7 +7,7 @@ import sys
 
 
 def register(sub) -> None:
-    from vehicle.sim.vehicle_sim import add_arguments  # light: argparse only, no MAVSDK
+    from vehicle.sim.cli import add_arguments  # light: argparse only, no MAVSDK or pymavlink
 
     p = sub.add_parser("sim-vehicle", help="run the simulated PX4 quadrotor (MAVLink over UDP)",
                        description="Simulated PX4 quadrotor: sends MAVLink to 127.0.0.1:PORT, where MAVSDK listens "
@@ -71,7 +71,7 @@ def _pose_options(args) -> dict:
 
 
 def _sim_vehicle(args) -> int:
-    from vehicle.sim.vehicle_sim import run_from_args
+    from vehicle.sim.cli import run_from_args
     return run_from_args(args)
 
 

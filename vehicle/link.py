@@ -16,17 +16,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-MAV_RESULT = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-              5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY",
-              9: "COMMAND_UNSUPPORTED_MAV_FRAME"}
-RESULT_ACCEPTED, RESULT_IN_PROGRESS = 0, 5
-
-MAV_CMD_DO_GRIPPER = 211
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-GRIPPER_ACTION_RELEASE, GRIPPER_ACTION_GRAB = 0, 1
-
-MSG_ID = {"LOCAL_POSITION_NED": 32, "POSITION_TARGET_LOCAL_NED": 85, "HIL_STATE_QUATERNION": 115,
-          "ESTIMATOR_STATUS": 230, "ODOMETRY": 331}
+from .mavsdk_sync import sync_plugin
+from .px4 import (GRIPPER_ACTION_GRAB, GRIPPER_ACTION_RELEASE, MAV_CMD_DO_GRIPPER,  # noqa: F401 - re-exported
+                  MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT, MSG_ID, RESULT_ACCEPTED, RESULT_IN_PROGRESS)
 
 
 class CommandFailed(Exception):
@@ -84,7 +76,7 @@ class MavLink:
             f["_system_id"] = m.system_id
             f["_t_rx_s"] = time.monotonic()
             on_message(f)
-        self._sync_subs.append(self._md._plugin.subscribe_message(name, cb))
+        self._sync_subs.append(sync_plugin(self._md).subscribe_message(name, cb))
 
     async def _ack_reader(self) -> None:
         async for m in self._md.subscribe_message("COMMAND_ACK"):
@@ -106,8 +98,8 @@ class MavLink:
         """send() without the event loop: for MAVSDK's callback thread (a pose forwarded the moment
         the truth arrives)."""
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
-        self._md._plugin.send_message(MavlinkMessage(name, 0, 0, self.target_system, self.target_component,
-                                                     json.dumps(fields)))
+        sync_plugin(self._md).send_message(MavlinkMessage(name, 0, 0, self.target_system, self.target_component,
+                                                          json.dumps(fields)))
 
     async def command_long(self, command: int, params=(), timeout_s: float = 5.0, resend_s: float = 0.5,
                            max_sends: int = 4) -> CommandOutcome:
@@ -164,7 +156,7 @@ class MavLink:
         self._tasks.clear()
         for h in self._sync_subs:
             try:
-                self._md._plugin.unsubscribe_message(h)
+                sync_plugin(self._md).unsubscribe_message(h)
             except Exception:  # noqa: BLE001 - already gone with the plugin
                 pass
         self._sync_subs.clear()

@@ -9,6 +9,8 @@ import time
 
 import numpy as np
 
+from ..mavsdk_sync import sync_system
+from ..px4 import MAV_CMD_REQUEST_MESSAGE, MAV_FRAME_LOCAL_NED, MSG_ID
 from .base import PoseSource, PoseSourceError, VehicleEstimate, cov21, euler_to_quat, geodetic_to_ned, quat_to_euler
 from .registry import register
 
@@ -28,7 +30,7 @@ class _MocapForwarder(PoseSource):
 
     def _open(self, system) -> None:
         from mavsdk.plugins.mocap import Mocap
-        self._mocap = Mocap(system._system)
+        self._mocap = Mocap(sync_system(system))  # synchronous: forward() runs on MAVSDK's callback thread
 
     def forward_odometry(self, link, p_ned, rpy, v_ned, sigma_v_m_s: float) -> None:
         """Position + attitude + velocity as one ODOMETRY message through the raw link: pose and
@@ -39,7 +41,7 @@ class _MocapForwarder(PoseSource):
         IMU integral, which is what PX4's velocity loop acts on: without it SIH hovers 10-30 cm off."""
         vp, va, vv = self.sigma_m ** 2, self.sigma_rad ** 2, sigma_v_m_s ** 2
         q, pc, vc = euler_to_quat(rpy), cov21((vp, vp, vp, va, va, va)), cov21((vv, vv, vv, 0.0, 0.0, 0.0))
-        fields = {"time_usec": 0, "frame_id": 1, "child_frame_id": 1,
+        fields = {"time_usec": 0, "frame_id": MAV_FRAME_LOCAL_NED, "child_frame_id": MAV_FRAME_LOCAL_NED,
                   "x": float(p_ned[0]), "y": float(p_ned[1]), "z": float(p_ned[2]), "q": q,
                   "vx": float(v_ned[0]), "vy": float(v_ned[1]), "vz": float(v_ned[2]),
                   "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": 0.0,
@@ -204,7 +206,7 @@ class SitlTruth(_MocapForwarder):
                     "time_usec": 0})
                 await asyncio.sleep(0.3)
             try:
-                await link.command_long(512, (49,), timeout_s=1.0)  # REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN)
+                await link.command_long(MAV_CMD_REQUEST_MESSAGE, (MSG_ID["GPS_GLOBAL_ORIGIN"],), timeout_s=1.0)
             except Exception:  # noqa: BLE001 - no origin yet
                 pass
             for _ in range(10):

@@ -21,51 +21,21 @@ import select
 import socket
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from .dynamics import Multirotor, MultirotorParams  # noqa: E402
+from .. import px4  # noqa: E402
+from ..px4 import COM_OF_LOSS_T_S, HOLD, LAND, MAIN_OFFBOARD, MODE_NAMES, OFFBOARD, TAKEOFF  # noqa: E402
+from .config import SimConfig  # noqa: E402
+from .dynamics import Multirotor  # noqa: E402
 from .outcome import GroundModel, drop  # noqa: E402
 
-# PX4 custom mode: main mode in bits 16..23, sub mode in bits 24..31
-MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 3, 4, 6
-SUB_TAKEOFF, SUB_LOITER, SUB_LAND = 2, 3, 6
-MODE_NAMES = {(MAIN_POSCTL, 0): "POSCTL", (MAIN_AUTO, SUB_TAKEOFF): "TAKEOFF", (MAIN_AUTO, SUB_LOITER): "HOLD",
-              (MAIN_AUTO, SUB_LAND): "LAND", (MAIN_OFFBOARD, 0): "OFFBOARD"}
-
-OFFBOARD_LOSS_S = 1.0          # PX4 COM_OF_LOSS_T
 OFFBOARD_STREAM_FRESH_S = 0.5  # setpoints this recent count as "streaming" for the mode switch
 HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0  # PX4 SITL's default home
 _M_PER_DEG_LAT = 111_320.0
-
-
-@dataclass
-class SimConfig:
-    port: int = 14540                 # ground station port to send to
-    host: str = "127.0.0.1"
-    start: str = "landed"             # "landed" | "hover"
-    hover_alt_m: float = 2.35         # body altitude above home when starting in hover
-    p_body_gripper: tuple = (0.0, 0.0, -0.35)
-    home_world: tuple = (0.0, 0.0, 0.0)  # home (local NED origin) in world, axes aligned
-    wind_world: tuple = (0.0, 0.0, 0.0)  # steady wind, m/s
-    gust_world: tuple = (0.0, 0.0, 0.0)  # extra wind while the gripper is below gust_below_z_world
-    gust_below_z_world: float = -math.inf
-    deny_arming: bool = False
-    refuse_offboard: bool = False
-    ignore_commands: tuple = ()       # MAV_CMD ids never answered (to exercise command timeouts)
-    physics_rate_hz: float = 250.0
-    position_rate_hz: float = 50.0
-    events_path: str | None = None
-    params: MultirotorParams = field(default_factory=MultirotorParams)
-    gripper_delay_s: float = 1.07      # PX4 payload_deliverer: IN_PROGRESS, then ACCEPTED this much later
-    gripper_result: str = "accepted"   # "accepted" | "denied" (the final ack)
-    takeoff_ramp_s: float = 3.0        # PX4 MPC_TKO_RAMP_T: leaves the ground ~0.93 of it after the takeoff setpoint
-    estimate_noise_m: float = 0.0      # 1-sigma of the reported position's error (random walk, tau 2 s)
-    reported_sigma_m: float = 0.002    # covariance reported when estimate_noise_m is 0 (motion-capture grade)
 
 
 def _i(x: float) -> int:
@@ -87,7 +57,7 @@ class SimVehicle:
         self.body = Multirotor(cfg.params, ground_down_m=0.0)
         self.t0 = time.monotonic()
         self.armed = False
-        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.mode = HOLD
         self.hold_p_ned = np.zeros(3)
         self.sp_p_ned = np.zeros(3)
         self.sp_v_ned = np.zeros(3)
@@ -138,14 +108,14 @@ class SimVehicle:
     def p_gripper_world(self) -> np.ndarray:
         return self.ned_to_world(self.body.s.p_ned) + np.asarray(self.cfg.p_body_gripper, float)
 
-    def set_mode(self, main: int, sub: int = 0) -> None:
-        if (main, sub) != self.mode:
-            self.mode = (main, sub)
-            self.emit("mode", mode=MODE_NAMES.get(self.mode, f"{main}.{sub}"))
+    def set_mode(self, mode: tuple[int, int]) -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self.emit("mode", mode=MODE_NAMES.get(mode, f"{mode[0]}.{mode[1]}"))
 
     def hold_here(self) -> None:
         self.hold_p_ned = self.body.s.p_ned.copy()
-        self.set_mode(MAIN_AUTO, SUB_LOITER)
+        self.set_mode(HOLD)
 
     @property
     def landed(self) -> bool:
@@ -246,9 +216,9 @@ class SimVehicle:
             else:
                 rel = 2.5 if not math.isfinite(p[6]) else p[6] - HOME_ALT_M
                 self.takeoff_target_down = -max(rel, 1.0)
-                self.set_mode(MAIN_AUTO, SUB_TAKEOFF)
+                self.set_mode(TAKEOFF)
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            self.set_mode(MAIN_AUTO, SUB_LAND)
+            self.set_mode(LAND)
         elif cmd == mavlink.MAV_CMD_DO_GRIPPER:
             if self.gripper_due is not None:
                 res = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -284,18 +254,18 @@ class SimVehicle:
                 self.send_statustext(f"Switching to Offboard is currently not available: {why}",
                                      mavlink.MAV_SEVERITY_CRITICAL)
                 return mavlink.MAV_RESULT_DENIED
-            self.set_mode(MAIN_OFFBOARD, 0)
+            self.set_mode(OFFBOARD)
             return mavlink.MAV_RESULT_ACCEPTED
-        if main == MAIN_AUTO and sub == SUB_LOITER or main == MAIN_POSCTL:
+        if (main, sub) == HOLD or main == px4.MAIN_POSCTL:
             self.hold_here()
             return mavlink.MAV_RESULT_ACCEPTED
-        if main == MAIN_AUTO and sub == SUB_LAND:
-            self.set_mode(MAIN_AUTO, SUB_LAND)
+        if (main, sub) == LAND:
+            self.set_mode(LAND)
             return mavlink.MAV_RESULT_ACCEPTED
-        if main == MAIN_AUTO and sub == SUB_TAKEOFF:
+        if (main, sub) == TAKEOFF:
             if not self.armed:
                 return mavlink.MAV_RESULT_DENIED
-            self.set_mode(MAIN_AUTO, SUB_TAKEOFF)
+            self.set_mode(TAKEOFF)
             return mavlink.MAV_RESULT_ACCEPTED
         return mavlink.MAV_RESULT_UNSUPPORTED
 
@@ -329,10 +299,9 @@ class SimVehicle:
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        main, sub = self.mode
         state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
         self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
-                                            (main << 16) | (sub << 24), state))
+                                            px4.custom_mode(self.mode), state))
 
     def send_autopilot_version(self) -> None:
         caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -349,9 +318,9 @@ class SimVehicle:
     def send_extended_sys_state(self) -> None:
         if self.landed:
             ls = mavlink.MAV_LANDED_STATE_ON_GROUND
-        elif self.mode == (MAIN_AUTO, SUB_TAKEOFF):
+        elif self.mode == TAKEOFF:
             ls = mavlink.MAV_LANDED_STATE_TAKEOFF
-        elif self.mode == (MAIN_AUTO, SUB_LAND):
+        elif self.mode == LAND:
             ls = mavlink.MAV_LANDED_STATE_LANDING
         else:
             ls = mavlink.MAV_LANDED_STATE_IN_AIR
@@ -414,24 +383,23 @@ class SimVehicle:
 
     # ---------------------------------------------------------------- control
     def target(self) -> tuple[np.ndarray, np.ndarray]:
-        main, sub = self.mode
         s = self.body.s
-        if main == MAIN_OFFBOARD:
-            if self.now() - self.last_sp_t > OFFBOARD_LOSS_S:  # PX4's offboard-loss failsafe -> Hold
+        if self.mode[0] == MAIN_OFFBOARD:
+            if self.now() - self.last_sp_t > COM_OF_LOSS_T_S:  # PX4's offboard-loss failsafe -> Hold
                 self.hold_here()
                 self.send_statustext("Offboard signal lost, switching to Hold", mavlink.MAV_SEVERITY_WARNING)
                 self.emit("offboard_lost")
                 return self.hold_p_ned, np.zeros(3)
             # the setpoints are in the estimate's frame: the controller tracks the estimate
             return self.sp_p_ned - self.est_err_ned, self.sp_v_ned
-        if self.mode == (MAIN_AUTO, SUB_TAKEOFF):
+        if self.mode == TAKEOFF:
             p = self.hold_p_ned.copy()
             p[2] = max(self.takeoff_target_down, s.p_ned[2] - 1.0)  # climb at ~1 m/s
             if abs(s.p_ned[2] - self.takeoff_target_down) < 0.1:
                 self.hold_p_ned = np.array([self.hold_p_ned[0], self.hold_p_ned[1], self.takeoff_target_down])
-                self.set_mode(MAIN_AUTO, SUB_LOITER)
+                self.set_mode(HOLD)
             return p, np.zeros(3)
-        if self.mode == (MAIN_AUTO, SUB_LAND):
+        if self.mode == LAND:
             p = s.p_ned.copy()
             p[2] += 0.7
             if self.landed and self.armed:
@@ -504,59 +472,3 @@ class SimVehicle:
         self.sock.close()
         if self._events_file:
             self._events_file.close()
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-    ap = argparse.ArgumentParser(prog="sim-vehicle", description="Simulated PX4 quadrotor over MAVLink/UDP")
-    add_arguments(ap)
-    return run_from_args(ap.parse_args(argv))
-
-
-def add_arguments(ap) -> None:
-    ap.add_argument("--port", type=int, default=14540, help="ground-station UDP port to send to (MAVSDK listens there)")
-    ap.add_argument("--host", default="127.0.0.1")
-    ap.add_argument("--scene", default=None, help="task directory: drop the released object onto its scene depth")
-    ap.add_argument("--start", choices=["landed", "hover"], default="landed")
-    ap.add_argument("--hover-alt", type=float, default=2.35, help="body altitude (m) when starting in hover")
-    ap.add_argument("--wind", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"), help="steady wind in world, m/s")
-    ap.add_argument("--gust", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
-    ap.add_argument("--gust-below-z", type=float, default=-math.inf, help="gust acts while the gripper is below this world z")
-    ap.add_argument("--deny-arming", action="store_true")
-    ap.add_argument("--refuse-offboard", action="store_true")
-    ap.add_argument("--ignore-command", type=int, action="append", default=[], help="MAV_CMD id never acknowledged")
-    ap.add_argument("--gripper-delay", type=float, default=1.07, help="s from IN_PROGRESS to the final gripper ack (PX4: 1.07)")
-    ap.add_argument("--gripper-deny", action="store_true", help="answer the gripper command DENIED after IN_PROGRESS")
-    ap.add_argument("--takeoff-ramp", type=float, default=3.0, help="PX4 MPC_TKO_RAMP_T, s (0: lifts off at once)")
-    ap.add_argument("--estimate-noise", type=float, default=0.0,
-                    help="1-sigma (m) of the reported position's wander, like a GPS vehicle's EKF (e.g. 0.3)")
-    ap.add_argument("--events", default=None, help="append JSON-line events to this file (default: stdout)")
-    ap.add_argument("--duration", type=float, default=math.inf, help="stop after this many seconds")
-
-
-def run_from_args(args) -> int:
-    import signal
-    ground = None
-    if args.scene:
-        from pipeline.task import load_task
-        try:
-            ground = GroundModel.from_frame(load_task(args.scene).scene)
-        except Exception as e:  # noqa: BLE001 - report any load problem to the operator and stop
-            print(f"sim-vehicle: cannot load scene {args.scene}: {e}", file=sys.stderr)
-            return 2
-    cfg = SimConfig(port=args.port, host=args.host, start=args.start, hover_alt_m=args.hover_alt,
-                    wind_world=tuple(args.wind), gust_world=tuple(args.gust), gust_below_z_world=args.gust_below_z,
-                    deny_arming=args.deny_arming, refuse_offboard=args.refuse_offboard,
-                    ignore_commands=tuple(args.ignore_command), events_path=args.events,
-                    gripper_delay_s=args.gripper_delay, gripper_result="denied" if args.gripper_deny else "accepted",
-                    takeoff_ramp_s=args.takeoff_ramp, estimate_noise_m=args.estimate_noise)
-    on_event = None if args.events else (lambda d: print(json.dumps(d), flush=True))
-    sim = SimVehicle(cfg, ground, on_event=on_event)
-    signal.signal(signal.SIGTERM, lambda *_: setattr(sim, "running", False))
-    try:
-        sim.run(args.duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        sim.close()
-    return 0
