@@ -72,7 +72,7 @@ async def one_run(rate_hz: float, p_star, events_path: Path) -> dict:
             await ex.connect()
             plan = simple_placement_plan(p_star)
             res = await ex.execute(plan)
-            st = ex._streamer
+            st = ex.streamer
             priority = st.priority if st else "-"
             wake_p99_ms = round(float(np.percentile(st.wake_lateness_s, 99) * 1e3), 1) if st and st.wake_lateness_s else None
     finally:

@@ -28,6 +28,17 @@ YAW_CODES = 8
 YAW_CODE_STEP_DEG = 0.01
 
 
+def next_deadline(t0_s: float, period_s: float, k: int, now_s: float) -> tuple[int, float]:
+    """(k, t0 + k * period): the k-th tick of a schedule fixed at t0 (absolute deadlines do not drift
+    the way sleep(period) accumulation does), or - when that tick has passed (overran, descheduled) -
+    the first tick still ahead: a late tick is skipped, never sent in a burst."""
+    t_next = t0_s + k * period_s
+    if t_next < now_s:
+        k = int((now_s - t0_s) / period_s) + 1
+        t_next = t0_s + k * period_s
+    return k, t_next
+
+
 def _raise_priority() -> str:
     tid = threading.get_native_id()
     try:
@@ -53,7 +64,6 @@ class SetpointStreamer:
         # the lock, so the thread never sends one target's position with another's acceleration
         self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic(), None)
         self._stop = threading.Event()
-        self._paused = False
         self._realtime = realtime
         self._max_extrap_s = max_extrapolation_s
         self._spin_s = spin_s
@@ -81,10 +91,6 @@ class SetpointStreamer:
         dt = min(max(time.monotonic() - t, 0.0), self._max_extrap_s)
         return p + v * dt, v, a
 
-    def pause(self) -> None:
-        """Stop sending (test hook for 'the setpoint stream stops'); the thread keeps its schedule."""
-        self._paused = True
-
     def stop(self) -> None:
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
@@ -106,12 +112,8 @@ class SetpointStreamer:
         t0 = time.monotonic()
         k = 0
         while not self._stop.is_set():
-            k += 1
-            t_next = t0 + k * self.period_s
             now = time.monotonic()
-            if t_next < now:  # overran (descheduled): resume on the next future tick, never burst
-                k = int((now - t0) / self.period_s) + 1
-                t_next = t0 + k * self.period_s
+            k, t_next = next_deadline(t0, self.period_s, k + 1, now)
             # Sleep to just before the deadline, then yield-spin the rest: an idle (halted) vCPU
             # of a virtual machine can take tens of ms to wake from a timed sleep, a busy one does not.
             if self._stop.wait(max(t_next - now - self._spin_s, 0.0)):
@@ -119,6 +121,5 @@ class SetpointStreamer:
             while time.monotonic() < t_next and not self._stop.is_set():
                 time.sleep(0)  # releases the GIL each turn
             self.wake_lateness_s.append(time.monotonic() - t_next)
-            if not self._paused:
-                self._send_now()
-                self.send_duration_s.append(time.monotonic() - self.send_times[-1] if self.send_times else 0.0)
+            self._send_now()
+            self.send_duration_s.append(time.monotonic() - self.send_times[-1] if self.send_times else 0.0)

@@ -97,8 +97,8 @@ async def px4_executor():
     from vehicle.executor import Executor, ExecutorConfig
     made = []
 
-    async def make(p: Px4, **cfg) -> Executor:
-        ex = Executor(ExecutorConfig(connection_url=p.url, connect_timeout_s=20.0, **cfg))
+    async def make(p: Px4, wrap_send=None, **cfg) -> Executor:
+        ex = Executor(ExecutorConfig(connection_url=p.url, connect_timeout_s=20.0, **cfg), wrap_send=wrap_send)
         made.append(ex)
         await ex.connect()
         return ex

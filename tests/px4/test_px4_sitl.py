@@ -16,6 +16,8 @@ from vehicle.events import LinkEvent, SetpointStallEvent
 from vehicle.safety import Geofence
 from vehicle.status import VehicleStatus
 
+from tests.vehicle.conftest import StallingSend
+
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(150)]
 
 # a low, short placement: takeoff to 1.35 m (body), 0.6 m across, 0.4 m descent
@@ -33,10 +35,10 @@ def armed_in_log(px4) -> bool:
 
 async def wait_phase(ex, name: str, task, timeout_s: float = 60.0) -> None:
     t_end = time.monotonic() + timeout_s
-    while name not in getattr(ex, "_phases", []):
+    while name not in ex.phases:
         if task.done():
             pytest.fail(f"flight ended before {name!r}: {task.result().status} {task.result().message}")
-        assert time.monotonic() < t_end, f"phase {name!r} never reached; phases {getattr(ex, '_phases', None)}"
+        assert time.monotonic() < t_end, f"phase {name!r} never reached; phases {ex.phases}"
         await asyncio.sleep(0.02)
 
 
@@ -148,11 +150,12 @@ async def test_injected_setpoint_stall_detected_and_held(px4, px4_executor):
     """Issue 12 item 3: the send calls go on returning, nothing reaches PX4 (MAVSDK's own resend of
     the last setpoint goes on, like in the stall seen). Seen at the vehicle within 0.5 s, then Hold."""
     p = px4(6)
-    ex = await px4_executor(p, pose_source="sitl-truth", **REACH_DESCENT)
+    send = StallingSend()
+    ex = await px4_executor(p, pose_source="sitl-truth", wrap_send=send.wrap, **REACH_DESCENT)
     task = asyncio.create_task(ex.execute(simple_placement_plan(P_STAR, **PLAN_KW)))
     await wait_phase(ex, "transit", task)
     await asyncio.sleep(0.5)
-    ex._stall_stream = True
+    send.stall()
     t_stall = time.monotonic()
     res = await asyncio.wait_for(task, 10.0)
     assert res.status == VehicleStatus.SETPOINT_STALL, res.message

@@ -75,13 +75,35 @@ def sim_factory(tmp_path):
         s.stop()
 
 
+class StallingSend:
+    """A setpoint send path that stalls on demand: after stall(), every call still returns, nothing
+    is sent (the failure seen on PX4 in issue 12; MAVSDK's own resend of the last setpoint goes on).
+    Pass `wrap` as Executor(wrap_send=...)."""
+
+    def __init__(self):
+        self.stalled = False
+        self.dropped = 0
+
+    def stall(self) -> None:
+        self.stalled = True
+
+    def wrap(self, send):
+        def stalling_send(*args, **kwargs):
+            if self.stalled:
+                self.dropped += 1
+                return
+            send(*args, **kwargs)
+        return stalling_send
+
+
 @pytest.fixture
 async def executor_factory():
     from vehicle.executor import Executor, ExecutorConfig
     made = []
 
-    async def make(port: int, **cfg) -> Executor:
-        ex = Executor(ExecutorConfig(connection_url=f"udpin://127.0.0.1:{port}", connect_timeout_s=10.0, **cfg))
+    async def make(port: int, wrap_send=None, **cfg) -> Executor:
+        ex = Executor(ExecutorConfig(connection_url=f"udpin://127.0.0.1:{port}", connect_timeout_s=10.0, **cfg),
+                      wrap_send=wrap_send)
         made.append(ex)
         await ex.connect()
         return ex

@@ -85,7 +85,7 @@ async def test_landed_estimate_drift_does_not_trip_the_fence(sim_factory, execut
     plan = simple_placement_plan((0.4, 0.2, 0.3), start_world=(0.0, 0.0, 1.2))
     import asyncio
     task = asyncio.create_task(ex.execute(plan))
-    while "arm" not in getattr(ex, "_phases", []) and not task.done():
+    while "arm" not in ex.phases and not task.done():
         await asyncio.sleep(0.01)
     ex.abort("test: checks passed")
     res = await task

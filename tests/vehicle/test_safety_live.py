@@ -12,6 +12,8 @@ from vehicle.events import LinkEvent
 from vehicle.safety import Geofence
 from vehicle.status import VehicleStatus
 
+from .conftest import StallingSend
+
 pytestmark = pytest.mark.timeout(90)
 
 P_STAR = (0.4, 0.2, 0.4)
@@ -19,8 +21,8 @@ P_STAR = (0.4, 0.2, 0.4)
 
 async def wait_phase(ex, name: str, timeout_s: float = 30.0) -> None:
     t_end = time.monotonic() + timeout_s
-    while name not in getattr(ex, "_phases", []):
-        assert time.monotonic() < t_end, f"phase {name!r} never reached; phases {getattr(ex, '_phases', None)}"
+    while name not in ex.phases:
+        assert time.monotonic() < t_end, f"phase {name!r} never reached; phases {ex.phases}"
         await asyncio.sleep(0.02)
 
 
@@ -105,17 +107,18 @@ async def test_setpoint_stall_detected_at_the_vehicle_within_half_a_second(sim_f
     changing; the executor must see that within 0.5 s, put the vehicle in Hold and say so."""
     from vehicle.events import SetpointStallEvent
     sim = sim_factory("--start", "hover")
-    ex = await executor_factory(sim_factory.port)
+    send = StallingSend()
+    ex = await executor_factory(sim_factory.port, wrap_send=send.wrap)
     task = asyncio.create_task(ex.execute(simple_placement_plan(P_STAR)))
     await wait_phase(ex, "descent")
-    ex._stall_stream = True  # test hook: the send calls go on "succeeding", nothing is sent
+    send.stall()  # the send calls go on "succeeding", nothing is sent
     t_stall = time.monotonic()
     res = await asyncio.wait_for(task, 6.0)
     assert res.status == VehicleStatus.SETPOINT_STALL, res.message
     stall = next(e for e in ex.bus.log if isinstance(e, SetpointStallEvent))
-    # the last setpoint that got out may have left up to one period before the hook
+    # the last setpoint that got out may have left up to one period before the stall
     assert stall.t_s - t_stall <= 0.5 + 0.1, f"stall seen {stall.t_s - t_stall:.2f} s after it began"
-    assert "send calls" in res.message and res.setpoints_sent > res.setpoints_seen_at_vehicle
+    assert "send calls" in res.message and res.setpoints_sent > res.setpoints_seen_at_vehicle and send.dropped > 0
     assert ex.flight_mode == "HOLD" and ex.armed
     assert sim.event("offboard_lost") is None  # held by the executor, before PX4's own 1 s failsafe
     assert sim.event("released") is None
