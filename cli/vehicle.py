@@ -84,29 +84,63 @@ def _fail(args, status: str, message: str, code: int) -> int:
 
 
 def _execute(args) -> int:
-    import asyncio
-    import signal
+    from vehicle.executor import Executor
+    from vehicle.safety import VehicleError
 
+    plan, code = _read_plan(args)
+    if plan is None:
+        return code
+    cfg, code = _config(args)
+    if cfg is None:
+        return code
+    ex = Executor(cfg)
+    try:
+        ex.check_plan(plan)  # refuse a bad plan before connecting or asking anyone
+    except VehicleError as e:
+        return _fail(args, str(e.vehicle_status), e.message, 1)
+    g = ex.gates()
+    print(f"plan check: ok (fence, speed); pose source {args.pose_source}; gates: settle {g.approach_tolerance_m * 100:.1f} cm "
+          f"/ {g.approach_max_speed_m_s:.2f} m/s, release {g.release_tolerance_m * 100:.1f} cm / "
+          f"{g.release_max_speed_m_s:.2f} m/s, placement tolerance {g.placement_tolerance_m * 100:.1f} cm at "
+          f"{g.k_sigma:g} sigma of the estimate (widened to the vehicle's covariance once connected)", file=sys.stderr)
+    if not args.yes and not args.setup_only and not _confirmed(args, plan):
+        return _fail(args, "not_confirmed", "not confirmed: nothing was armed or moved", 1)
+    import asyncio
+    out = asyncio.run(_connect_and_fly(ex, plan, args))
+    if "setpoint_rate_hz" not in out:
+        return _fail(args, out["status"], out["message"], 1)
+    return _report(args, out)
+
+
+def _read_plan(args):
+    """(Trajectory, 0) from the PLAN.json `place --json` printed, or (None, exit code) after saying why."""
     from pipeline.errors import InputError
     from pipeline.trajectory import Trajectory
-    from vehicle import frames
-    from vehicle.executor import Executor, ExecutorConfig
-    from vehicle.safety import Geofence, VehicleError
     from vehicle.status import VehicleStatus
 
     try:
         text = sys.stdin.read() if args.plan == "-" else open(args.plan, encoding="utf-8").read()
         doc = json.loads(text)
     except (OSError, ValueError) as e:
-        return _fail(args, str(VehicleStatus.INVALID_PLAN), f"cannot read {args.plan}: {e}", 2)
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN), f"cannot read {args.plan}: {e}", 2)
     if not isinstance(doc, dict) or doc.get("status") != "ok":
         st = doc.get("status") if isinstance(doc, dict) else None
-        return _fail(args, str(VehicleStatus.INVALID_PLAN),
-                     f"the plan's status is {st!r}, not 'ok': nothing to fly (re-run `place` and fix the failure first)", 2)
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN),
+                           f"the plan's status is {st!r}, not 'ok': nothing to fly (re-run `place` and fix the failure first)", 2)
     try:
-        plan = Trajectory.from_plan_json(doc)
+        return Trajectory.from_plan_json(doc), 0
     except InputError as e:
-        return _fail(args, str(VehicleStatus.INVALID_PLAN), f"invalid plan: {e}", 2)
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN), f"invalid plan: {e}", 2)
+
+
+def _config(args):
+    """(ExecutorConfig, 0) from the options, or (None, exit code) after saying why."""
+    from vehicle import frames
+    from vehicle.config import ExecutorConfig
+    from vehicle.pose import available
+    from vehicle.safety import Geofence
+    from vehicle.status import VehicleStatus
+
     try:
         cfg = ExecutorConfig(connection_url=args.connect, connect_timeout_s=args.connect_timeout,
                              setpoint_rate_hz=args.rate_hz, abort_action=args.abort_action, end_action=args.end_action,
@@ -122,51 +156,50 @@ def _execute(args) -> int:
                              acceleration_feedforward=args.accel_feedforward, tracking_error_max_m=args.tracking_error_max,
                              require_position_quality=not args.no_position_check)
     except ValueError as e:
-        return _fail(args, str(VehicleStatus.INVALID_PLAN), str(e), 2)
-    from vehicle.pose import available
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN), str(e), 2)
     if args.pose_source not in available():
-        return _fail(args, str(VehicleStatus.POSE_SOURCE_FAILED),
-                     f"unknown pose source {args.pose_source!r}; available: {', '.join(available())}", 2)
-    ex = Executor(cfg)
+        return None, _fail(args, str(VehicleStatus.POSE_SOURCE_FAILED),
+                           f"unknown pose source {args.pose_source!r}; available: {', '.join(available())}", 2)
+    return cfg, 0
+
+
+def _confirmed(args, plan) -> bool:
+    rp = [round(float(x), 3) for x in plan.release_p_world]
+    print(f"About to fly a {plan.duration_s:.1f} s placement on {args.connect}, releasing at {rp}.", file=sys.stderr)
+    print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
+    answer = sys.stdin.readline().strip().lower() if args.plan != "-" else ""
+    return answer in ("y", "yes")
+
+
+async def _connect_and_fly(ex, plan, args) -> dict:
+    """Connect, then fly (or, with --setup-only, stop after the pose source's parameters). Ctrl-C aborts."""
+    import asyncio
+    import signal
+
+    from vehicle.safety import VehicleError
+
+    loop = asyncio.get_running_loop()
     try:
-        ex.check_plan(plan)  # refuse a bad plan before connecting or asking anyone
-    except VehicleError as e:
-        return _fail(args, str(e.vehicle_status), e.message, 1)
-    g = ex.gates()
-    print(f"plan check: ok (fence, speed); pose source {args.pose_source}; gates: settle {g.approach_tolerance_m * 100:.1f} cm "
-          f"/ {g.approach_max_speed_m_s:.2f} m/s, release {g.release_tolerance_m * 100:.1f} cm / "
-          f"{g.release_max_speed_m_s:.2f} m/s, placement tolerance {g.placement_tolerance_m * 100:.1f} cm at "
-          f"{g.k_sigma:g} sigma of the estimate (widened to the vehicle's covariance once connected)", file=sys.stderr)
-    if not args.yes and not args.setup_only:
-        rp = [round(float(x), 3) for x in plan.release_p_world]
-        print(f"About to fly a {plan.duration_s:.1f} s placement on {args.connect}, releasing at {rp}.", file=sys.stderr)
-        print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
-        answer = sys.stdin.readline().strip().lower() if args.plan != "-" else ""
-        if answer not in ("y", "yes"):
-            return _fail(args, "not_confirmed", "not confirmed: nothing was armed or moved", 1)
-
-    async def run() -> dict:
-        loop = asyncio.get_running_loop()
+        loop.add_signal_handler(signal.SIGINT, ex.abort, "operator interrupt (Ctrl-C)")
+    except (NotImplementedError, RuntimeError):
+        pass
+    async with ex:
         try:
-            loop.add_signal_handler(signal.SIGINT, ex.abort, "operator interrupt (Ctrl-C)")
-        except (NotImplementedError, RuntimeError):
-            pass
-        async with ex:
-            try:
-                await ex.connect()
-            except VehicleError as e:
-                return {"status": str(e.vehicle_status), "message": e.message}
-            if args.setup_only:
-                need = ex.reboot_required
-                return {"status": "setup", "setpoint_rate_hz": 0.0, "reboot_required": need,
-                        "message": (f"vehicle parameters set; {', '.join(need)} take effect at the autopilot's next boot: "
-                                    "reboot it (PX4 SITL: restart it in the same working directory) before flying")
-                        if need else "vehicle parameters set; nothing needs a reboot. Nothing was armed."}
-            return (await ex.execute(plan)).to_json()
+            await ex.connect()
+        except VehicleError as e:
+            return {"status": str(e.vehicle_status), "message": e.message}
+        if args.setup_only:
+            need = ex.reboot_required
+            return {"status": "setup", "setpoint_rate_hz": 0.0, "reboot_required": need,
+                    "message": (f"vehicle parameters set; {', '.join(need)} take effect at the autopilot's next boot: "
+                                "reboot it (PX4 SITL: restart it in the same working directory) before flying")
+                    if need else "vehicle parameters set; nothing needs a reboot. Nothing was armed."}
+        return (await ex.execute(plan)).to_json()
 
-    out = asyncio.run(run())
-    if "setpoint_rate_hz" not in out:
-        return _fail(args, out["status"], out["message"], 1)
+
+def _report(args, out: dict) -> int:
+    from vehicle.status import VehicleStatus
+
     if out.get("reboot_required") and out["status"] != "setup":
         print(f"execute: warning: set {', '.join(out['reboot_required'])} on the vehicle; read at boot only - this flight "
               "used the old values: reboot the autopilot before the next one (or run --setup-only first)", file=sys.stderr)
