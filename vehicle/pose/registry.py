@@ -1,18 +1,8 @@
 """Pose-source registry: name -> factory(**options)."""
 from __future__ import annotations
 
-from typing import Callable
-
 from .base import PoseSource, PoseSourceError
-
-_FACTORIES: dict[str, Callable[..., PoseSource]] = {}
-
-
-def register(name: str):
-    def deco(factory):
-        _FACTORIES[name] = factory
-        return factory
-    return deco
+from .factories import FACTORIES as _FACTORIES, register  # noqa: F401 - register re-exported
 
 
 def available() -> list[str]:

@@ -12,7 +12,7 @@ import numpy as np
 from ..mavsdk_sync import sync_system
 from ..px4 import MAV_CMD_REQUEST_MESSAGE, MAV_FRAME_LOCAL_NED, MSG_ID
 from .base import PoseSource, PoseSourceError, VehicleEstimate, cov21, euler_to_quat, geodetic_to_ned, quat_to_euler
-from .registry import register
+from .factories import register
 
 register("vehicle")(VehicleEstimate)
 
