@@ -32,6 +32,7 @@ def test_tasks_cover_categories_and_ground_truth_is_consistent(tiny_set):
     idx = json.loads((tiny_set / "index.json").read_text())
     assert [t["category"] for t in idx["tasks"]] == list(CATEGORIES)
     assert idx["config"]["noise"]["baseline_m"] == 0.12
+    seen = 0
     for t in idx["tasks"]:
         task = load_task(tiny_set / t["task_id"])
         gt = task.ground_truth
@@ -39,10 +40,13 @@ def test_tasks_cover_categories_and_ground_truth_is_consistent(tiny_set):
         uv, z = project_world(task.p_gt_world[None], task.scene.intrinsics, task.scene.T_world_cam)
         assert np.allclose(uv[0], gt["pixel"], atol=0.01)
         # the GT pixel sees the surface P_GT lies on (depth within noise of the point's depth)
+        # (a hole there is possible - the noise model drops readings - but not at most of them)
         d = task.scene.depth_m[int(round(gt["pixel"][1])), int(round(gt["pixel"][0]))]
         assert d == 0 or abs(d - z[0]) < 0.05
+        seen += int(d > 0)
         assert gt["region"]["type"] in ("box_xy", "disk_xy")
         assert 1.0 <= gt["camera"]["distance_m"] <= 2.5
+    assert seen >= len(idx["tasks"]) - 1, f"only {seen} of {len(idx['tasks'])} ground-truth pixels have a depth reading"
 
 
 def test_instructions_are_varied():
