@@ -33,3 +33,16 @@ const TODO = {
 export function explain(status, message) {
   return TODO[status] || (message ? "" : "Something went wrong: see the message.");
 }
+
+// messages from the executor often begin with their status ("aborted: operator abort"); shown
+// beside that status, the repeat is dropped
+export function withoutCode(code, message) {
+  const m = String(message ?? ""), p = `${code}: `;
+  return code && m.startsWith(p) ? m.slice(p.length) : m;
+}
+
+const MADE_BY = { localizer: "by the localizer", page: "click on this page", "3d": "click in the 3D view", api: "API call", replay: "replay" };
+export function madeBy(m) {
+  if (!m) return "origin not recorded";
+  return (MADE_BY[m.via] || m.via) + (m.session ? ` · view session ${m.session}` : "");
+}

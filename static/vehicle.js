@@ -1,0 +1,45 @@
+// The vehicle at a glance (top bar): one word and colour by strict priority (console link lost,
+// vehicle link lost, flying, ready), from the vehicle's event stream; stale telemetry counts as lost.
+import { $, esc, fmt } from "./dom.js";
+import * as store from "./state.js";
+import { setup3D } from "./view.js";
+
+let lastPosT = 0;      // performance.now() of the last telemetry
+let streamDown = false;
+
+export function openVehicleStream() {
+  const es = new EventSource("/api/v1/vehicle/events");
+  es.addEventListener("vehicle", (ev) => { lastPosT = performance.now(); store.set("vehicle", JSON.parse(ev.data)); renderVehicle(); });
+  // partial updates patch the vehicle in place: only a whole snapshot re-renders the confirm bar
+  const patch = (k, f) => es.addEventListener(k, (ev) => { const d = JSON.parse(ev.data), v = store.get("vehicle"); if (v) f(v, d); renderVehicle(); });
+  patch("position", (v, d) => { v.p_body_world = d.p_body_world; v.p_gripper_world = d.p_gripper_world; v.link_ok = true; lastPosT = performance.now(); });
+  patch("flight_mode", (v, d) => { v.flight_mode = d.mode; });
+  patch("armed", (v, d) => { v.armed = d.armed; });
+  patch("battery", (v, d) => { v.battery = d; });
+  patch("link", (v, d) => { v.link_ok = d.ok; });
+  es.onerror = () => { streamDown = es.readyState !== EventSource.OPEN; renderVehicle(); };
+  es.onopen = () => {
+    const wasDown = streamDown;
+    streamDown = false; renderVehicle();
+    if (wasDown) setup3D();    // the console came back: its old 3D tickets are gone with it
+  };
+  setInterval(renderVehicle, 1000);
+}
+
+function renderVehicle() {
+  const v = store.get("vehicle"), ind = $("vehicle-indicator");
+  let cls = "ind-unknown", w = "NO VEHICLE", d = "plans only: nothing can fly";
+  const stale = v && v.connected && performance.now() - lastPosT > 1500;
+  if (streamDown) { cls = "ind-bad"; w = "CONSOLE LINK LOST"; d = "the page lost the server; state may be old"; }
+  else if (v && v.connected) {
+    if (!v.link_ok || stale) { cls = "ind-bad"; w = "LINK LOST"; d = `no telemetry for ${((performance.now() - lastPosT) / 1000).toFixed(1)} s`; }
+    else if (v.holder_job_id) { cls = "ind-busy"; w = "FLYING"; d = `job ${v.holder_job_id}`; }
+    else { cls = "ind-ok"; w = v.armed ? "READY · ARMED" : "READY"; d = `${v.simulated ? "simulated vehicle" : v.url} · ${v.flight_mode || "?"}`; }
+  }
+  ind.className = `indicator ${cls}`; $("vehicle-word").textContent = w; $("vehicle-detail").textContent = d;
+  const facts = $("vehicle-facts");
+  if (v && v.connected) {
+    const b = v.battery ? `${v.battery.remaining_percent.toFixed(0)} %` : "–";
+    facts.innerHTML = `mode <b>${esc(v.flight_mode || "–")}</b> · ${v.armed ? "<b>armed</b>" : "disarmed"} · gripper <b>${esc(fmt(v.p_gripper_world, 2))}</b> m · battery <b>${b}</b>`;
+  } else facts.textContent = v && v.last_error ? `last error: ${v.last_error}` : "";
+}
