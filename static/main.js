@@ -10,7 +10,7 @@ import { $ } from "./dom.js";
 import { renderFlight } from "./flight.js";
 import { bindForm, fillLocalizers } from "./form.js";
 import { openJob, refreshHistory, renderJob } from "./job.js";
-import { bindScene, fillScenes, onSceneChange, showJobScene } from "./scene.js";
+import { bindScene, fillScenes, onSceneChange, renderLegend, showJobScene } from "./scene.js";
 import { bindSegment } from "./segment.js";
 import * as store from "./state.js";
 import { openVehicleStream } from "./vehicle.js";
@@ -43,7 +43,7 @@ async function boot() {
     store.set("scenes", sc.scenes); store.set("localizers", lo.localizers);
   } catch (e) { showAlert(e.message); return; }
   if (!store.get("token")) showAlert("No token: you can watch, but not run or fly. Open the URL that `aermani-place serve` printed.");
-  fillScenes(); fillLocalizers(); setup3D();
+  fillScenes(); fillLocalizers(); renderLegend(); setup3D();
   openVehicleStream();
   await refreshHistory();
   if (hs.job) await openJob(hs.job); else { store.set("job", null); await onSceneChange(); }

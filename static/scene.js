@@ -1,9 +1,10 @@
 // The scene: its picker, its image (a click sets the placement point: a new job, or an override
-// of the open one), the plan drawn over the image, and the upload form.
+// of the open one), the plan drawn over the image with a key to its colours, and the upload form.
 import { cachedSceneDetail, get, post, postForm, sceneDetail, showAlert } from "./api.js";
 import { $, imagePixel } from "./dom.js";
 import { jobBody, updateLocalizerNote } from "./form.js";
 import { closeJob, createJob, refreshHistory } from "./job.js";
+import { markerColour, phases } from "./palette.js";
 import { showObjectView } from "./segment.js";
 import * as store from "./state.js";
 
@@ -83,28 +84,51 @@ function projector(d) {
   };
 }
 
-// The trajectory by phase, the point (the pixel, ringed) and P* where refinement moved it.
+// The retract climbs back up the descent's own line (the 3D view draws it beside it): here it is
+// thin and dashed over the descent, so the descent and the release under it still show.
+const RETRACE = new Set(["retract"]);
+
+// The trajectory by phase, the point (P_init's pixel, ringed) and P* where refinement moved it;
+// each ring has a black edge so it reads on any scene colour.
 function drawSceneOverlay(job) {
-  const svg = $("scene-overlay");
+  const svg = $("scene-overlay"), legend = $("scene-legend");
   const d = job && cachedSceneDetail(job.scene_id);
-  if (!d || !job.result) { svg.innerHTML = ""; return; }
+  if (!d || !job.result) { svg.innerHTML = ""; legend.classList.add("idle"); return; }
   const W = d.intrinsics.width, H = d.intrinsics.height;
   svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
   const proj = projector(d), r = job.result, parts = [];
   const R = Math.max(8, W * 0.018);
   if (r.trajectory && r.trajectory.length) {
-    const colors = { transit: "#58a6ff", descent: "#f0883e", release: "#3fb950", retract: "#a371f7" };
+    const colour = Object.fromEntries(phases().map((p) => [p.name, p.colour]));
     let prev = null;
     for (const s of r.trajectory) {
       const q = proj(s.p_world);
-      if (q && prev) parts.push(`<line x1="${prev[0]}" y1="${prev[1]}" x2="${q[0]}" y2="${q[1]}" stroke="${colors[s.phase] || "#fff"}" stroke-width="${R / 4}" stroke-linecap="round" opacity=".9"/>`);
+      const style = RETRACE.has(s.phase) ? `stroke-width="${R / 8}" stroke-dasharray="${R / 3} ${R / 4}"` : `stroke-width="${R / 4}" stroke-linecap="round"`;
+      if (q && prev) parts.push(`<line x1="${prev[0]}" y1="${prev[1]}" x2="${q[0]}" y2="${q[1]}" stroke="${colour[s.phase] || "#fff"}" ${style} opacity=".9"/>`);
       prev = q;
     }
   }
   const pi = r.p_init_world && proj(r.p_init_world), ps = r.p_star_world && proj(r.p_star_world);
-  if (r.pixel) parts.push(`<circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="#000" stroke-width="${R / 3}"/><circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="#ff00ff" stroke-width="${R / 5}"/>`);
-  if (ps && pi && Math.hypot(ps[0] - pi[0], ps[1] - pi[1]) > 2) parts.push(`<circle cx="${ps[0]}" cy="${ps[1]}" r="${R / 2}" fill="#ffd33d" stroke="#000" stroke-width="2"/>`);
+  if (r.pixel) parts.push(`<circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="#000" stroke-width="${R / 3}"/><circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="${markerColour("p_init")}" stroke-width="${R / 5}"/>`);
+  if (ps && pi && Math.hypot(ps[0] - pi[0], ps[1] - pi[1]) > 2) parts.push(`<circle cx="${ps[0]}" cy="${ps[1]}" r="${R / 2}" fill="${markerColour("p_star")}" stroke="#000" stroke-width="2"/>`);
   svg.innerHTML = parts.join("");
+  legend.classList.toggle("idle", !parts.length);
+}
+
+// The key under the scene image, in the palette's order; kept in place (only hidden) while no
+// plan is drawn, so the page below does not jump when the first plan appears.
+export function renderLegend() {
+  const ul = $("scene-legend");
+  ul.innerHTML = "";
+  const item = (cls, colour, text) => {
+    const li = document.createElement("li"), sw = document.createElement("span");
+    sw.className = `swatch ${cls}`; sw.setAttribute("aria-hidden", "true");
+    sw.style.setProperty("--c", colour);
+    li.append(sw, text); ul.append(li);
+  };
+  for (const p of phases()) item(RETRACE.has(p.name) ? "sw-line sw-dash" : "sw-line", p.colour, p.name);
+  item("sw-ring", markerColour("p_init"), "P_init");
+  item("sw-dot", markerColour("p_star"), "P*");
 }
 
 export function bindScene() {

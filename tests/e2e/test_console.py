@@ -1,7 +1,7 @@
 """The operator page end to end in headless Chromium against `serve --demo`:
 (a) Click mode to done, (b) replay with the marker circled, (c) override makes a new revision and
 that one flies, (d) a failed localization is rescued by a click, (e) Abort in the descent holds,
-(f) without WebGL the page still completes (a). Screenshots under build/test-artifacts/e2e/."""
+(f) without WebGL the page still completes (a), (i) the path on the scene image has the 3D view's colours. Screenshots under build/test-artifacts/e2e/."""
 from __future__ import annotations
 
 import re
@@ -250,3 +250,44 @@ def test_h_object_view_click_segments_and_the_job_uses_the_mask(page_factory, co
     expect(_state(page)).to_have_text("awaiting confirmation")
     job = httpx.get(console.base + "/api/v1/jobs?limit=1").json()["jobs"][0]
     assert job["scene_id"] == scene and job["result"]["object"]["n_points"] > 50
+
+
+_LEGEND = "Colours of the plan on the scene image"
+_SWATCHES = """() => [...document.querySelectorAll('#scene-legend li')].map((li) =>
+  [li.textContent, getComputedStyle(li.querySelector('.swatch')).getPropertyValue('--c').trim()])"""
+_STROKES = "() => [...new Set([...document.querySelectorAll('#scene-overlay line')].map((l) => l.getAttribute('stroke')))]"
+
+
+def _plan_on_scene(page, console):
+    _pick(page, "demo-direct-surface", "click")
+    click_scene_pixel(page, *gt_pixel(console, "demo-direct-surface"), 1280, 720)
+    expect(_state(page)).to_have_text("awaiting confirmation")
+    expect(page.get_by_role("list", name=_LEGEND)).to_be_visible()
+
+
+def test_i_the_path_on_the_scene_image_has_the_3d_views_colours_and_a_key(page_factory, console):
+    """One palette: the phases (in order) and the P_init/P* colours of the path drawn on the scene
+    image come from /api/v1/info, or, from a console whose info lacks them, are the 3D view's own."""
+    from server.view3d import COLOURS, PHASES
+    hexed = {k: "#%02x%02x%02x" % v for k, v in COLOURS.items()}
+    page = page_factory(console.url)
+    _plan_on_scene(page, console)
+    assert page.evaluate(_SWATCHES) == [[p, hexed[p]] for p in PHASES] + [["P_init", hexed["p_init"]], ["P*", hexed["p_star"]]]
+    strokes = page.evaluate(_STROKES)
+    assert strokes and set(strokes) <= {hexed[p] for p in PHASES}
+    shot(page, "i-scene-path-key")
+
+    # what info says wins: another order and other colours are drawn as given
+    given = [{"name": "descent", "colour": "#112233"}, {"name": "transit", "colour": "#445566"},
+             {"name": "retract", "colour": "#778899"}, {"name": "release", "colour": "#aabbcc"}]
+
+    def info(route):
+        doc = route.fetch().json()
+        route.fulfill(json={**doc, "phases": given, "colours": {**doc.get("colours", {}), "p_init": "#010203", "p_star": "#040506"}})
+    page.route("**/api/v1/info", info)
+    page.reload()
+    _plan_on_scene(page, console)
+    assert page.evaluate(_SWATCHES) == [[p["name"], p["colour"]] for p in given] + [["P_init", "#010203"], ["P*", "#040506"]]
+    strokes = page.evaluate(_STROKES)
+    assert strokes and set(strokes) <= {p["colour"] for p in given}
+    assert page.locator("#scene-overlay circle[stroke='#010203']").count() == 1
