@@ -19,6 +19,8 @@ import { setup3D, show3D } from "./view.js";
 // One job drawn everywhere, in this order (the job's own panels first, the 3D view last: it posts).
 for (const fn of [renderJob, showJobScene, renderConfirm, renderFlight, updateAbort, show3D]) store.on("job", fn);
 store.on("vehicle", () => { const job = store.get("job"); if (job) renderConfirm(job); });
+// Abort looks live whenever a job flies the vehicle, even with no job open on this page
+store.on("vehicle", updateAbort);
 
 function renderAccess() {
   const el = $("access-mode"), i = store.get("info");
