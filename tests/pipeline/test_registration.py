@@ -9,6 +9,7 @@ import pytest
 from pipeline.bench.editsim import reframe
 from pipeline.bench.sample import make_sample_task
 from pipeline.localize import registration as R
+from pipeline.localize.registration.affine_fit import quantile, robust_affine
 
 from .test_reframing import edit_like_a_provider
 
@@ -93,7 +94,7 @@ def test_robust_affine_solves_what_lstsq_solved(along_gradient):
     fx[:200] += 15.0                     # a local edit: outliers of the global fit
     gx, gy = rng.normal(0, 30, n), rng.normal(0, 30, n)
     g2 = gx * gx + gy * gy
-    D = R._robust_affine(xs, ys, fx, fy, gx, gy, g2, (640, 360), along_gradient=along_gradient)
+    D = robust_affine(xs, ys, fx, fy, gx, gy, g2, (640, 360), along_gradient=along_gradient)
     ref = _lstsq_reference(xs, ys, fx, fy, gx, gy, g2, along_gradient)
     assert D is not None and np.allclose(D[:2], ref, atol=1e-9)
     assert np.abs(D[:2] - A_true).max() < 0.05
@@ -102,7 +103,7 @@ def test_robust_affine_solves_what_lstsq_solved(along_gradient):
 def test_quantile_is_numpys_percentile():
     r = np.random.default_rng(2).exponential(size=1001)
     for q in (0.0, 0.5, 0.8, 1.0):
-        assert R._quantile(r, q) == pytest.approx(float(np.percentile(r, 100 * q)))
+        assert quantile(r, q) == pytest.approx(float(np.percentile(r, 100 * q)))
 
 
 def test_zoom_goes_on_from_the_precheck_and_lands_on_the_true_warp(big):
