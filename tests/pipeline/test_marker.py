@@ -177,7 +177,7 @@ def test_dot_on_a_dark_green_surface_is_found(scene, target):
 
 def test_close3_matches_a_whole_frame_closing():
     """The 3x3 closing computed within the mask's bounding box is the whole frame's closing."""
-    from pipeline.localize.marker import _close3
+    from pipeline.localize.marker.masks import close3
     rng = np.random.default_rng(1)
     for _ in range(500):
         H, W = (int(v) for v in rng.integers(3, 60, 2))
@@ -188,4 +188,4 @@ def test_close3_matches_a_whole_frame_closing():
         if rng.random() < 0.3:
             m[rng.random((H, W)) < 0.2] = 255
         ref = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
-        assert (_close3(m) == ref).all()
+        assert (close3(m) == ref).all()
