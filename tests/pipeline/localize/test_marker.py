@@ -6,7 +6,7 @@ import pytest
 from pipeline.errors import InputError, Status
 from pipeline.localize.marker import detect_marker, map_to_input_grid
 
-from .helpers import draw_dot, gt_pixel, jpeg, map_point_forward, shift_zoom
+from ..helpers import draw_dot, gt_pixel, jpeg, map_point_forward, shift_zoom
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from pipeline.errors import Status
 from pipeline.localize.marker import MarkerConfig, detect_marker
 from pipeline.task import read_color
 
-from .helpers import draw_dot, gt_pixel
+from ..helpers import draw_dot, gt_pixel
 from .test_marker import _striped, _wavy_warp
 
 CODECS = ("jpeg", "webp")
