@@ -52,9 +52,9 @@ def require_read(request: Request, authorization: Annotated[str | None, Header(i
     given = _bearer(authorization)
     if _same(given, c.token) or _same(given, c.read_token) or _same(request.cookies.get(READ_COOKIE), c.read_token):
         return
-    raise ApiError(401, "unauthorized", "this console is reachable from the network, so reads need a token too: send "
-                                        "'Authorization: Bearer <token>' (the operator's or the read-only one "
-                                        "`aermani-place serve` printed), or open the page through the printed URL",
+    raise ApiError(401, "unauthorized", "reads need a token on this console (it is reachable beyond this machine, or "
+                                        "sits behind a proxy): send 'Authorization: Bearer <token>', the operator's "
+                                        "or the read-only one `aermani-place serve` printed",
                    headers={"WWW-Authenticate": "Bearer"})
 
 

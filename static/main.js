@@ -25,7 +25,8 @@ store.on("vehicle", updateAbort);
 function renderAccess() {
   const el = $("access-mode"), i = store.get("info");
   if (!el || !i) return;
-  el.textContent = i.reads_protected ? "network · reads need a token" : "loopback · reads open";
+  // where the console listens, and whether watching needs a token (beyond loopback, or behind a proxy)
+  el.textContent = `${i.bind || "?"} · ${i.reads_protected ? "reads need a token" : "reads open"}`;
   el.className = `access ${i.reads_protected ? "access-protected" : "access-open"}`;
   el.title = i.auth;
 }
@@ -43,7 +44,13 @@ async function boot() {
     renderAccess();
     const [sc, lo] = await Promise.all([get("/api/v1/scenes"), get("/api/v1/localizers")]);
     store.set("scenes", sc.scenes); store.set("localizers", lo.localizers);
-  } catch (e) { showAlert(e.message); return; }
+  } catch (e) {
+    // nothing to show without the server's answers: say why once, and dim what cannot work
+    showAlert(e.message);
+    document.body.classList.add("locked");
+    $("access-mode").textContent = e.status === 401 ? "locked · a token is needed" : "no answer from the console";
+    return;
+  }
   if (!store.get("token")) showAlert("No token: you can watch, but not run or fly. Open the URL that `aermani-place serve` printed.");
   fillScenes(); fillLocalizers(); renderLegend(); setup3D();
   openVehicleStream();

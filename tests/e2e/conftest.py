@@ -28,7 +28,7 @@ def chromium_args(webgl: bool = True) -> list[str]:
 
 
 class Console:
-    def __init__(self, root: Path, view3d: bool):
+    def __init__(self, root: Path, view3d: bool, env: dict | None = None):
         self.root = root
         self.port = _free_port()
         self.log = root / "serve.log"
@@ -36,7 +36,8 @@ class Console:
         args = [sys.executable, "-m", "cli", "serve", "--demo", "--port", str(self.port), "--data", str(root / "data")]
         if not view3d:
             args.append("--no-view3d")
-        self.proc = subprocess.Popen(args, cwd=ROOT, env={**os.environ, "AERMANI_SERVE_TOKEN": TOKEN, "PYTHONUNBUFFERED": "1"},
+        self.proc = subprocess.Popen(args, cwd=ROOT, env={**os.environ, "AERMANI_SERVE_TOKEN": TOKEN, "PYTHONUNBUFFERED": "1",
+                                                          **(env or {})},
                                      stdout=open(self.log, "wb"), stderr=subprocess.STDOUT)
         t_end = time.monotonic() + 120
         while "Ctrl-C stops" not in self.log.read_text(errors="replace"):
@@ -72,10 +73,10 @@ def demo_data(tmp_path_factory) -> Path:
     return root
 
 
-def _console(demo_data, view3d: bool) -> Console:
+def _console(demo_data, view3d: bool, env: dict | None = None) -> Console:
     root = Path(tempfile.mkdtemp(prefix="aermani-e2e-"))
     shutil.copytree(demo_data / "data" / "scenes", root / "data" / "scenes")
-    return Console(root, view3d)
+    return Console(root, view3d, env)
 
 
 @pytest.fixture(scope="module")
@@ -121,11 +122,13 @@ def page_factory(browser_factory, request):
     errors: list[str] = []
     pages = []
 
-    def make(url: str, webgl: bool = True):
+    def make(url: str, webgl: bool = True, ignore: tuple[str, ...] = ()):
+        """ignore: substrings of console errors this page is expected to log (a refused request)."""
         b = browser_factory(webgl)
         ctx = b.new_context(viewport={"width": 1560, "height": 1100}, user_agent=None)
         page = ctx.new_page()
-        page.on("console", lambda m: errors.append(f"console.{m.type}: {m.text}") if m.type == "error" else None)
+        page.on("console", lambda m: errors.append(f"console.{m.type}: {m.text}")
+                if m.type == "error" and not any(s in m.text for s in ignore) else None)
         page.on("pageerror", lambda e: errors.append(f"pageerror: {e}"))
         page.set_default_timeout(30_000)
         page.goto(url)
