@@ -138,3 +138,25 @@ def height_plot_svg(planned: list[dict[str, Any]], flown: list[list[float]], t_r
                '<text x="102" y="4" fill="#e6edf3">flown</text></g>')
     out.append("</svg>")
     return "\n".join(out)
+
+
+def overlay_png(job_id: str, edited_path: Path, scene_color: np.ndarray, rev: dict[str, Any] | None) -> bytes:
+    """The marker overlay of a revision as PNG: on the stored edit when there is one (resized to the
+    scene image), else on the scene image. `rev`: the stored revision, None when there is none."""
+    from .domain_errors import NotFound
+    if edited_path.is_file():
+        from pipeline.task import read_color
+        img = read_color(edited_path, "edited")
+    elif rev is None:
+        raise NotFound(f"job {job_id} has no localization yet")
+    else:
+        img = scene_color
+    pixel = (rev or {}).get("pixel")
+    det = (rev or {}).get("detection") or {}
+    cands = [b.get("pixel") for b in det.get("blobs") or [] if isinstance(b, dict) and b.get("pixel")]
+    h, w = scene_color.shape[:2]
+    if img.shape[:2] != (h, w):
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    out = marker_overlay(img, pixel, (rev or {}).get("status") or "no plan", cands)
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(out, cv2.COLOR_RGB2BGR))
+    return buf.tobytes()

@@ -1,4 +1,7 @@
-"""Dependencies shared by the routers: the console state, and the bearer-token check."""
+"""Dependencies shared by the routers: the console's parts as typed parameters, and the token checks.
+
+A route names what it talks to (`engine: EngineDep`, `scenes: ScenesDep`, ...); tests can swap any
+of them through `app.dependency_overrides`."""
 from __future__ import annotations
 
 import secrets
@@ -6,11 +9,51 @@ from typing import Annotated
 
 from fastapi import Depends, Header, Request
 
+from .console import Console
 from .errors import ApiError
+from .hub import EventHub
+from .jobs import JobEngine
+from .scenes import SceneLibrary
+from .settings import ServerSettings
+from .store import AsyncStore
+from .vehicle_link import VehicleManager
 
 
-def console(request: Request):
+def get_console(request: Request) -> Console:
     return request.app.state.console
+
+
+def get_engine(request: Request) -> JobEngine:
+    return request.app.state.console.engine
+
+
+def get_store(request: Request) -> AsyncStore:
+    return request.app.state.console.store
+
+
+def get_scenes(request: Request) -> SceneLibrary:
+    return request.app.state.console.scenes
+
+
+def get_vehicle(request: Request) -> VehicleManager:
+    return request.app.state.console.vehicle
+
+
+def get_hub(request: Request) -> EventHub:
+    return request.app.state.console.hub
+
+
+def get_settings(request: Request) -> ServerSettings:
+    return request.app.state.console.settings
+
+
+ConsoleDep = Annotated[Console, Depends(get_console)]
+EngineDep = Annotated[JobEngine, Depends(get_engine)]
+StoreDep = Annotated[AsyncStore, Depends(get_store)]
+ScenesDep = Annotated[SceneLibrary, Depends(get_scenes)]
+VehicleDep = Annotated[VehicleManager, Depends(get_vehicle)]
+HubDep = Annotated[EventHub, Depends(get_hub)]
+SettingsDep = Annotated[ServerSettings, Depends(get_settings)]
 
 
 def require_token(request: Request, authorization: Annotated[str | None, Header()] = None) -> None:
@@ -26,7 +69,6 @@ def require_token(request: Request, authorization: Annotated[str | None, Header(
 
 
 Auth = [Depends(require_token)]
-ConsoleDep = Annotated[object, Depends(console)]
 
 
 READ_COOKIE = "aermani_read"

@@ -23,7 +23,8 @@ from pipeline.lru import LRU
 from pipeline.scene_model import build_scene_model
 from pipeline.task import TASK_FILE, PlacementTask, load_frame, load_task
 
-from .errors import ApiError
+from .domain_errors import Conflict, DomainError, InvalidInput, InvalidScene, NotFound, TooLarge
+
 
 SCENE_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,79}$")
 EDIT_FILE = "edited.png"
@@ -32,7 +33,7 @@ META_FILE = "console.json"   # what the console knows about a scene beyond the t
 
 def check_scene_id(scene_id: str) -> str:
     if not isinstance(scene_id, str) or not SCENE_ID_RE.match(scene_id) or ".." in scene_id:
-        raise ApiError(404, "not_found", f"no scene {scene_id!r}: scene ids are letters, digits, '.', '_' and '-'",
+        raise NotFound(f"no scene {scene_id!r}: scene ids are letters, digits, '.', '_' and '-'",
                        field="scene_id")
     return scene_id
 
@@ -50,14 +51,14 @@ class SceneLibrary:
         check_scene_id(scene_id)
         p = (self.root / scene_id).resolve()
         if p.parent != self.root or not (p / TASK_FILE).is_file():
-            raise ApiError(404, "not_found", f"no scene {scene_id!r} in the library", field="scene_id")
+            raise NotFound(f"no scene {scene_id!r} in the library", field="scene_id")
         return p
 
     def exists(self, scene_id: str) -> bool:
         try:
             self.path(scene_id)
             return True
-        except ApiError:
+        except DomainError:
             return False
 
     def has_edit(self, scene_id: str) -> bool:
@@ -87,7 +88,7 @@ class SceneLibrary:
             if p.is_dir() and (p / TASK_FILE).is_file() and SCENE_ID_RE.match(p.name):
                 try:
                     out.append(self.info(p.name))
-                except (ValueError, OSError, ApiError):
+                except (ValueError, OSError, DomainError):
                     continue  # a broken folder is skipped, not fatal for the list
         return out
 
@@ -102,7 +103,7 @@ class SceneLibrary:
             try:
                 return load_task(p)
             except InputError as e:
-                raise ApiError(422, "invalid_scene", f"scene {scene_id!r} does not load: {e}", field=e.field) from None
+                raise InvalidScene(f"scene {scene_id!r} does not load: {e}", field=e.field) from None
         return self._tasks.get(scene_id, load, self._stamp(scene_id))
 
     def scene_model(self, scene_id: str, scene_cfg) -> Any:
@@ -132,12 +133,12 @@ class SceneLibrary:
             part, key = paths[which]
             sub = doc.get(part) or {}
             if not sub.get(key):
-                raise ApiError(404, "not_found", f"scene {scene_id!r} has no {which.replace('_', ' ')} image")
+                raise NotFound(f"scene {scene_id!r} has no {which.replace('_', ' ')} image")
             f = (p / str(sub[key])).resolve()
             if self.root not in f.parents:
-                raise ApiError(404, "not_found", f"scene {scene_id!r}: {which} path leaves the scene folder")
+                raise NotFound(f"scene {scene_id!r}: {which} path leaves the scene folder")
         if not f.is_file():
-            raise ApiError(404, "not_found", f"scene {scene_id!r} has no {which.replace('_', ' ')} image")
+            raise NotFound(f"scene {scene_id!r} has no {which.replace('_', ' ')} image")
         return f
 
     # ------------------------------------------------------------------ create
@@ -145,7 +146,7 @@ class SceneLibrary:
         if wanted:
             check_scene_id(wanted)
             if (self.root / wanted).exists():
-                raise ApiError(409, "conflict", f"a scene {wanted!r} already exists: choose another scene_id", field="scene_id")
+                raise Conflict(f"a scene {wanted!r} already exists: choose another scene_id", field="scene_id")
             return wanted
         return "up-" + uuid.uuid4().hex[:10]
 
@@ -171,10 +172,10 @@ class SceneLibrary:
                 PlacementTask(instruction=doc.get("instruction", ""), scene=load_frame(staging, "scene"), ground_truth=gt)
         except InputError as e:
             shutil.rmtree(staging, ignore_errors=True)
-            raise ApiError(422, "invalid_input", str(e), field=e.field) from None
+            raise InvalidInput(str(e), field=e.field) from None
         except Exception as e:  # noqa: BLE001 - any decoder failure is the upload's fault
             shutil.rmtree(staging, ignore_errors=True)
-            raise ApiError(422, "invalid_input", f"the upload does not load as a task: {e}") from None
+            raise InvalidInput(f"the upload does not load as a task: {e}") from None
         if label:
             (staging / META_FILE).write_text(json.dumps({"label": label}))
         dest = self.root / scene_id
@@ -182,23 +183,23 @@ class SceneLibrary:
             staging.rename(dest)
         except OSError:
             shutil.rmtree(staging, ignore_errors=True)
-            raise ApiError(409, "conflict", f"a scene {scene_id!r} already exists", field="scene_id") from None
+            raise Conflict(f"a scene {scene_id!r} already exists", field="scene_id") from None
         return scene_id
 
     def check_image_bytes(self, data: bytes, field: str, kinds: tuple[str, ...]) -> None:
         """Reject before decoding: wrong container, or more pixels than the limit."""
         from PIL import Image
         if not data:
-            raise ApiError(422, "invalid_input", "is empty", field=field)
+            raise InvalidInput("is empty", field=field)
         try:
             with Image.open(io.BytesIO(data)) as im:
                 fmt, (w, h) = (im.format or "").upper(), im.size
         except Exception:  # noqa: BLE001 - PIL raises many types for garbage
-            raise ApiError(422, "invalid_input", f"is not a {' or '.join(kinds)} image", field=field) from None
+            raise InvalidInput(f"is not a {' or '.join(kinds)} image", field=field) from None
         if fmt not in kinds:
-            raise ApiError(422, "invalid_input", f"is a {fmt or 'unknown'} file; expected {' or '.join(kinds)}", field=field)
+            raise InvalidInput(f"is a {fmt or 'unknown'} file; expected {' or '.join(kinds)}", field=field)
         if w * h > self.max_pixels:
-            raise ApiError(413, "too_large", f"is {w}x{h}: more than {self.max_pixels / 1e6:.0f} megapixels", field=field)
+            raise TooLarge(f"is {w}x{h}: more than {self.max_pixels / 1e6:.0f} megapixels", field=field)
 
     def create_from_parts(self, *, scene_color: bytes, scene_depth: bytes, depth_scale: float, intrinsics: dict,
                           T_world_cam: Any, instruction: str, scene_id: str | None = None, label: str | None = None,
@@ -231,7 +232,7 @@ class SceneLibrary:
                     od["mask"] = "object_mask.png"
                 doc["object"] = od
             (st / TASK_FILE).write_text(json.dumps(doc))
-        except ApiError:
+        except DomainError:
             shutil.rmtree(st, ignore_errors=True)
             raise
         return self._commit(st, sid, label)
@@ -243,13 +244,13 @@ class SceneLibrary:
         try:
             zf = zipfile.ZipFile(io.BytesIO(data))
         except zipfile.BadZipFile:
-            raise ApiError(422, "invalid_input", "is not a zip file", field="task_zip") from None
+            raise InvalidInput("is not a zip file", field="task_zip") from None
         names = [i for i in zf.infolist() if not i.is_dir()]
         if len(names) > 64 or sum(i.file_size for i in names) > max_unpacked:
-            raise ApiError(413, "too_large", "the zip holds too many or too large files for one task", field="task_zip")
+            raise TooLarge("the zip holds too many or too large files for one task", field="task_zip")
         tops = [n for n in names if Path(n.filename).name == TASK_FILE]
         if not tops:
-            raise ApiError(422, "invalid_input", "holds no task.json", field="task_zip")
+            raise InvalidInput("holds no task.json", field="task_zip")
         prefix = str(Path(min(tops, key=lambda i: len(i.filename)).filename).parent)
         prefix = "" if prefix == "." else prefix + "/"
         st = self._stage()
@@ -259,33 +260,33 @@ class SceneLibrary:
                     continue
                 rel = Path(i.filename[len(prefix):])
                 if rel.is_absolute() or ".." in rel.parts or not rel.parts:
-                    raise ApiError(422, "invalid_input", f"entry {i.filename!r} leaves the task folder", field="task_zip")
+                    raise InvalidInput(f"entry {i.filename!r} leaves the task folder", field="task_zip")
                 out = st / rel
                 out.parent.mkdir(parents=True, exist_ok=True)
                 out.write_bytes(zf.read(i))
             doc = json.loads((st / TASK_FILE).read_text())
             if not isinstance(doc, dict):
-                raise ApiError(422, "invalid_input", "task.json must hold a JSON object", field="task_zip")
+                raise InvalidInput("task.json must hold a JSON object", field="task_zip")
             doc["task_id"] = sid
             (st / TASK_FILE).write_text(json.dumps(doc))
-        except ApiError:
+        except DomainError:
             shutil.rmtree(st, ignore_errors=True)
             raise
         except (ValueError, OSError, zipfile.BadZipFile, RuntimeError) as e:
             shutil.rmtree(st, ignore_errors=True)
-            raise ApiError(422, "invalid_input", f"cannot unpack the task: {e}", field="task_zip") from None
+            raise InvalidInput(f"cannot unpack the task: {e}", field="task_zip") from None
         return self._commit(st, sid, label)
 
     def object_frame(self, scene_id: str):
         """The held object's RGB-D view, with or without a mask (for segmenting it)."""
         p = self.path(scene_id)
         if not isinstance(json.loads((p / TASK_FILE).read_text()).get("object"), dict):
-            raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to segment: upload object_color and "
-                                            "object_depth with the scene")
+            raise Conflict(f"scene {scene_id!r} has no object view to segment: upload object_color and "
+                           "object_depth with the scene")
         try:
             return load_frame(p, "object")
         except InputError as e:
-            raise ApiError(422, "invalid_scene", f"scene {scene_id!r}: {e}", field=e.field) from None
+            raise InvalidScene(f"scene {scene_id!r}: {e}", field=e.field) from None
 
     def save_mask(self, scene_id: str, mask: np.ndarray) -> None:
         """Store a segmented object mask with the scene (the object view must exist)."""
@@ -293,7 +294,7 @@ class SceneLibrary:
         p = self.path(scene_id)
         doc = json.loads((p / TASK_FILE).read_text())
         if not doc.get("object"):
-            raise ApiError(409, "conflict", f"scene {scene_id!r} has no object view to attach a mask to")
+            raise Conflict(f"scene {scene_id!r} has no object view to attach a mask to")
         tmp = p / "object_mask.png.tmp.png"
         cv2.imwrite(str(tmp), mask.astype(np.uint8) * 255)
         tmp.replace(p / "object_mask.png")

@@ -5,7 +5,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .jobs import JobState
+from .lifecycle import JobState
 
 PixelCoord = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 Side = Annotated[float, Field(ge=0.005, le=1.0, allow_inf_nan=False)]

@@ -256,17 +256,20 @@ class SQLiteStore:
             self.db.close()
 
 
+Job = dict[str, Any]
+
+
 class AsyncStore:
-    """Runs every store call on one dedicated thread: the event loop never touches sqlite3, and
-    there is exactly one connection (the WAL-reset bug of SQLite < 3.51.3 needs two).
+    """The store for the event loop: every call runs on one dedicated thread owning the one
+    connection (the loop never touches sqlite3, and the WAL-reset bug of SQLite < 3.51.3 needs two
+    connections), one typed coroutine per JobStore method.
 
     Reads go before queued writes: twenty jobs finishing together queue a few hundred event and
     transition writes, and a GET /jobs/{id} waiting behind them took 90-120 ms. A coroutine that
     writes and then reads still sees its write (it awaits the write first); a read racing another
     job's write sees the state before or after it, as it would anyway."""
 
-    READS = frozenset({"get_job", "get_job_by_key", "list_jobs", "get_revision", "list_revisions", "transitions",
-                       "job_view", "events_after", "jobs_in_states"})
+    READ, WRITE, STOP = 0, 1, 2   # queue priorities
 
     def __init__(self, store: JobStore):
         self.store = store
@@ -276,26 +279,71 @@ class AsyncStore:
         self._thread = threading.Thread(target=self._run, name="store", daemon=True)
         self._thread.start()
 
+    @property
+    def sqlite_version(self) -> str | None:
+        return getattr(self.store, "sqlite_version", None)
+
+    # -- jobs
+    async def create_job(self, job: Job, idempotency_key: str | None) -> Job:
+        return await self._call(self.WRITE, self.store.create_job, job, idempotency_key)
+
+    async def get_job(self, job_id: str) -> Job | None:
+        return await self._call(self.READ, self.store.get_job, job_id)
+
+    async def get_job_by_key(self, key: str) -> Job | None:
+        return await self._call(self.READ, self.store.get_job_by_key, key)
+
+    async def list_jobs(self, states: list[str] | None, limit: int, offset: int) -> tuple[list[Job], int]:
+        return await self._call(self.READ, self.store.list_jobs, states, limit, offset)
+
+    async def jobs_in_states(self, states: list[str]) -> list[Job]:
+        return await self._call(self.READ, self.store.jobs_in_states, states)
+
+    async def job_view(self, job_id: str) -> tuple[Job | None, list[dict[str, Any]], list[dict[str, Any]]]:
+        return await self._call(self.READ, self.store.job_view, job_id)
+
+    async def transition(self, job_id: str, expect: str, to: str, event: str, detail: str, updates: dict[str, Any],
+                         revision: int | None = None, durable: bool = False) -> Job:
+        """Compare-and-set (see SQLiteStore.transition): StaleState when the job is not in `expect`."""
+        return await self._call(self.WRITE, self.store.transition, job_id, expect, to, event, detail, updates,
+                                revision, durable)
+
+    async def update_doc(self, job_id: str, updates: dict[str, Any]) -> Job:
+        return await self._call(self.WRITE, self.store.update_doc, job_id, updates)
+
+    # -- revisions and events
+    async def add_revision(self, job_id: str, revision: int, source: str, doc: dict[str, Any]) -> None:
+        await self._call(self.WRITE, self.store.add_revision, job_id, revision, source, doc)
+
+    async def get_revision(self, job_id: str, revision: int) -> dict[str, Any] | None:
+        return await self._call(self.READ, self.store.get_revision, job_id, revision)
+
+    async def add_event(self, job_id: str, kind: str, data: dict[str, Any]) -> int:
+        return await self._call(self.WRITE, self.store.add_event, job_id, kind, data)
+
+    async def events_after(self, job_id: str, after_id: int) -> list[dict[str, Any]]:
+        return await self._call(self.READ, self.store.events_after, job_id, after_id)
+
+    # -- the thread
     def _run(self) -> None:
         while True:
             _, _, item = self._q.get()
             if item is None:
                 return
-            fn, args, kw, done = item
+            fn, args, done = item
             try:
-                res = fn(*args, **kw)
+                res = fn(*args)
             except BaseException as e:  # noqa: BLE001 - handed to the caller
                 done(None, e)
             else:
                 done(res, None)
 
-    def _submit(self, method: str, args, kw, done) -> None:
+    def _submit(self, priority: int, fn: Callable[..., Any], args: tuple, done) -> None:
         if self._closed:
             raise RuntimeError("the job store is closed")
-        fn = getattr(self.store, method)
-        self._q.put((0 if method in self.READS else 1, next(self._seq), (fn, args, kw, done)))
+        self._q.put((priority, next(self._seq), (fn, args, done)))
 
-    async def call(self, method: str, *args, **kw):
+    async def _call(self, priority: int, fn: Callable[..., Any], *args):
         loop = asyncio.get_running_loop()
         fut = loop.create_future()
 
@@ -305,21 +353,21 @@ class AsyncStore:
                     return
                 fut.set_exception(err) if err is not None else fut.set_result(res)
             loop.call_soon_threadsafe(settle)
-        self._submit(method, args, kw, done)
+        self._submit(priority, fn, args, done)
         return await fut
 
-    def call_sync(self, method: str, *args, **kw):
-        """For startup/shutdown and the routes' worker threads: outside the loop."""
+    def _call_sync(self, priority: int, fn: Callable[..., Any], *args):
         f: Future = Future()
-        self._submit(method, args, kw, lambda res, err: f.set_exception(err) if err is not None else f.set_result(res))
+        self._submit(priority, fn, args, lambda res, err: f.set_exception(err) if err is not None else f.set_result(res))
         return f.result()
 
     def close(self) -> None:
+        """Outside the loop (shutdown): checkpoints and closes the connection, then ends the thread."""
         if self._closed:
             return
-        self.call_sync("close")
+        self._call_sync(self.WRITE, self.store.close)
         self._closed = True
-        self._q.put((2, next(self._seq), None))
+        self._q.put((self.STOP, next(self._seq), None))
         self._thread.join(10)
 
 

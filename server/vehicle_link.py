@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .errors import ApiError
+from .domain_errors import InvalidInput, NotConnected, VehicleBusy
 from .hub import VEHICLE, EventHub
 
 log = logging.getLogger("aermani.console.vehicle")
@@ -114,23 +114,23 @@ class VehicleManager:
 
         async with self._lock:
             if self.holder_job_id is not None:
-                raise ApiError(409, "vehicle_busy", f"job {self.holder_job_id} is flying: abort it or wait before reconnecting",
-                               holder_job_id=self.holder_job_id)
+                raise VehicleBusy(f"job {self.holder_job_id} is flying: abort it or wait before reconnecting",
+                                  holder_job_id=self.holder_job_id)
             await self._disconnect()
             try:
                 ex = Executor(ExecutorConfig(connection_url=url, connect_timeout_s=timeout_s, abort_action=self.abort_action))
             except ValueError as e:
-                raise ApiError(422, "invalid_input", str(e), field="url") from None
+                raise InvalidInput(str(e), field="url") from None
             try:
                 await ex.connect()
             except VehicleError as e:
                 await ex.close()
                 self.last_error = e.message
-                raise ApiError(409, "not_connected", e.message, field="url") from None
+                raise NotConnected(e.message, field="url") from None
             except Exception as e:  # noqa: BLE001 - a malformed URL surfaces from MAVSDK as anything
                 await ex.close()
                 self.last_error = str(e)
-                raise ApiError(422, "invalid_input", f"cannot connect to {url!r}: {e}", field="url") from None
+                raise InvalidInput(f"cannot connect to {url!r}: {e}", field="url") from None
             self.executor, self.url, self.last_error = ex, url, None
             if simulated is not None:
                 self.is_simulated = simulated
@@ -140,8 +140,8 @@ class VehicleManager:
     async def disconnect(self) -> None:
         async with self._lock:
             if self.holder_job_id is not None:
-                raise ApiError(409, "vehicle_busy", f"job {self.holder_job_id} is flying: abort it before disconnecting",
-                               holder_job_id=self.holder_job_id)
+                raise VehicleBusy(f"job {self.holder_job_id} is flying: abort it before disconnecting",
+                                  holder_job_id=self.holder_job_id)
             await self._disconnect()
             self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
 
@@ -210,14 +210,14 @@ class VehicleManager:
     def reserve(self, job_id: str) -> None:
         """Called under the engine's confirm lock: one job holds the vehicle at a time."""
         if self.holder_job_id is not None and self.holder_job_id != job_id:
-            raise ApiError(409, "vehicle_busy", f"the vehicle is flying job {self.holder_job_id}: wait for it or abort it first",
-                           holder_job_id=self.holder_job_id)
+            raise VehicleBusy(f"the vehicle is flying job {self.holder_job_id}: wait for it or abort it first",
+                              holder_job_id=self.holder_job_id)
         if not self.connected:
-            raise ApiError(409, "not_connected", "no vehicle is connected: connect one (POST /api/v1/vehicle/connect) "
-                                                 "or start the console with --demo / --vehicle URL")
+            raise NotConnected("no vehicle is connected: connect one (POST /api/v1/vehicle/connect) "
+                               "or start the console with --demo / --vehicle URL")
         if not self.executor._position_fresh():
-            raise ApiError(409, "not_connected", "the vehicle's telemetry is stale (no position for more than "
-                                                 f"{self.executor.cfg.stale_telemetry_s:.1f} s): check the link before flying")
+            raise NotConnected("the vehicle's telemetry is stale (no position for more than "
+                               f"{self.executor.cfg.stale_telemetry_s:.1f} s): check the link before flying")
         self.holder_job_id = job_id
         self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
 

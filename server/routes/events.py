@@ -13,28 +13,30 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Header
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
-from ..deps import ConsoleDep, console
+from ..deps import EngineDep, HubDep, VehicleDep, get_engine
 from ..hub import VEHICLE
-from ..jobs import FINAL_STATES
+from ..jobs import JobEngine
+from ..lifecycle import FINAL_STATES
 
 router = APIRouter(tags=["events"])
 
 
-async def job_or_404(job_id: str, c=Depends(console)) -> dict:
-    return await c.engine.get(job_id)
+async def job_or_404(job_id: str, engine: Annotated[JobEngine, Depends(get_engine)]) -> dict:
+    return await engine.get(job_id)
 
 
 @router.get("/jobs/{job_id}/events", response_class=EventSourceResponse,
             responses={404: {"description": "no such job"}}, summary="The job's event stream (SSE)")
-async def job_events(job_id: str, job: Annotated[dict, Depends(job_or_404)], c: ConsoleDep,
+async def job_events(job_id: str, job: Annotated[dict, Depends(job_or_404)], engine: EngineDep,
+                     hub: HubDep,
                      last_event_id: Annotated[str | None, Header(max_length=20)] = None) -> AsyncIterable[ServerSentEvent]:
-    q = c.hub.subscribe(job_id)
+    q = hub.subscribe(job_id)
     try:
         if last_event_id and last_event_id.isdigit():
-            for ev in await c.store.call("events_after", job_id, int(last_event_id)):
+            for ev in await engine.events_after(job_id, int(last_event_id)):
                 yield ServerSentEvent(data=ev["data"], event=ev["kind"], id=str(ev["id"]))
-        job = await c.engine.get(job_id)
-        yield ServerSentEvent(data=c.engine.public(job), event="snapshot", retry=2000)
+        job = await engine.get(job_id)
+        yield ServerSentEvent(data=engine.public(job), event="snapshot", retry=2000)
         if job["state"] in FINAL_STATES:
             return
         while True:
@@ -45,18 +47,18 @@ async def job_events(job_id: str, job: Annotated[dict, Depends(job_or_404)], c: 
             if ev["kind"] == "state" and ev["data"].get("to") in FINAL_STATES:
                 return
     finally:
-        c.hub.unsubscribe(job_id, q)
+        hub.unsubscribe(job_id, q)
 
 
 @router.get("/vehicle/events", response_class=EventSourceResponse, summary="The vehicle's telemetry stream (SSE)")
-async def vehicle_events(c: ConsoleDep) -> AsyncIterable[ServerSentEvent]:
-    q = c.hub.subscribe(VEHICLE)
+async def vehicle_events(hub: HubDep, vehicle: VehicleDep) -> AsyncIterable[ServerSentEvent]:
+    q = hub.subscribe(VEHICLE)
     try:
-        yield ServerSentEvent(data=c.vehicle.status(), event="vehicle", retry=2000)
+        yield ServerSentEvent(data=vehicle.status(), event="vehicle", retry=2000)
         while True:
             ev = await q.get()
             if ev is None:
                 return
             yield ServerSentEvent(data=ev["data"], event=ev["kind"])
     finally:
-        c.hub.unsubscribe(VEHICLE, q)
+        hub.unsubscribe(VEHICLE, q)

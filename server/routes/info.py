@@ -7,14 +7,18 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Request, Response
 
-from ..deps import READ_COOKIE, Auth, ConsoleDep, session_role
-from ..errors import ApiError, responses
+from ..console import Console
+from ..deps import READ_COOKIE, Auth, ConsoleDep, EngineDep, session_role
+from ..domain_errors import Unavailable
+from ..errors import responses
 from ..schemas import Info, SessionInfo, ViewShow, ViewTicket
+
+VIEW_OFF = "the 3D view is not running (started with view3d off, or viser failed)"
 
 router = APIRouter(tags=["info"])
 
 
-def _info(c) -> dict[str, Any]:
+def _info(c: Console) -> dict[str, Any]:
     s = c.settings
     return {"version": c.version, "demo": s.demo, "view3d": c.door is not None,
             "view3d_url": c.view_url(), "bind": "loopback" if s.loopback else "network",
@@ -22,7 +26,7 @@ def _info(c) -> dict[str, Any]:
             "auth": ("Bearer token on every mutating call (POST); reads (GET, SSE, images) need the operator's token, "
                      "the read-only token or the session cookie" if s.reads_protected else
                      "Bearer token on every mutating call (POST); reads are open on this loopback interface"),
-            "sqlite_version": getattr(c.store.store, "sqlite_version", None)}
+            "sqlite_version": c.store.sqlite_version}
 
 
 @router.get("/info", response_model=Info, responses=responses(401), summary="Console version, demo mode, access mode")
@@ -44,10 +48,10 @@ async def session(request: Request, response: Response, c: ConsoleDep,
 
 @router.post("/view", response_model=Info, dependencies=Auth, responses=responses(401, 404, 409),
              summary="Make the 3D view follow this job (the page calls it when it shows a job)")
-async def view_show(body: ViewShow, c: ConsoleDep) -> Any:
+async def view_show(body: ViewShow, c: ConsoleDep, engine: EngineDep) -> Any:
     if c.bridge is None:
-        raise ApiError(409, "unavailable", "the 3D view is not running (started with view3d off, or viser failed)")
-    job = await c.engine.get(body.job_id)
+        raise Unavailable(VIEW_OFF)
+    job = await engine.get(body.job_id)
     await asyncio.to_thread(c.bridge.show_job, job)
     return _info(c)
 
@@ -57,7 +61,7 @@ async def view_show(body: ViewShow, c: ConsoleDep) -> Any:
                      "WebSocket): load `path` in the page's frame within `expires_in_s`")
 async def view_ticket(c: ConsoleDep) -> Any:
     if c.door is None:
-        raise ApiError(409, "unavailable", "the 3D view is not running (started with view3d off, or viser failed)")
+        raise Unavailable(VIEW_OFF)
     from ..view3d_door import RECONNECT_GRACE_S, TICKET_TTL_S
     t = c.door.tickets.issue()
     return {"path": f"/view3d/t/{t.secret}/", "session": t.session, "expires_in_s": TICKET_TTL_S,

@@ -6,7 +6,6 @@ from typing import Any
 
 from fastapi import APIRouter
 
-from ..deps import ConsoleDep
 from ..schemas import LocalizerList
 
 router = APIRouter(prefix="/localizers", tags=["localizers"])
@@ -29,5 +28,5 @@ def _rows() -> list[dict[str, Any]]:
 
 
 @router.get("", response_model=LocalizerList, summary="Registered localizers and whether each is configured")
-async def list_localizers(c: ConsoleDep) -> Any:
+async def list_localizers() -> Any:
     return {"localizers": await asyncio.to_thread(_rows)}

@@ -1,0 +1,142 @@
+"""The console: what lives as long as the process (store, scene library, vehicle link, job engine,
+3D view and its door), started before the app serves and stopped after."""
+from __future__ import annotations
+
+import asyncio
+import logging
+from concurrent.futures import ThreadPoolExecutor
+
+from .domain_errors import DomainError
+from .hub import EventHub
+from .jobs import JobEngine
+from .procs import CpuProcesses
+from .scenes import SceneLibrary
+from .settings import ServerSettings
+from .store import AsyncStore, open_store
+from .vehicle_link import SimChild, VehicleManager
+from .view_bridge import ViewBridge
+
+log = logging.getLogger("aermani.console")
+
+
+def package_version() -> str:
+    """The installed distribution's version (pyproject.toml), one source for the API and the CLI."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("aermani-place")
+    except PackageNotFoundError:   # run from a source tree that was never installed
+        return "0+unknown"
+
+
+class Console:
+    """Everything the routes reach (through the typed dependencies of server/deps.py)."""
+
+    engine: JobEngine
+    store: AsyncStore
+    scenes: SceneLibrary
+    vehicle: VehicleManager
+
+    def __init__(self, settings: ServerSettings):
+        self.settings = settings
+        self.token = settings.ensure_token()
+        self.read_token = settings.ensure_read_token()
+        self.version = package_version()
+        self.door = None       # the 3D view's one door (server/view3d_door.py), when the view runs
+        self.hub = EventHub()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.sim: SimChild | None = None
+        self.view = None
+        self.bridge: ViewBridge | None = None
+        self.announce = None    # set by `serve`: prints the URL once everything is up
+
+    async def start(self) -> None:
+        s = self.settings
+        self.loop = asyncio.get_running_loop()
+        # One small pool for every CPU-bound thread (backends' image decoding and marker detection
+        # via to_thread, and the engine's ground..plan stages): more threads than cores only
+        # queue the event loop behind them for the GIL, and the API must answer while jobs compute.
+        self.cpu_pool = ThreadPoolExecutor(max_workers=s.cpu_workers, thread_name_prefix="cpu")
+        self.loop.set_default_executor(self.cpu_pool)
+        # The backends' answers (decode + marker detection, the largest CPU cost of a model job) go to
+        # worker processes: in threads, 20 answers at once held the GIL against the event loop
+        # (GET p99 90-160 ms); warmed now so the first job does not pay the imports.
+        self.cpu_procs = CpuProcesses(s.cpu_workers) if s.cpu_processes else None
+        if self.cpu_procs is not None:
+            await asyncio.to_thread(self.cpu_procs.warm)
+        self.hub.bind(self.loop)
+        s.data_dir.mkdir(parents=True, exist_ok=True)
+        if s.demo:
+            from .demo import ensure_demo_library
+            await asyncio.to_thread(ensure_demo_library, s.scenes_path)
+        self.scenes = SceneLibrary(s.scenes_path, s.max_image_megapixels)
+        self.store = AsyncStore(open_store(s.db_url))
+        self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo)
+        upstream_secret = self._start_view()
+        self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
+                                s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
+        if self.view is not None:
+            from .view3d_door import View3DDoor
+            self.bridge = ViewBridge(self.engine, self.scenes, self.view)
+            self.engine.view = self.bridge
+            self.view.enable_clicks()     # the client sends clicks; the door takes them out of the stream
+            self.door = View3DDoor(self.view.port, upstream_secret, self.bridge.on_click_ray, s.allowed_origins)
+        interrupted = await self.engine.recover()
+        if interrupted:
+            log.warning("interrupted at restart (not resumed): %s", ", ".join(interrupted))
+        await self._connect_vehicle()
+        if self.announce is not None:
+            self.announce()
+
+    def _start_view(self) -> str | None:
+        """The viser view on loopback, answering only the console's relay; returns the relay's secret."""
+        s = self.settings
+        if not s.view3d:
+            return None
+        try:
+            import secrets
+
+            from .view3d import View3D
+            # loopback only, and only for the console's relay (the secret): the browser comes in
+            # through /view3d/ on the console's own origin, with a ticket
+            upstream_secret = secrets.token_urlsafe(32)
+            self.view = View3D(host="127.0.0.1", port=s.view3d_port, max_scene_points=s.view3d_max_points,
+                               upstream_secret=upstream_secret)
+            return upstream_secret
+        except Exception as e:  # noqa: BLE001 - the console works without the 3D view
+            log.warning("3D view disabled: %s", e)
+            self.view = None
+            return None
+
+    async def _connect_vehicle(self) -> None:
+        s = self.settings
+        url = None
+        if s.demo:
+            self.sim = await asyncio.to_thread(SimChild(s.data_dir, s.demo_vehicle_port).start)
+            url = self.sim.url
+        elif s.vehicle_url:
+            url = s.vehicle_url
+        if url:
+            try:
+                await self.vehicle.connect(url, simulated=s.demo)
+            except DomainError as e:
+                log.warning("vehicle not connected at start: %s", e.detail)
+
+    async def stop(self) -> None:
+        self.hub.close_all()
+        await self.engine.shutdown()
+        await self.vehicle.close()
+        if self.sim is not None:
+            await asyncio.to_thread(self.sim.stop)
+        if self.view is not None:
+            try:
+                self.view.stop()
+            except Exception:  # noqa: BLE001
+                pass
+        self.store.close()
+        if self.cpu_procs is not None:
+            self.cpu_procs.shutdown()
+        self.cpu_pool.shutdown(wait=False, cancel_futures=True)
+
+    def view_url(self) -> str | None:
+        """Where the 3D view is: a path on the console's own origin (the page adds a ticket)."""
+        return None if self.door is None else "/view3d/"
