@@ -203,6 +203,11 @@ class LocalizerList(BaseModel):
     localizers: list[LocalizerInfo]
 
 
+class PhaseColour(BaseModel):
+    name: str = Field(description="a trajectory phase: transit, descent, release, retract")
+    colour: str = Field(pattern=r"^#[0-9a-f]{6}$", description="#rrggbb, as the 3D view draws it")
+
+
 class Info(BaseModel):
     name: str = "AERMANI-PLACE console"
     version: str
@@ -215,6 +220,10 @@ class Info(BaseModel):
     reads_protected: bool = Field(description="GETs, event streams and images need a token (or the session cookie)")
     sqlite_version: str | None = None
     auth: str
+    phases: list[PhaseColour] = Field(description="the trajectory's phases in flight order, each with the colour "
+                                                  "the 3D view draws it in")
+    colours: dict[str, str] = Field(description="the colour (#rrggbb) of every element the 3D view draws: p_init, "
+                                                "p_star, each phase, vehicle, gripper, flown, click, frustum")
 
 
 class SessionInfo(BaseModel):

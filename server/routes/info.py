@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Request, Response
 
+from .. import phases
 from ..console import Console
 from ..deps import READ_COOKIE, Auth, ConsoleDep, EngineDep, session_role
 from ..domain_errors import Unavailable
@@ -26,7 +27,8 @@ def _info(c: Console) -> dict[str, Any]:
             "auth": ("Bearer token on every mutating call (POST); reads (GET, SSE, images) need the operator's token, "
                      "the read-only token or the session cookie" if s.reads_protected else
                      "Bearer token on every mutating call (POST); reads are open on this loopback interface"),
-            "sqlite_version": c.store.sqlite_version}
+            "sqlite_version": c.store.sqlite_version,
+            "phases": phases.phase_list(), "colours": phases.colour_map()}
 
 
 @router.get("/info", response_model=Info, responses=responses(401), summary="Console version, demo mode, access mode")
