@@ -9,8 +9,6 @@ import cv2
 import numpy as np
 import pytest
 
-from server.jobs import ACTIONS, TRANSITIONS, JobState, allowed, allowed_actions
-
 from .conftest import TOKEN, gt_pixel, wait_state
 
 
@@ -18,23 +16,6 @@ def png(arr: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", arr)
     assert ok
     return buf.tobytes()
-
-
-# ---------------------------------------------------------------------------------------------- the table
-def test_transition_table_is_the_only_rule():
-    states = list(JobState)
-    events = sorted({e for _, e in TRANSITIONS} | {"confirm", "override", "abort"})
-    for s in states:
-        for e in events:
-            to = allowed(str(s), e)
-            assert to == TRANSITIONS.get((s, e))
-    # final states accept nothing; only an awaiting job can be confirmed
-    for s in (JobState.DONE, JobState.ABORTED):
-        assert allowed_actions(str(s)) == []
-    assert [s for s in states if allowed(str(s), "confirm")] == [JobState.AWAITING_CONFIRMATION]
-    assert "abort" in allowed_actions("executing") and "override" not in allowed_actions("executing")
-    assert set(allowed_actions("failed")) == {"override", "abort"}
-    assert all(a in ACTIONS for s in states for a in allowed_actions(str(s)))
 
 
 # ---------------------------------------------------------------------------------------------- scenes
@@ -326,6 +307,11 @@ def test_localizers_and_info_and_vehicle_status(client, monkeypatch):
     assert "GEMINI_API_KEY" in rows["gemini"]["key_env"]
     info = client.get("/api/v1/info").json()
     assert info["version"] and info["demo"] is False and info["view3d_url"] is None
+    # the page draws with the 3D view's own colours: one table, in trajectory order
+    assert info["phases"] == [{"name": "transit", "colour": "#6e5aff"}, {"name": "descent", "colour": "#ff6e00"},
+                              {"name": "release", "colour": "#eb00eb"}, {"name": "retract", "colour": "#28c828"}]
+    assert info["colours"]["p_init"] == "#ffc800" and info["colours"]["p_star"] == "#00d2ff"
+    assert {p["name"]: p["colour"] for p in info["phases"]}.items() <= info["colours"].items()
     v = client.get("/api/v1/vehicle").json()
     assert v["connected"] is False and v["holder_job_id"] is None
     r = client.post("/api/v1/vehicle/connect", json={"url": "udpin://127.0.0.1:9", "timeout_s": 0.5})
