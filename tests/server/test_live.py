@@ -279,7 +279,7 @@ def test_non_loopback_bind_warns(tmp_path, scenes_dir):
     sp.start()
     try:
         out = sp.output()
-        assert "WARNING: binding to a non-loopback interface" in out and "generated, not configured" in out
+        assert "WARNING: binding beyond loopback" in out and "TLS reverse proxy" in out and "generated, not configured" in out
         tok = out.split("#token=")[1].split()[0]
         assert len(tok) >= 24
         c = httpx.Client(base_url=sp.base)
