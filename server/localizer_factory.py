@@ -3,14 +3,14 @@ next job that asks for the same.
 
 A request never chooses where a backend sends its key: keys come from the server's environment,
 and so do the backends' addresses. Options a backend does not know are refused (an operator's
-typo must not be ignored); `check_options` is the one place that decides which options exist.
+typo must not be ignored) by its config class in the project's one registry (`check_options`).
 """
 from __future__ import annotations
 
-import inspect
 import json
 from typing import Any
 
+from pipeline import registry
 from pipeline.errors import InputError
 from pipeline.localize.base import available_localizers, get_localizer
 
@@ -22,24 +22,24 @@ ADDRESS_OPTIONS = ("base_url", "url", "endpoint")
 CACHE_SIZE = 64
 
 
-def check_options(name: str, loc: Any, config: dict[str, Any]) -> None:
-    """Refuse options backend `name` does not take. Today the known options are read off the built
-    backend (its settings model's fields and its constructor's parameters); this function is the
-    seam where a registry of per-backend config classes will answer instead."""
-    known: set[str] = set()
-    st = getattr(loc, "settings", None)
-    if st is not None:
-        known |= set(type(st).model_fields)
+def check_options(name: str, config: dict[str, Any]) -> dict[str, Any]:
+    """The request's options checked by backend `name`'s config class (the project's one registry,
+    pipeline/registry.py): an unknown option is refused naming the ones it takes, a wrong type naming
+    the option. Returns them coerced ("0.5" -> 0.5)."""
     try:
-        known |= set(inspect.signature(type(loc).__init__).parameters) - {"self", "kwargs", "overrides", "settings"}
-    except (TypeError, ValueError):
-        return
-    if name == "click":
-        known.add("pixel")
-    unknown = sorted(set(config) - known)
-    if unknown and known:
-        raise InvalidInput(f"localizer {name!r} has no option {', '.join(unknown)}; "
-                           f"it takes: {', '.join(sorted(known - {'api_key'}))}", field="localizer.config")
+        return registry.validate_options("localizer", name, config)
+    except registry.OptionsError as e:
+        option = e.field.split(".", 2)[2] if e.field.count(".") >= 2 else None
+        unknown = option is not None and option not in registry.option_names("localizer", name)
+        # an unknown option names the config as a whole (there is no such field), and what may be
+        # set instead (never the key or the address: those come from the environment); a bad value its field
+        if unknown:
+            settable = [o for o in registry.option_names("localizer", name)
+                        if o not in ADDRESS_OPTIONS and not any(w in o.lower() for w in SECRET_WORDS)]
+            raise InvalidInput(f"localizer {name!r} has no option {option!r}; a request may set: "
+                               f"{', '.join(settable) or 'nothing'}", field="localizer.config") from None
+        field = "localizer.config" if option is None else f"localizer.config.{option}"
+        raise InvalidInput(f"localizer {name!r}: {e.problem}", field=field) from None
 
 
 def _refuse_secrets_and_addresses(name: str, config: dict[str, Any]) -> None:
@@ -91,12 +91,12 @@ class LocalizerFactory:
             if not self.scenes.has_edit(scene_id):
                 raise InvalidInput(f"scene {scene_id!r} has no stored edit ({EDIT_FILE}) to replay", field="localizer.name")
             cfg["folder"] = str(self.scenes.path(scene_id))
+        checked = check_options(name, {k: v for k, v in cfg.items() if k != "folder"})
+        cfg.update(checked)
         if name == "click":
             cfg.pop("pixel", None)  # the pixel travels in the context
         try:
-            loc = get_localizer(name, **cfg)
-            check_options(name, loc, config)
-            return loc
+            return get_localizer(name, **cfg)
         except DomainError:
             raise
         except InputError as e:

@@ -40,11 +40,11 @@ def test_one_backend_per_name_and_config(factory):
     assert factory.get("click", {"pixel": [11, 10]}, "demo-sample") is not a
 
 
-def test_check_options_lists_what_a_backend_takes():
-    class Backend:
-        def __init__(self, model: str = "m", n: int = 1):
-            pass
-
-    check_options("x", Backend(), {"model": "a"})
-    with pytest.raises(InvalidInput, match="it takes: model, n"):
-        check_options("x", Backend(), {"modle": "a"})
+def test_options_are_checked_by_the_backends_config_class():
+    assert check_options("gemini", {"timeout_s": "12"}) == {"timeout_s": 12.0}        # coerced
+    with pytest.raises(InvalidInput, match="may set: .*timeout_s") as e:
+        check_options("gemini", {"timeout": 12})
+    assert e.value.field == "localizer.config" and "api_key" not in e.value.detail and "base_url" not in e.value.detail
+    with pytest.raises(InvalidInput) as e:
+        check_options("consensus", {"n": "many"})
+    assert e.value.field == "localizer.config.n"
