@@ -1,10 +1,10 @@
-"""The project's one backend registry: localizers, segmenters and pose sources, chosen by name.
+"""The project's one backend registry: localizers, segmenters, pose sources and cameras, chosen by name.
 
 An entry names its factory and the pydantic model of its options as "module:attr" strings, imported
 on first use, so listing backends imports no heavy dependency and the registry imports no backend.
-pipeline registers its localizers and segmenters here; vehicle/pose registers its pose sources
-(vehicle may import pipeline, never the reverse), so pose-source entries exist once `vehicle.pose`
-is imported.
+pipeline registers its localizers and segmenters here; vehicle/pose registers its pose sources and
+vehicle/camera its cameras (vehicle may import pipeline, never the reverse), so their entries exist
+once `vehicle.pose` / `vehicle.camera` is imported.
 
     validate_options("segmenter", "tabletop", {"refine": "false"})  -> {"refine": False}
     config_class("localizer", "gemini")                               -> GeminiSettings
@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from .errors import InputError
 
-KINDS = ("localizer", "segmenter", "pose_source")
+KINDS = ("localizer", "segmenter", "pose_source", "camera")
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from pipeline.errors import InputError
 
 
 def test_every_registered_backend_resolves_its_factory_and_config_class():
+    import vehicle.camera  # noqa: F401  (registers the cameras)
     import vehicle.pose  # noqa: F401  (registers the pose sources; vehicle -> pipeline)
     seen = {}
     for kind in registry.KINDS:
@@ -22,6 +23,7 @@ def test_every_registered_backend_resolves_its_factory_and_config_class():
     assert {"tabletop", "sam", "sam-http"} <= set(seen["segmenter"])
     assert {"click", "gemini", "replay", "consensus", "molmo"} <= set(seen["localizer"])
     assert {"vehicle", "sitl-truth", "udp-pose"} <= set(seen["pose_source"])
+    assert {"sim"} <= set(seen["camera"])
 
 
 def test_an_unknown_option_is_refused_naming_it_and_the_valid_ones():
