@@ -33,6 +33,17 @@ def add_arguments(ap) -> None:
                     help="1-sigma (m) of the reported position's wander, like a GPS vehicle's EKF (e.g. 0.3)")
     ap.add_argument("--events", default=None, help="append JSON-line events to this file (default: stdout)")
     ap.add_argument("--duration", type=float, default=math.inf, help="stop after this many seconds")
+    cam = ap.add_argument_group("camera (off unless --camera)")
+    cam.add_argument("--camera", action="store_true",
+                     help="carry an RGB-D camera rendering the world; frames on 127.0.0.1 TCP (port in the `camera` event)")
+    cam.add_argument("--camera-port", type=int, default=0, help="TCP port of the camera (0: any free one)")
+    cam.add_argument("--camera-world", choices=["sample", "empty"], default="sample",
+                     help="the meshes it sees (sample: the sample task's table and bins)")
+    cam.add_argument("--camera-size", type=int, nargs=2, default=(640, 480), metavar=("W", "H"))
+    cam.add_argument("--camera-noise", choices=["stereo", "none"], default="stereo",
+                     help="stereo: ZED-like depth noise, holes and flying pixels (pipeline/bench/noise.py)")
+    cam.add_argument("--camera-T-body-cam", type=float, nargs=16, default=None, metavar="T",
+                     help="the camera's extrinsics T_body_cam, 16 numbers row-major (default: 45 deg down to the body's right = east)")
 
 
 def run_from_args(args) -> int:
@@ -56,12 +67,42 @@ def run_from_args(args) -> int:
                     gripper_delay_s=args.gripper_delay, gripper_result="denied" if args.gripper_deny else "accepted",
                     takeoff_ramp_s=args.takeoff_ramp, estimate_noise_m=args.estimate_noise)
     on_event = None if args.events else (lambda d: print(json.dumps(d), flush=True))
-    sim = SimVehicle(cfg, ground, on_event=on_event)
+    world = None
+    if args.camera:
+        from .camera import SimWorld, world_parts
+        world = SimWorld(world_parts(args.camera_world))
+    sim = SimVehicle(cfg, ground, on_event=on_event, world=world)
+    try:
+        server = start_camera(sim, args) if args.camera else None
+    except RuntimeError as e:
+        print(f"sim-vehicle: {e}", file=sys.stderr)
+        sim.close()
+        return 2
     signal.signal(signal.SIGTERM, lambda *_: setattr(sim, "running", False))
     try:
         sim.run(args.duration)
     except KeyboardInterrupt:
         pass
     finally:
+        if server:
+            server.close()
         sim.close()
     return 0
+
+
+def start_camera(sim, args):
+    import numpy as np
+
+    from pipeline.geometry import CameraIntrinsics, validate_pose
+
+    from .camera import CameraProcess, default_T_body_cam
+    w, h = args.camera_size
+    f = 0.9 * w   # ~58 deg horizontal, like the sample task's camera
+    intr = CameraIntrinsics(fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, width=w, height=h)
+    T_body_cam = default_T_body_cam() if args.camera_T_body_cam is None else \
+        validate_pose(np.asarray(args.camera_T_body_cam, float).reshape(4, 4), "--camera-T-body-cam")
+    server = CameraProcess(args.camera_world, T_body_cam, intr, args.camera_noise, args.camera_port)
+    sim.camera = server
+    sim.camera.publish_pose(*sim.true_pose())
+    sim.emit("camera", port=server.port, width=w, height=h, T_body_cam=np.round(T_body_cam, 7).tolist())
+    return server

@@ -31,3 +31,4 @@ class SimConfig:
     takeoff_ramp_s: float = 3.0        # PX4 MPC_TKO_RAMP_T: leaves the ground ~0.93 of it after the takeoff setpoint
     estimate_noise_m: float = 0.0      # 1-sigma of the reported position's error (random walk, tau 2 s)
     reported_sigma_m: float = 0.002    # covariance reported when estimate_noise_m is 0 (motion-capture grade)
+    held_object_size_m: tuple = (0.05, 0.08, 0.035)  # the box left in the camera's world on release (sample battery)

@@ -11,6 +11,8 @@ Like stock PX4 SITL (measured, ../shared/tools/px4-sitl): DO_GRIPPER is acked IN
 and ACCEPTED ~1.07 s later; in offboard on the ground the thrust ramps for MPC_TKO_RAMP_T (3 s)
 before it lifts off; optionally the reported estimate wanders like a GPS vehicle's (--estimate-noise).
 Events (ready, armed, mode, offboard_lost, released + rest position) go out as JSON lines.
+With a world (vehicle/sim/camera.py: --camera) the released object stays in it as a mesh and the
+vehicle carries an RGB-D camera rendering that world from its true pose.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ from ..px4 import COM_OF_LOSS_T_S, HOLD, LAND, MAIN_OFFBOARD, MODE_NAMES, OFFBOA
 from .config import SimConfig  # noqa: E402
 from .dynamics import Multirotor  # noqa: E402
 from .outcome import GroundModel, drop  # noqa: E402
+from pipeline.pose_stream import matrix_to_quat  # noqa: E402
 
 OFFBOARD_STREAM_FRESH_S = 0.5  # setpoints this recent count as "streaming" for the mode switch
 HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0  # PX4 SITL's default home
@@ -45,8 +48,12 @@ def _i(x: float) -> int:
 
 class SimVehicle:
     def __init__(self, cfg: SimConfig, ground: GroundModel | None = None,
-                 on_event: Callable[[dict], None] | None = None):
+                 on_event: Callable[[dict], None] | None = None, world=None, camera=None):
         self.cfg = cfg
+        self.world = world   # a camera.SimWorld: what the camera sees, and where released objects stay
+        self.camera = camera  # a camera.CameraProcess (or None): gets the true pose and the released objects
+        if ground is None and world is not None:
+            ground = world.ground_model()
         self.ground = ground or GroundModel(floor_z_world=0.0)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((cfg.host, 0))
@@ -79,6 +86,8 @@ class SimVehicle:
             self.body.place([0.0, 0.0, -cfg.hover_alt_m], on_ground=False)
             self.armed = True
         self.hold_p_ned = self.body.s.p_ned.copy()
+        self.t_state_s = self.now()   # the time of the physics state (what ODOMETRY is stamped with)
+        self._truth = self._snapshot()
         self.running = True
 
     # ---------------------------------------------------------------- helpers
@@ -107,6 +116,26 @@ class SimVehicle:
 
     def p_gripper_world(self) -> np.ndarray:
         return self.ned_to_world(self.body.s.p_ned) + np.asarray(self.cfg.p_body_gripper, float)
+
+    def R_ned_frd(self) -> np.ndarray:
+        roll, pitch, yaw = self.body.euler_rad()
+        cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+        # Rz(yaw) @ Ry(pitch) @ Rx(roll): PX4's body FRD -> local NED
+        return np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+                         [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+                         [-sp, sr * cp, cr * cp]])
+
+    def _snapshot(self) -> tuple[float, np.ndarray]:
+        """(t_s, true T_world_body) of the current physics state; body FLU, world ENU."""
+        R_enu_ned = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        T = np.eye(4)
+        T[:3, :3] = R_enu_ned @ self.R_ned_frd() @ np.diag([1.0, -1.0, -1.0])
+        T[:3, 3] = self.ned_to_world(self.body.s.p_ned)
+        return self.t_state_s, T
+
+    def true_pose(self) -> tuple[float, np.ndarray]:
+        """The camera's exposure: the latest physics state (set by the loop; read from the camera thread)."""
+        return self._truth
 
     def set_mode(self, mode: tuple[int, int]) -> None:
         if mode != self.mode:
@@ -275,6 +304,11 @@ class SimVehicle:
             rest = drop(self.ground, p)
             if not self.released:
                 self.released = True
+                if self.world is not None:  # the drop stays in the world: seen by the next frame, landed on by the next drop
+                    self.world.add_object(f"placed{instance}", rest, self.cfg.held_object_size_m)
+                    self.ground = self.world.ground_model()
+                    if self.camera is not None:
+                        self.camera.add_object(f"placed{instance}", rest, self.cfg.held_object_size_m)
                 self.emit("released", instance=instance, p_gripper_world=[round(float(x), 5) for x in p],
                           v_world=[round(float(x), 4) for x in self.ned_to_world(self.body.s.v_ned) - self.ned_to_world(np.zeros(3))],
                           rest_p_world=[round(float(x), 5) for x in rest])
@@ -357,8 +391,10 @@ class SimVehicle:
         cov = [math.nan] * 21
         for i, v in zip((0, 6, 11, 15, 18, 20), (var, var, var, 1e-4, 1e-4, 1e-4)):
             cov[i] = v
-        self.send(self.mav.odometry_encode(int(self.now() * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                                           *p, [1.0, 0.0, 0.0, 0.0], *s.v_ned, 0.0, 0.0, 0.0, cov, [math.nan] * 21,
+        # stamped with the state's own time and carrying its attitude: a camera frame is placed with it
+        q = [float(v) for v in matrix_to_quat(self.R_ned_frd())]
+        self.send(self.mav.odometry_encode(int(self.t_state_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                                           *p, q, *s.v_ned, 0.0, 0.0, 0.0, cov, [math.nan] * 21,
                                            0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100))
         if self.mode[0] == MAIN_OFFBOARD:  # what PX4 streams as the setpoint it tracks
             self.send(self.mav.position_target_local_ned_encode(tb, mavlink.MAV_FRAME_LOCAL_NED, 0b0000110111000000,
@@ -447,6 +483,11 @@ class SimVehicle:
                     steps += 1
                 if t_phys + dt <= now:  # fell far behind (machine stalled): drop the backlog
                     t_phys = now
+                if steps:
+                    self.t_state_s = t_phys
+                    self._truth = self._snapshot()
+                    if self.camera is not None:
+                        self.camera.publish_pose(*self._truth)
                 self.finish_gripper()
                 for k, per in periods.items():
                     if now >= due[k]:
