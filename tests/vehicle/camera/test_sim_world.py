@@ -8,7 +8,7 @@ from pipeline.bench.noise import StereoNoiseModel
 from pipeline.bench.sample import TABLE_Z
 from pipeline.geometry import CameraIntrinsics, look_at, project_world
 from vehicle.camera.wire import encode_frame, read_frame
-from vehicle.sim.camera import SimCameraRig, SimWorld, default_T_body_cam, world_parts
+from vehicle.sim.camera import SimCameraRig, SimWorld, default_T_body_cam, render_fast, world_parts
 
 INTR = CameraIntrinsics(fx=576.0, fy=576.0, cx=319.5, cy=239.5, width=640, height=480)
 
@@ -96,3 +96,11 @@ def test_a_frame_crosses_the_wire_unchanged(world):
     assert np.array_equal(g.color, f.color) and np.array_equal(g.depth_m, f.depth_m)
     assert (g.t_s, g.seq, g.intrinsics, g.source) == (f.t_s, f.seq, f.intrinsics, f.source)
     assert g.meta == f.meta
+
+
+def test_the_cameras_fast_path_renders_what_the_bench_renderer_renders(world):
+    T = look_at((0.3, -0.4, 2.2), (1.6, 0.1, TABLE_Z))   # table, both bins, textured floor
+    ref = world.renderer().render(INTR, T)
+    color, depth = render_fast(world.renderer(), INTR, T)
+    np.testing.assert_allclose(depth, ref.depth_m, atol=1e-4)
+    assert np.abs(color.astype(int) - ref.color.astype(int)).max() <= 1
