@@ -60,6 +60,7 @@ def main() -> int:
     # as the sim runs it: the camera in its own process (inheriting the pinned core), the consumer
     # (this process) free to use the others
     proc = CameraProcess("sample", default_T_body_cam(), intr, "stereo")
+    proc.wait_ready()
     proc.publish_pose(0.0, T_world_body)
     os.sched_setaffinity(0, all_cpus)
     grab = []

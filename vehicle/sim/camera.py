@@ -228,15 +228,24 @@ class CameraProcess:
         self._proc = ctx.Process(target=_camera_main, name="sim-camera", daemon=True,
                                  args=(child_conn, self._pose, self._n_objects, self._objects, world_name,
                                        np.asarray(T_body_cam, float).tolist(), intrinsics.to_dict(), noise, port))
-        self._proc.start()
-        if not self._conn.poll(start_timeout_s):
+        self._proc.start()   # importing open3d and building the world in the child takes seconds: wait in wait_ready
+        self._start_timeout_s = start_timeout_s
+        self.T_body_cam = np.asarray(T_body_cam, float)
+        self.port: int | None = None
+
+    def wait_ready(self) -> int:
+        """The camera's TCP port, once the child serves (RuntimeError if it failed or took too long)."""
+        if self.port is not None:
+            return self.port
+        if not self._conn.poll(self._start_timeout_s):
             self.close()
-            raise RuntimeError(f"the simulated camera did not start within {start_timeout_s:.0f} s")
+            raise RuntimeError(f"the simulated camera did not start within {self._start_timeout_s:.0f} s")
         msg = self._conn.recv()
         if isinstance(msg, str):
             self.close()
             raise RuntimeError(f"the simulated camera failed to start: {msg}")
         self.port = int(msg)
+        return self.port
 
     def publish_pose(self, t_s: float, T_world_body: np.ndarray) -> None:
         with self._pose.get_lock():

@@ -67,30 +67,39 @@ def run_from_args(args) -> int:
                     gripper_delay_s=args.gripper_delay, gripper_result="denied" if args.gripper_deny else "accepted",
                     takeoff_ramp_s=args.takeoff_ramp, estimate_noise_m=args.estimate_noise)
     on_event = None if args.events else (lambda d: print(json.dumps(d), flush=True))
-    world = None
+    world = camera = None
     if args.camera:
         from .camera import SimWorld, world_parts
+        try:
+            camera = start_camera(args)   # starts its process first: it loads while the vehicle builds its ground
+        except ValueError as e:          # InputError: the extrinsics are not a rigid transform
+            print(f"sim-vehicle: {e}", file=sys.stderr)
+            return 2
         world = SimWorld(world_parts(args.camera_world))
-    sim = SimVehicle(cfg, ground, on_event=on_event, world=world)
-    try:
-        server = start_camera(sim, args) if args.camera else None
-    except RuntimeError as e:
-        print(f"sim-vehicle: {e}", file=sys.stderr)
-        sim.close()
-        return 2
+    sim = SimVehicle(cfg, ground, on_event=on_event, world=world, camera=camera)
+    if camera is not None:
+        try:
+            camera.publish_pose(*sim.true_pose())
+            port = camera.wait_ready()
+        except RuntimeError as e:
+            print(f"sim-vehicle: {e}", file=sys.stderr)
+            sim.close()
+            return 2
+        sim.emit("camera", port=port, width=args.camera_size[0], height=args.camera_size[1],
+                 T_body_cam=[[round(float(v), 7) for v in row] for row in camera.T_body_cam])
     signal.signal(signal.SIGTERM, lambda *_: setattr(sim, "running", False))
     try:
         sim.run(args.duration)
     except KeyboardInterrupt:
         pass
     finally:
-        if server:
-            server.close()
+        if camera is not None:
+            camera.close()
         sim.close()
     return 0
 
 
-def start_camera(sim, args):
+def start_camera(args):
     import numpy as np
 
     from pipeline.geometry import CameraIntrinsics, validate_pose
@@ -101,8 +110,4 @@ def start_camera(sim, args):
     intr = CameraIntrinsics(fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, width=w, height=h)
     T_body_cam = default_T_body_cam() if args.camera_T_body_cam is None else \
         validate_pose(np.asarray(args.camera_T_body_cam, float).reshape(4, 4), "--camera-T-body-cam")
-    server = CameraProcess(args.camera_world, T_body_cam, intr, args.camera_noise, args.camera_port)
-    sim.camera = server
-    sim.camera.publish_pose(*sim.true_pose())
-    sim.emit("camera", port=server.port, width=w, height=h, T_body_cam=np.round(T_body_cam, 7).tolist())
-    return server
+    return CameraProcess(args.camera_world, T_body_cam, intr, args.camera_noise, args.camera_port)

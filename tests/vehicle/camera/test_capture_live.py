@@ -97,6 +97,7 @@ async def test_the_capture_follows_the_reported_estimate_not_the_simulators_trut
     async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
         await m.add_any_connection(f"udpin://127.0.0.1:{sim.port}")
         system = await m.first_autopilot(timeout_s=10.0)
+        assert system is not None, "no autopilot heard"
         link = MavLink(system, target_system=await system.get_system_id())
         link.watch("ODOMETRY", buf.on_odometry)
         with SimCamera(cam_ev["port"]) as cam:

@@ -119,3 +119,15 @@ def test_a_frame_whose_intrinsics_do_not_fit_its_image_is_refused():
     intr = CameraIntrinsics(100.0, 100.0, 31.5, 23.5, 64, 48)
     with pytest.raises(CameraError, match="intrinsics are for 64x48"):
         CameraFrame(np.zeros((40, 64, 3), np.uint8), np.ones((40, 64), np.float32), intr, 0.0)
+
+
+def test_the_sim_camera_is_built_from_the_registry_and_says_what_to_do_when_absent():
+    import socket
+
+    import vehicle.camera  # noqa: F401 - registers the cameras
+    from pipeline import registry
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]   # bound, not listening: nobody there
+        with pytest.raises(CameraError, match="start the sim with --camera"):
+            registry.create("camera", "sim", port=str(port), connect_timeout_s="0.5")
