@@ -74,6 +74,7 @@ class SimVehicle:
         self.sp_times: list[float] = []
         self.takeoff_target_down = -2.5
         self.released = False
+        self.n_placed = 0              # objects released so far (each stays in the camera's world)
         self.sp_yaw = 0.0
         self.vision_count = 0
         self.gripper_due: tuple | None = None   # (t, instance, sysid, compid) of the pending final ack
@@ -304,15 +305,20 @@ class SimVehicle:
             rest = drop(self.ground, p)
             if not self.released:
                 self.released = True
+                self.n_placed += 1
                 if self.world is not None:  # the drop stays in the world: seen by the next frame, landed on by the next drop
-                    self.world.add_object(f"placed{instance}", rest, self.cfg.held_object_size_m)
+                    name = f"placed{self.n_placed}"
+                    self.world.add_object(name, rest, self.cfg.held_object_size_m)
                     self.ground = self.world.ground_model()
                     if self.camera is not None:
-                        self.camera.add_object(f"placed{instance}", rest, self.cfg.held_object_size_m)
+                        self.camera.add_object(name, rest, self.cfg.held_object_size_m)
                 self.emit("released", instance=instance, p_gripper_world=[round(float(x), 5) for x in p],
                           v_world=[round(float(x), 4) for x in self.ned_to_world(self.body.s.v_ned) - self.ned_to_world(np.zeros(3))],
                           rest_p_world=[round(float(x), 5) for x in rest])
             self.send_statustext(f"Gripper {instance} released at {p[0]:.3f} {p[1]:.3f} {p[2]:.3f}")
+        elif action == px4.GRIPPER_ACTION_GRAB and self.released:
+            self.released = False   # the next object is in the gripper (loaded by hand): a second placement can follow
+            self.emit("grabbed", instance=instance)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def finish_gripper(self) -> None:

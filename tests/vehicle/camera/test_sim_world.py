@@ -104,3 +104,23 @@ def test_the_cameras_fast_path_renders_what_the_bench_renderer_renders(world):
     color, depth = render_fast(world.renderer(), INTR, T)
     np.testing.assert_allclose(depth, ref.depth_m, atol=1e-4)
     assert np.abs(color.astype(int) - ref.color.astype(int)).max() <= 1
+
+
+def test_a_second_object_follows_the_first_and_lands_on_it():
+    from vehicle.sim.config import SimConfig
+    from vehicle.sim.vehicle_sim import SimVehicle
+    world = SimWorld(world_parts("sample"))
+    events = []
+    sim = SimVehicle(SimConfig(port=9, start="hover"), world=world, on_event=events.append)
+    try:
+        sim.body.place([0.0, 1.4, -1.3], on_ground=False)
+        sim.cmd_gripper(1, 0)   # release: onto the table
+        sim.cmd_gripper(1, 0)   # released again with nothing held: nothing more falls
+        sim.cmd_gripper(1, 1)   # grab: the next object is held
+        sim.cmd_gripper(1, 0)   # released over the first: lands on its top
+        rel = [e for e in events if e["event"] == "released"]
+        assert [e["event"] for e in events].count("grabbed") == 1 and len(rel) == 2
+        assert [p.name for p in world.parts[-2:]] == ["placed1", "placed2"]
+        assert rel[1]["rest_p_world"][2] == pytest.approx(rel[0]["rest_p_world"][2] + 0.035, abs=1e-3)
+    finally:
+        sim.close()
