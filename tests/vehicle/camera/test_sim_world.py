@@ -124,3 +124,19 @@ def test_a_second_object_follows_the_first_and_lands_on_it():
         assert rel[1]["rest_p_world"][2] == pytest.approx(rel[0]["rest_p_world"][2] + 0.035, abs=1e-3)
     finally:
         sim.close()
+
+
+def test_the_pipeline_runs_on_a_captured_scene(world):
+    """frame -> scene -> the pipeline's scene model: the sample table top is where it is."""
+    from pipeline.pose_stream import PoseSample, matrix_to_quat
+    from pipeline.scene_model import build_scene_model
+    from vehicle.camera.scene import frame_to_scene
+    T_world_body = np.eye(4)
+    T_world_body[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    T_world_body[:3, 3] = (0.0, 0.0, 2.35)
+    frame = rig_at(world, T_world_body, noise=StereoNoiseModel(), T_body_cam=default_T_body_cam()).capture()
+    q = matrix_to_quat(T_world_body[:3, :3])
+    poses = [PoseSample(frame.t_s - 0.01, T_world_body[:3, 3], q), PoseSample(frame.t_s + 0.01, T_world_body[:3, 3], q)]
+    hm = build_scene_model(frame_to_scene(frame, poses, default_T_body_cam()).frame)
+    # the map keeps the highest reading per 1 cm cell: with ~4 mm range noise at 2.3 m it reads a little high
+    assert hm.height_at(1.35, 0.0) == pytest.approx(TABLE_Z, abs=0.015)
