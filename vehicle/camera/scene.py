@@ -33,3 +33,12 @@ def frame_to_scene(frame: CameraFrame, poses: Sequence[PoseSample], T_body_cam: 
     T_world_cam = lk.T_world_body @ T_body_cam
     rgbd = RGBDFrame(frame.color, frame.depth_m, frame.intrinsics, T_world_cam, name=name)
     return CapturedScene(rgbd, frame.t_s, lk.T_world_body, lk, frame.source)
+
+
+def capture_scene(source, poses, T_body_cam: np.ndarray, max_pose_age_s: float = DEFAULT_MAX_POSE_AGE_S,
+                  grab_timeout_s: float = 2.0, pose_wait_s: float = 0.2, name: str = "scene") -> CapturedScene:
+    """The I/O edge of a capture: a frame from `source` (a CameraSource), then up to pose_wait_s for
+    the pose stream (`poses`, a PoseBuffer) to reach the frame's time - a pose usually arrives a
+    few ms after the image - then frame_to_scene. Blocking: call it off the event loop."""
+    frame = source.grab(grab_timeout_s)
+    return frame_to_scene(frame, poses.wait_covering(frame.t_s, pose_wait_s), T_body_cam, max_pose_age_s, name)

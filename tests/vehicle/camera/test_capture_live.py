@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.pose_stream import rotation_angle_deg
 from vehicle.camera.pose_buffer import PoseBuffer
-from vehicle.camera.scene import frame_to_scene
+from vehicle.camera.scene import capture_scene
 from vehicle.camera.sim import SimCamera
 
 pytestmark = pytest.mark.timeout(60)
@@ -22,10 +22,21 @@ def errors(scene, frame):
     return float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])), rotation_angle_deg(T[:3, :3], T_true[:3, :3])
 
 
+class Keep:
+    """The source, remembering the last frame (its meta holds the simulator's truth to compare with)."""
+
+    def __init__(self, cam):
+        self.cam, self.frame = cam, None
+
+    def grab(self, timeout_s):
+        self.frame = self.cam.grab(timeout_s)
+        return self.frame
+
+
 async def capture(cam, buf, T_body_cam):
-    frame = await asyncio.to_thread(cam.grab, 5.0)
-    poses = await asyncio.to_thread(buf.wait_covering, frame.t_s, 1.0)
-    return frame, frame_to_scene(frame, poses, T_body_cam)
+    src = Keep(cam)
+    scene = await asyncio.to_thread(capture_scene, src, buf, T_body_cam, grab_timeout_s=5.0, pose_wait_s=1.0)
+    return src.frame, scene
 
 
 async def test_captured_pose_matches_the_true_camera_pose_hovering_and_moving(sim_factory):
