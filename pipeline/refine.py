@@ -54,6 +54,11 @@ class RefineConfig:
     unseen_margin_m: float = 0.03    # ...except within this much (or noise_sigmas sigma) above each cell's observed surface
     visibility_step_m: float = 0.02  # column samples up to fine_column_m above the marker's surface...
     fine_column_m: float = 0.15      # ...and every 5 cm above
+    # a surface seen only in part (issue #21): the column over a seen cell may be hidden, above the
+    # object's top, behind something standing in front (not over the cell): that band is not an obstacle
+    occluded_band: bool = True
+    occluder_clear_m: float = 0.02   # the occluding reading lies at least this far sideways of the cell
+    band_clear_m: float = 0.005      # the band starts this far above the object's top resting on the marker's surface
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,10 +163,13 @@ def _seen_or_floor(crop: _Crop) -> np.ndarray:
     return np.where(crop.seen, crop.seen_top_m, _NEG).astype(np.float32)
 
 
-def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, cfg: RefineConfig) -> np.ndarray:
+def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, cfg: RefineConfig,
+                 obj_height_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Per cell, the highest z (up to free_column_m above the marker's surface) the camera did not
     see free, NaN where the column was seen free. Cells within a margin above their observed surface
-    are exempt (depth noise, and a ray grazing a surface sees little just above it)."""
+    are exempt (depth noise, and a ray grazing a surface sees little just above it).
+    Second: per cell on the marker's surface, the top of an occluded band above the object's top
+    (hidden behind something in front; see HeightMap.unseen_top_banded), NaN where there is none."""
     seen_m, known, c = crop.seen_top_m, crop.seen, hmap.cell_m
     lowest = float(np.nanmin(seen_m)) if known.any() else z_init
     # an empty cell's surface: its seen neighbours' (most empty cells are gaps between the
@@ -177,10 +185,18 @@ def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, 
     surface_m = np.maximum(surface_m, cv2.dilate(np.where(known, seen_m, _NEG).astype(np.float32), np.ones((3, 3), np.uint8)))
     exempt_to_m = surface_m.astype(np.float64) + tol.unseen_margin_m
     rows, cols = np.mgrid[0:seen_m.shape[0], 0:seen_m.shape[1]]
-    return hmap.unseen_top(cols.ravel() + crop.col0, rows.ravel() + crop.row0, exempt_to_m.ravel(),
-                           z_init + tol.lift_m + cfg.free_column_m, cfg.visibility_step_m,
-                           z_fine=z_init + tol.lift_m + cfg.fine_column_m,
-                           fine_band_m=cfg.fine_column_m).reshape(seen_m.shape)
+    band = {}
+    if cfg.occluded_band:
+        # only over the marker's own seen surface: an object resting there has its whole volume
+        # seen free below the band (a floor seen under a hidden table top is not this)
+        on_surface = known & (np.abs(seen_m - z_init) <= tol.lift_m)
+        band = dict(band_lo_m=z_init + obj_height_m + cfg.band_clear_m, band_cells=on_surface.ravel(),
+                    occluder_clear_m=cfg.occluder_clear_m)
+    top, band_top = hmap.unseen_top_banded(cols.ravel() + crop.col0, rows.ravel() + crop.row0, exempt_to_m.ravel(),
+                                           z_init + tol.lift_m + cfg.free_column_m, cfg.visibility_step_m,
+                                           z_fine=z_init + tol.lift_m + cfg.fine_column_m,
+                                           fine_band_m=cfg.fine_column_m, **band)
+    return top.reshape(seen_m.shape), band_top.reshape(seen_m.shape)
 
 
 def _support_tops(hmap: HeightMap, crop: _Crop, unseen_top_m: np.ndarray | None, tol: _Tolerances,
@@ -330,10 +346,10 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     tol = _tolerances(cfg, noise_m)
     # Visibility: the highest space in each column that the camera did not see free acts as an
     # obstacle, so "lift until free" also lifts out of shadows.
-    unseen_top_m = None
+    unseen_top_m = band_top_m = None
     collision_top_m = _seen_or_floor(crop)
     if cfg.visibility and getattr(hmap, "has_visibility", False):
-        unseen_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg)
+        unseen_top_m, band_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg, obj.height_m)
         collision_top_m = np.where(np.isnan(unseen_top_m), collision_top_m,
                                    np.maximum(collision_top_m, unseen_top_m.astype(np.float32))).astype(np.float32)
     support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg)
@@ -349,11 +365,27 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         if found is None:
             raise _no_free_point(cd, crop, kernel, ax, ay, sup0, z_init, tol, unseen_top_m is not None, c, cfg)
         best, frac = found
-    return _result(obj, p_init, cd, crop, best, frac, searched, tol, unseen_top_m is not None, c)
+    return _result(obj, p_init, cd, crop, best, frac, searched, tol, unseen_top_m is not None, c, band_top_m,
+                   cfg.band_clear_m)
+
+
+def _band_note(cd: _Candidates, band_top_m: np.ndarray | None, i: int, z_star: float, z_band_lo: float) -> str:
+    """The message's note when the column over the footprint at candidate i has an occluded band."""
+    if band_top_m is None:
+        return ""
+    tops = band_top_m[cd.rows[i] + cd.fp_dy, cd.cols[i] + cd.fp_dx]
+    if not np.isfinite(tops).any():
+        return ""
+    share = float(np.mean(np.isfinite(tops)))
+    return (f"; the surface is seen only in part: over {share:.0%} of the footprint the column "
+            f"{(z_band_lo - z_star) * 100:.0f}-{(np.nanmax(tops) - z_star) * 100:.0f} cm above it is hidden behind "
+            "something in front of it, while the surface and the space up to the object's top were seen free "
+            "(only something hanging over the spot could be there)")
 
 
 def _result(obj: ObjectGeometry, p_init: np.ndarray, cd: _Candidates, crop: _Crop, best: int, frac: float,
-            searched: bool, tol: _Tolerances, has_unseen: bool, cell_m: float) -> Refinement:
+            searched: bool, tol: _Tolerances, has_unseen: bool, cell_m: float,
+            band_top_m: np.ndarray | None = None, band_clear_m: float = 0.0) -> Refinement:
     z_init = p_init[2]
     dx, dy = cd.off_x[best] * cell_m, cd.off_y[best] * cell_m
     z_star = _contact_z(cd, crop, best, tol)
@@ -362,6 +394,7 @@ def _result(obj: ObjectGeometry, p_init: np.ndarray, cd: _Candidates, crop: _Cro
     p_star = np.array([p_init[0] + dx, p_init[1] + dy, z_star])
     msg = ("placed at the marker" if not searched else
            f"moved {np.hypot(dx, dy) * 100:.1f} cm sideways to the nearest collision-free, supported spot")
+    msg += _band_note(cd, band_top_m, best, z_star, z_init + obj.height_m + band_clear_m)
     if abs(z_star - z_init) > obj.height_m:
         # another surface: allowed only because the column down to it was seen free (unseen space
         # lifts the rest height); say so, it is not where the marker was

@@ -145,17 +145,33 @@ class HeightMap:
     def unseen_top(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
                    step_m: float = 0.02, z_fine: float | None = None, coarse_m: float = 0.05,
                    fine_band_m: float | None = None) -> np.ndarray:
+        return self.unseen_top_banded(ix, iy, z_lo, z_hi, step_m, z_fine, coarse_m, fine_band_m)[0]
+
+    def unseen_top_banded(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
+                          step_m: float = 0.02, z_fine: float | None = None, coarse_m: float = 0.05,
+                          fine_band_m: float | None = None, band_lo_m: float | None = None,
+                          band_cells: np.ndarray | None = None,
+                          occluder_clear_m: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
         """Highest z in [z_lo, z_hi] of the column over each cell (ix, iy) that the camera did not
         see free, NaN where the whole range was seen free (or lies outside the view). A point behind
         the first surface along its ray, or where the camera has no reading, is unseen. Sampled every
         step_m up to z_fine (default z_hi; from z_fine - 2 fine_band_m when that is given) and every
         coarse_m elsewhere: what must be resolved finely is near the marker's surface; far above or
-        below it an unseen region is a volume (the shadow of something tall, a hidden table top)."""
+        below it an unseen region is a volume (the shadow of something tall, a hidden table top).
+
+        Occluded band (band_lo_m given): in a cell of band_cells whose column is seen free from z_lo
+        up to band_lo_m, unseen samples at or above band_lo_m that lie behind a *reading* more than
+        occluder_clear_m sideways of the cell (something standing in front, between the camera and
+        the column, not over it: its readings would be in the height map there) are reported in the
+        second array (their top) instead of the first. Anything in that band would have to hang over
+        the cell or overhang from its side, since the space under it was seen free. Holes (no reading)
+        and samples below band_lo_m always count as unseen."""
         ix, iy = np.asarray(ix).ravel(), np.asarray(iy).ravel()
         z_lo = np.broadcast_to(np.asarray(z_lo, np.float64), ix.shape).ravel()
         out = np.full(ix.shape, np.nan)
+        band_top = np.full(ix.shape, np.nan)
         if not self.has_visibility or len(ix) == 0 or not np.isfinite(z_lo).any():
-            return out
+            return out, band_top
         zmin = float(np.nanmin(z_lo))
         z_fine = z_hi if z_fine is None else min(z_fine, z_hi)
         # fine within fine_below_m under z_fine's band too (the marker's surface), coarse further down
@@ -186,11 +202,22 @@ class HeightMap:
         with np.errstate(invalid="ignore"):
             free = zc < d - self._margin(d)                               # NaN d -> False (unseen)
         unseen = in_view & ~free & (levels[None, :] >= z_lo[:, None])
+        if band_lo_m is not None and unseen.any():
+            # the reading in front of a sample lies (1 - d/zc) of the way from it to the camera
+            C = invert_pose(self.T_cam_world)[:3, 3]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                side_m = (1.0 - d / zc) * np.hypot(x - C[0], y - C[1])[:, None]
+            behind = np.isfinite(d) & (side_m > occluder_clear_m) & (levels[None, :] >= band_lo_m)
+            cells = np.ones(ix.shape, bool) if band_cells is None else np.asarray(band_cells, bool).ravel()
+            ok = cells & ~(unseen & ~behind).any(axis=1) & unseen.any(axis=1)
+            if ok.any():
+                band_top[ok] = np.where(unseen[ok], levels[None, :], -np.inf).max(axis=1)
+                unseen[ok] = False
         any_u = unseen.any(axis=1)
         if any_u.any():
             top = np.where(unseen[any_u], levels[None, :], -np.inf).max(axis=1)
             out[any_u] = top
-        return out
+        return out, band_top
 
     @property
     def unknown(self) -> np.ndarray:

@@ -170,3 +170,43 @@ def test_unknown_mask_marks_shadows_behind_objects(sample_task):
     # the open table in front of the bin is seen, and so is the space above it
     ix, iy = hm.cell_of(1.3, 0.0)
     assert not unk[iy, ix]
+
+
+def _panel_scene(bottom_z):
+    """A panel on two legs stands between the camera and a spot on the table (a monitor, a drill's
+    head): it hides a band of the spot's column; below the band the camera sees the table."""
+    parts = [FLOOR, *table("desk", (1.5, 0.0), (1.0, 1.2), TABLE_Z, (0.62, 0.47, 0.3))]
+    parts += [box("panel", (1.30, -0.15, TABLE_Z + bottom_z), (1.32, 0.15, TABLE_Z + bottom_z + 0.20), (0.1, 0.1, 0.1)),
+              box("leg0", (1.30, -0.15, TABLE_Z), (1.32, -0.13, TABLE_Z + bottom_z), (0.1, 0.1, 0.1)),
+              box("leg1", (1.30, 0.13, TABLE_Z), (1.32, 0.15, TABLE_Z + bottom_z), (0.1, 0.1, 0.1))]
+    frame = _render(parts, eye=(0.75, 0.0, 1.45), target=(1.6, 0.0, 0.7))
+    return frame, fcl_objects(parts)
+
+
+def test_surface_seen_in_part_behind_a_panel_is_placed(battery):
+    """Deliver 4 of #21: the table at the spot and the space up to the object's top are seen free,
+    the column above is hidden behind the panel in front: placed at the marker, and the message
+    says the surface was seen only in part. Without the occluded-band rule it is shoved aside."""
+    frame, objs = _panel_scene(0.18)
+    p_init = _p_init(frame, (1.45, 0.0, TABLE_Z))
+    old, _ = _outcome(battery, frame, p_init, objs, occluded_band=False)
+    assert old is None or old.searched, "the set-up must hide part of the column"
+    r, e = _outcome(battery, frame, p_init, objs)
+    assert r is not None, e.message
+    # the judge's support box ends at P*; the float32 depth puts P* 2e-8 m into the table top
+    why = judge(objs, r.p_star_world + [0, 0, 1e-4])
+    assert why is None, f"accepted pose {r.p_star_world} is no placement: {why}"
+    assert not r.searched and "seen only in part" in r.message, r.message
+
+
+def test_band_reaching_below_the_object_top_is_still_an_obstacle(battery):
+    """The same panel lower: the hidden band comes down to the object's own height above the spot,
+    where something standing on the (hidden) table could be - not placed at the marker."""
+    frame, objs = _panel_scene(0.07)
+    p_init = _p_init(frame, (1.45, 0.0, TABLE_Z))
+    r, why = _outcome(battery, frame, p_init, objs)
+    if r is None:
+        assert why.status == Status.NO_COLLISION_FREE_POINT, why.message
+    else:
+        assert why is None, f"accepted pose {r.p_star_world} is no placement: {why}"
+        assert r.searched, r.message
