@@ -88,6 +88,7 @@ class PlacementResult:
             doc["plan"] = {"planner": self.plan.planner, "approach_p_world": r(self.plan.approach_p_world),
                            "grasp_offset_m": round(self.plan.grasp_offset_m, 4),
                            "duration_s": round(self.plan.trajectory.duration_s, 3),
+                           "unseen_transit_m": round(self.plan.unseen_transit_m, 3),
                            "waypoints_world": [r(p) for p in self.plan.waypoints_world]}
         return doc
 
@@ -170,6 +171,9 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         res.plan = plan_top_down(rf.p_star_world, og.height_m, hm, config.plan, start_p_world)
         clock.lap("plan")
         res.message = rf.message + f"; {res.plan.planner} path, {res.plan.trajectory.duration_s:.1f} s"
+        if res.plan.unseen_transit_m > 0:
+            res.message += (f"; {res.plan.unseen_transit_m:.2f} m of the transit crosses space the scene camera did not "
+                            "see (no path through seen-free space was found): fly it slowly or look first")
     except StageFailure as e:
         stage = next((s for s in STAGES if s not in timings), "plan")
         clock.lap(stage)

@@ -7,7 +7,14 @@ the hanging object (grasp offset below the gripper) and the vehicle body (body o
 of radius body_radius + clearance, against the scene height map (see scene_model.py for why 2.5-D).
 
 Path: the straight segment when it is free (the common case, and what any planner returns after
-simplification); otherwise OMPL's RRTConnect plus path simplification. Timing: ruckig, jerk-limited
+simplification); otherwise OMPL's RRTConnect plus path simplification.
+
+What the scene camera has not seen (issue #21): the height map alone takes unobserved space for
+free. When the scene model has visibility, the transit first looks for a path whose swept column
+the camera saw free (a point behind a surface or in a depth hole is unseen; outside the image is
+outside the view and not counted, as in the scene model). Only where no such path is found does it
+fall back to the height-map path, and then it says how much of it crosses unseen space
+(`Plan.unseen_transit_m`): the vehicle must fly that stretch slowly or look first. Timing: ruckig, jerk-limited
 and time-optimal, rest to rest per straight segment with phase synchronisation (so each segment
 stays a straight line, which is what makes the descent vertical).
 """
@@ -54,6 +61,7 @@ class Plan:
     release_p_world: np.ndarray
     grasp_offset_m: float
     planner: str                    # "direct" or "ompl-rrtconnect"
+    unseen_transit_m: float = 0.0   # length of the transit whose swept column the camera did not see free
 
 
 class _Checker:
@@ -75,6 +83,40 @@ class _Checker:
     def min_free_z(self, x: float, y: float) -> float:
         h = self.hmap.max_within(self.r, np.array([x]), np.array([y]))[0]
         return -np.inf if np.isnan(h) else float(h + self.below)
+
+
+class _SeenChecker(_Checker):
+    """_Checker that also requires the swept column to be seen free: samples on its axis and its
+    rim (8 directions) at the hanging object's bottom, the gripper and the body."""
+    _RIM = np.array([[0.0, 0.0]] + [[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])
+
+    def __init__(self, hmap: HeightMap, cfg: PlanConfig, grasp_offset_m: float):
+        super().__init__(hmap, cfg, grasp_offset_m)
+        self.dz = np.array([-grasp_offset_m, 0.0, cfg.body_offset_m])
+        self.rim = self._RIM * cfg.body_radius_m
+
+    def unseen(self, p: np.ndarray) -> np.ndarray:
+        """Per point (K, 3): does its swept column reach space the camera did not see free?"""
+        p = np.atleast_2d(p)
+        q = np.empty((len(p), len(self.rim), len(self.dz), 3))
+        q[..., 0] = p[:, None, None, 0] + self.rim[None, :, None, 0]
+        q[..., 1] = p[:, None, None, 1] + self.rim[None, :, None, 1]
+        q[..., 2] = p[:, None, None, 2] + self.dz[None, None, :]
+        free, in_view = self.hmap.observed_free(q.reshape(-1, 3))
+        return (in_view & ~free).reshape(len(p), -1).any(axis=1)
+
+    def valid(self, p: np.ndarray) -> np.ndarray:
+        return super().valid(p) & ~self.unseen(p)
+
+    def unseen_length_m(self, pts: list[np.ndarray]) -> float:
+        """Length of the polyline whose samples (check_step_m apart) are unseen."""
+        total = 0.0
+        for a, b in zip(pts[:-1], pts[1:]):
+            L = float(np.linalg.norm(b - a))
+            n = max(2, int(np.ceil(L / self.cfg.check_step_m)) + 1)
+            u = self.unseen(a + (b - a) * np.linspace(0, 1, n)[:, None])
+            total += L * float(np.mean(u))
+        return total
 
 
 def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: HeightMap,
@@ -103,14 +145,31 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
     if not chk.valid(start)[0]:
         raise StageFailure(Status.PLAN_FAILED, f"the start position {np.round(start, 2).tolist()} is within "
                                                f"{cfg.clearance_m:.2f} m of the scene; move the vehicle up first")
+    via, planner, unseen_m = _transit(start, approach, chk, hmap, cfg, grasp)
+    transit = [start, *via, approach]
+    traj = _time_parametrize(transit, approach, release, cfg)
+    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
+                release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m)
+
+
+def _transit(start: np.ndarray, approach: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig,
+             grasp: float) -> tuple[list[np.ndarray], str, float]:
+    """(via points, planner, unseen length): through space seen free when such a path is found,
+    else the height-map path with the length of it that crosses unseen space."""
+    seen = _SeenChecker(hmap, cfg, grasp) if getattr(hmap, "has_visibility", False) else None
+    if seen is not None and chk.valid(start)[0] and not seen.unseen(start)[0] and not seen.unseen(approach)[0]:
+        if seen.segment_valid(start, approach):
+            return [], "direct", 0.0
+        try:
+            return _ompl_path(start, approach, seen, hmap, cfg), "ompl-rrtconnect", 0.0
+        except StageFailure:
+            pass   # no path through seen-free space: the height map's path, and say how much is unseen
     if chk.segment_valid(start, approach):
         via, planner = [], "direct"
     else:
         via, planner = _ompl_path(start, approach, chk, hmap, cfg), "ompl-rrtconnect"
-    transit = [start, *via, approach]
-    traj = _time_parametrize(transit, approach, release, cfg)
-    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
-                release_p_world=release, grasp_offset_m=grasp, planner=planner)
+    unseen_m = 0.0 if seen is None else seen.unseen_length_m([start, *via, approach])
+    return via, planner, unseen_m
 
 
 def _ompl_path(start: np.ndarray, goal: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig) -> list[np.ndarray]:

@@ -39,6 +39,8 @@ def test_place_with_pixel_prints_one_plan_json(task):
 def test_place_with_edited_image(task):
     doc = json.loads(run("place", task, "--edited", task / "edited_example.png", "--json", check_rc=0).stdout)
     assert doc["status"] == "ok" and doc["pe_cm"] < 1.0
+    # the transit's stretch through space the scene camera did not see (0 on the sample: seen free)
+    assert doc["plan"]["unseen_transit_m"] == 0.0
 
 
 def test_failure_exits_non_zero_with_an_actionable_message(task, tmp_path):

@@ -85,3 +85,44 @@ def test_trajectory_json_round_trip():
     np.testing.assert_allclose(back.p_world, plan.trajectory.p_world, atol=1e-4)
     assert back.phase == plan.trajectory.phase
     assert back.t_release_s == pytest.approx(plan.trajectory.t_release_s, abs=1e-4)
+
+
+def _seen_from_above(hm: HeightMap, hole_x=(0.8, 1.2), hole_y=(-10.0, 10.0)) -> HeightMap:
+    """Give the flat map a top-down camera 8 m up over (1, 0) whose depth has no reading over
+    hole_x x hole_y on the table (a black mat): every point whose ray ends there is unseen."""
+    W = H = 400
+    f = W / 2 * 7.25 / 6.0                      # the image spans +-6 m at the table
+    hm.T_cam_world = np.array([[1.0, 0, 0, -1.0], [0, -1, 0, 0], [0, 0, -1, 8.0], [0, 0, 0, 1]])
+    hm.K_free = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
+    d = np.full((H, W), 8.0 - 0.75, np.float32)
+    v, u = np.mgrid[0:H, 0:W]
+    x = 1.0 + (u - (W - 1) / 2) * 7.25 / f
+    y = -(v - (H - 1) / 2) * 7.25 / f
+    d[(x >= hole_x[0]) & (x <= hole_x[1]) & (y >= hole_y[0]) & (y <= hole_y[1])] = np.nan
+    hm.free_depth_m = d
+    return hm
+
+
+def test_transit_goes_round_unseen_space_when_it_can():
+    """Deliver 5 of #21: the straight transit crosses the column over a patch without depth; a path
+    through space the camera saw free exists, so that one is flown and nothing is unseen."""
+    hm = _seen_from_above(_flat(), hole_y=(-0.3, 0.3))
+    cfg = PlanConfig(max_altitude_m=2.5)
+    plan = plan_top_down(np.array([2.0, 0.0, 0.75]), 0.035, hm, cfg)
+    assert plan.planner == "ompl-rrtconnect" and plan.unseen_transit_m == 0.0
+    from pipeline.plan import _SeenChecker
+    seen = _SeenChecker(hm, cfg, plan.grasp_offset_m)
+    assert seen.unseen_length_m(list(plan.waypoints_world[:-2])) == 0.0
+
+
+def test_transit_through_unseen_space_is_planned_and_reported():
+    """A strip without depth across the whole view: every path crosses unseen space. The transit is
+    still planned (as the height map allows), and the plan says how much of it is unseen."""
+    hm = _seen_from_above(_flat())
+    plan = plan_top_down(np.array([2.0, 0.0, 0.75]), 0.035, hm, PlanConfig(max_altitude_m=2.5))
+    assert plan.planner == "direct"
+    # the swept column (0.25 m rim) overlaps the 0.4 m strip for about 0.9 m of the 2 m transit
+    assert 0.4 < plan.unseen_transit_m < 1.5
+    # without visibility nothing is unseen
+    plan0 = plan_top_down(np.array([2.0, 0.0, 0.75]), 0.035, _flat(), PlanConfig(max_altitude_m=2.5))
+    assert plan0.unseen_transit_m == 0.0 and plan0.planner == "direct"
