@@ -20,6 +20,10 @@ def register(sub) -> None:
     g.add_argument("--height", type=int, default=720)
     g.add_argument("--workers", type=int, default=2)
     g.add_argument("--no-noise", action="store_true", help="clean depth (no stereo noise model)")
+    g.add_argument("--sensor", choices=("zed", "kinect", "mixed"), default=None,
+                   help="the scene camera's depth model, named in task.json scene.sensor: zed (stereo), kinect "
+                        "(structured light: projector shadows, 1/8-px disparity steps), mixed (even tasks zed, odd "
+                        "kinect); default: the stereo model and no sensor named (today's tasks)")
     g.set_defaults(func=_generate)
 
     r = bs.add_parser("run", help="run localizer(s) over TASKS_DIR and write a report to --out")
@@ -83,7 +87,10 @@ def _generate(args) -> int:
     from pipeline.bench.noise import StereoNoiseModel
     cfg = GenConfig(width=args.width, height=args.height)
     if args.no_noise:
+        if args.sensor:
+            raise SystemExit("--no-noise and --sensor exclude each other")
         cfg.noise = StereoNoiseModel.none()
+    cfg.sensor = args.sensor
     idx = generate_tasks(args.out_dir, n=args.n, seed=args.seed, cfg=cfg, workers=args.workers, progress=True)
     print(f"wrote {idx['n']} tasks to {args.out_dir} ({idx['categories']}) in {idx['build_s']:.1f} s")
     return 0

@@ -116,3 +116,83 @@ class StereoNoiseModel:
         out[drop] = 0.0
         out[(out < self.min_depth_m) | (out > self.max_depth_m)] = 0.0
         return out.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class StructuredLightNoiseModel:
+    """Depth-noise model of a structured-light camera like the Kinect v1 / PrimeSense (the real
+    frames of ../shared/data/rgbd-real; docs/scene-model.md): the holes a real sensor leaves that the
+    stereo model does not, so the synthetic benchmark meets them too (issue #21).
+
+    * disparity noise and 1/8-px disparity steps at the sensor's own focal length and baseline
+      (7.5 cm, ~580 px at VGA): sigma_z ~ 2 mm at 1 m, depth steps ~1.5 cm at 2.3 m;
+    * the projector's shadow: the projector sits baseline_m beside the IR camera (+x), so a band
+      beside each near object's -x edge, f*B*(1/z_near - 1/z_far) px wide on the rendered image,
+      gets no pattern and no reading - the thin holes along depth edges of the real frames;
+    * dark (IR-absorbing) and specular surfaces, edge dropouts and flying pixels, random dropouts
+      and the range limits, as in StereoNoiseModel.
+    Values are stated assumptions from the sensor's published geometry, not a calibration."""
+    baseline_m: float = 0.075
+    focal_px: float = 580.0              # the IR camera's focal length (VGA)
+    disparity_sigma_px: float = 0.07     # sub-pixel matching noise (1 sigma) before quantisation
+    disparity_step_px: float = 0.125     # the sensor reports disparity in 1/8 px
+    shadow_tol_px: float = 0.5           # projector columns may step back this much (noise) and stay lit
+    min_depth_m: float = 0.5
+    max_depth_m: float = 4.5
+    dark_luma: float = 0.05
+    dark_dropout: float = 0.6
+    specular_dropout: float = 0.8
+    specular_cos: float = 0.97
+    edge_jump_m: float = 0.04
+    edge_jump_rel: float = 0.02
+    edge_dropout: float = 0.3
+    flying_prob: float = 0.2
+    random_dropout: float = 0.002
+
+    def to_dict(self) -> dict:
+        return {"kind": "structured_light", **asdict(self)}
+
+    def sigma_z_m(self, z_m, focal_px: float | None = None):
+        return np.asarray(z_m, float) ** 2 * self.disparity_sigma_px / (self.focal_px * self.baseline_m)
+
+    def apply(self, depth_m: np.ndarray, rng: np.random.Generator, focal_px: float | None = None, color=None,
+              specular_mask=None, normal_world=None, view_dir_world=None, light_dir=None) -> np.ndarray:
+        """Noisy copy of a clean z-depth image (0 = no hit); focal_px: the rendered image's fx (the
+        projector's shadow is geometry on that image). Returns float32, 0 = no reading."""
+        if focal_px is None:
+            raise ValueError("focal_px (the rendered image's fx) is needed for the projector's shadow")
+        z = depth_m.astype(np.float64)
+        valid = z > 0
+        fb = self.focal_px * self.baseline_m
+        disp = np.where(valid, fb / np.where(valid, z, 1.0), 0.0)
+        if self.disparity_sigma_px > 0:
+            disp = disp + rng.normal(0.0, self.disparity_sigma_px, z.shape)
+        if self.disparity_step_px > 0:
+            disp = np.round(disp / self.disparity_step_px) * self.disparity_step_px
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = np.where(valid & (disp > 1e-6), fb / disp, 0.0)
+        out[valid & _projector_shadow(z, valid, focal_px * self.baseline_m, self.shadow_tol_px)] = 0.0
+        # the stereo model's image-level effects, with this sensor's parameters and no disparity noise
+        rest = StereoNoiseModel(disparity_sigma_px=0.0, correlated_sigma_px=0.0, min_depth_m=self.min_depth_m,
+                                max_depth_m=self.max_depth_m, dark_luma=self.dark_luma, dark_dropout=self.dark_dropout,
+                                specular_dropout=self.specular_dropout, specular_cos=self.specular_cos,
+                                edge_jump_m=self.edge_jump_m, edge_jump_rel=self.edge_jump_rel,
+                                edge_dropout=self.edge_dropout, flying_prob=self.flying_prob,
+                                random_dropout=self.random_dropout)
+        keep = out > 0
+        holes = rest.apply(np.where(keep, z, 0.0), rng, focal_px=focal_px, color=color, specular_mask=specular_mask,
+                           normal_world=normal_world, view_dir_world=view_dir_world, light_dir=light_dir)
+        # where the image-level pass made a flying pixel it returns a mixed depth; keep those, else ours
+        return np.where(holes > 0, np.where(np.abs(holes - z) > 1e-9, holes, out), 0.0).astype(np.float32)
+
+
+def _projector_shadow(z: np.ndarray, valid: np.ndarray, fb_px_m: float, tol_px: float) -> np.ndarray:
+    """Pixels the projector (fb_px_m / z px to +x of the camera's view of each point) cannot light:
+    along each row a point is lit when its projector column is not beyond that of any point to its
+    +x side (a nearer surface there stands between it and the projector)."""
+    h, w = z.shape
+    u = np.arange(w, dtype=np.float64)[None, :]
+    up = np.where(valid, u - fb_px_m / np.where(valid, z, 1.0), u)   # no hit: far away, column unchanged
+    suffix_min = np.minimum.accumulate(up[:, ::-1], axis=1)[:, ::-1]
+    nxt = np.concatenate([suffix_min[:, 1:], np.full((h, 1), np.inf)], axis=1)
+    return up > nxt + tol_px

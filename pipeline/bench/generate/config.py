@@ -6,8 +6,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...geometry import CameraIntrinsics
-from ..noise import StereoNoiseModel
+from ..noise import StereoNoiseModel, StructuredLightNoiseModel
 
+SENSOR_CHOICES = ("zed", "kinect", "mixed")
 CATEGORIES = ("direct_surface", "relative_positioning", "semantic_disambiguation", "variable_texture")
 GENERATOR_VERSION = 1
 
@@ -39,6 +40,19 @@ class GenConfig:
     camera_tries: int = 30
     layout_tries: int = 30
     noise: StereoNoiseModel = field(default_factory=StereoNoiseModel)
+    # the scene camera (issue #21): None = the stereo model above, and task.json names no sensor
+    # (today's tasks, byte for byte); "zed" / "kinect" for every task; "mixed": even tasks zed, odd kinect
+    sensor: str | None = None
+    structured_light: StructuredLightNoiseModel = field(default_factory=StructuredLightNoiseModel)
+
+    def scene_sensor(self, index: int) -> tuple[str | None, object]:
+        """(task.json scene.sensor, depth-noise model) of task `index`'s scene camera."""
+        if self.sensor is None:
+            return None, self.noise
+        if self.sensor not in SENSOR_CHOICES:
+            raise ValueError(f"sensor must be one of {SENSOR_CHOICES}, got {self.sensor!r}")
+        name = ("zed", "kinect")[index % 2] if self.sensor == "mixed" else self.sensor
+        return name, (self.structured_light if name == "kinect" else self.noise)
 
     def intrinsics(self) -> CameraIntrinsics:
         f = (self.width / 2) / np.tan(np.deg2rad(self.hfov_deg) / 2)

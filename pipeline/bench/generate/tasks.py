@@ -54,7 +54,8 @@ def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = 
             if why is not None:
                 reasons[why] = reasons.get(why, 0) + 1
                 continue
-            scene, _ = noisy_frame(renderer, intr, T, cfg.noise, rng, "scene")
+            sensor, scene_noise = cfg.scene_sensor(index)
+            scene, _ = noisy_frame(renderer, intr, T, scene_noise, rng, "scene")
             u, v = float(uv[0, 0]), float(uv[0, 1])
             d = scene.depth_m[int(round(v)), int(round(u))]
             obj = held_object_view(held, rng, cfg, intr)
@@ -65,7 +66,7 @@ def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = 
                   "depth_at_pixel_m": round(float(d), 4), "generator": {"version": GENERATOR_VERSION, "seed": seed,
                                                                          "index": index, "attempts": attempt + 1}}
             return PlacementTask(instruction=instruction_text(rng, name, goal.prep), scene=scene, object=obj,
-                                 category=category, ground_truth=gt, task_id=f"{index:03d}-{category}")
+                                 category=category, ground_truth=gt, task_id=f"{index:03d}-{category}", sensor=sensor)
     raise RuntimeError(f"task {index} ({category}): no valid layout/camera after {cfg.layout_tries} layouts: {reasons}")
 
 
@@ -109,6 +110,10 @@ def generate_tasks(out_dir: str | Path, n: int = 100, seed: int = 0, cfg: GenCon
 def _cfg_dict(cfg: GenConfig) -> dict:
     d = asdict(cfg)
     d["noise"] = cfg.noise.to_dict()
+    if cfg.sensor is None:       # today's index: no sensor keys
+        d.pop("sensor"), d.pop("structured_light")
+    else:
+        d["structured_light"] = cfg.structured_light.to_dict()
     return d
 
 

@@ -72,3 +72,37 @@ def test_noise_model_grows_with_distance_and_makes_holes():
     assert 0 < np.std(flat) < 0.05
     clean = StereoNoiseModel.none().apply(z, rng, focal_px=400.0, color=color)
     assert np.array_equal(clean, z)
+
+
+def test_structured_light_model_leaves_the_projector_shadow_beside_near_objects():
+    """#21 Deliver 3: the Kinect-like model's hole beside a depth edge is the projector's shadow,
+    f*B*(1/z_near - 1/z_far) px wide on the far surface at the near object's -x side; depth comes
+    in 1/8-px disparity steps."""
+    from pipeline.bench.noise import StructuredLightNoiseModel
+    m = StructuredLightNoiseModel(random_dropout=0.0, edge_dropout=0.0, flying_prob=0.0)
+    z = np.full((40, 200), 2.0, np.float32)
+    z[:, 100:140] = 1.0                          # a near box in front of a far wall
+    out = m.apply(z, np.random.default_rng(0), focal_px=580.0)
+    width_px = 580.0 * m.baseline_m * (1 / 1.0 - 1 / 2.0)
+    holes = np.nonzero(out[20] == 0)[0]
+    assert holes.max() == 99 and abs(len(holes) - width_px) <= 1.5   # left of the box, as wide as the parallax
+    assert np.all(out[20, 140:] > 0)                                  # nothing on the other side
+    steps = np.unique(out[:, :60][out[:, :60] > 0])
+    step_m = 2.0 ** 2 * m.disparity_step_px / (m.focal_px * m.baseline_m)
+    assert 2 <= len(steps) <= 8 and np.allclose(np.diff(steps), step_m, rtol=0.1)
+
+
+def test_sensor_option_names_the_camera_and_leaves_the_default_alone(tmp_path, tiny_set):
+    """Without the option the tasks are today's (the determinism test's digest) and name no sensor;
+    with --sensor mixed the odd tasks are kinect scenes, noisier and with the shadow holes."""
+    cfg = GenConfig(width=320, height=240, border_px=20)
+    assert cfg.scene_sensor(1) == (None, cfg.noise)
+    cfg.sensor = "mixed"
+    generate_tasks(tmp_path, n=4, seed=0, cfg=cfg, workers=1)
+    idx = json.loads((tmp_path / "index.json").read_text())
+    assert idx["config"]["sensor"] == "mixed" and idx["config"]["structured_light"]["kind"] == "structured_light"
+    names = sorted(p.name for p in tmp_path.iterdir() if p.is_dir())
+    sensors = [load_task(tmp_path / n).sensor for n in names]
+    assert sensors == ["zed", "kinect", "zed", "kinect"]
+    base = json.loads((tiny_set / names[0] / "task.json").read_text())
+    assert "sensor" not in base["scene"]
