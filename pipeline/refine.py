@@ -344,6 +344,12 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     n = int(np.ceil(cfg.search_radius_m / c))
     crop = _crop(hmap, p_init, n, kernel)
     tol = _tolerances(cfg, noise_m)
+    if cfg.visibility and getattr(hmap, "has_visibility", False):
+        # a noisy sensor cannot see the space just above a far surface free (sigma ~ z^2): the
+        # exemption above each surface covers that band (Kinect at 2.5 m: ~6.5 cm)
+        band = hmap.surface_band_m(p_init)
+        if band > tol.unseen_margin_m:
+            tol = _Tolerances(tol.lift_m, tol.contact_m, band)
     # Visibility: the highest space in each column that the camera did not see free acts as an
     # obstacle, so "lift until free" also lifts out of shadows.
     unseen_top_m = band_top_m = None

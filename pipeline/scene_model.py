@@ -118,6 +118,17 @@ class HeightMap:
         sm = self.sensor
         return np.maximum(lin, np.float32(sm.n_sigmas) * (np.float32(sm.sigma0_m) + np.float32(sm.sigma_z2) * df * df))
 
+    def surface_band_m(self, p_world: np.ndarray) -> float:
+        """How far above a surface point the free-space test cannot see: a point must be the free
+        margin in front of the reading to count as free, and the (min-pooled) reading itself lies up
+        to ~2 sigma in front of the true surface; 0 without visibility or behind the camera."""
+        if not self.has_visibility:
+            return 0.0
+        z = float((self.T_cam_world[:3, :3] @ np.asarray(p_world, float) + self.T_cam_world[:3, 3])[2])
+        if z <= 0:
+            return 0.0
+        return float(self._margin(np.array([z], np.float32))[0] + 2.0 * self.sensor.sigma_m(z))
+
     def observed_free(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(free, in_view) per world point (N, 3): in_view = projects into the image; free = in view
         and in front of the first surface there (the camera's ray passed through it)."""

@@ -210,3 +210,20 @@ def test_band_reaching_below_the_object_top_is_still_an_obstacle(battery):
     else:
         assert why is None, f"accepted pose {r.p_star_world} is no placement: {why}"
         assert r.searched, r.message
+
+
+
+def test_surface_far_from_a_noisy_sensor_stays_placeable():
+    """A generated task seen by the Kinect-like scene camera (bench generate --sensor kinect, task 24:
+    sigma ~ z^2, 1/8-px disparity steps, a steep view): the space 3 cm above the table is within the
+    sensor's noise of the table's own readings, so it is not seen free; the exemption above each
+    surface widens with the sensor's noise band there, and the marker is placed at the ground truth
+    (before: "lifted out of space the camera did not see", no_collision_free_point)."""
+    from pipeline.bench.generate import GenConfig, generate_task
+    from pipeline.place import place_task
+    task = generate_task(24, 0, "direct_surface", GenConfig(sensor="kinect"))
+    assert task.sensor == "kinect"
+    res = place_task(task, pixel=tuple(task.ground_truth["pixel"]))
+    assert res.status == Status.OK, res.message
+    assert np.linalg.norm(res.p_star_world - task.p_gt_world) < 0.05
+    assert res.scene_model.surface_band_m(res.p_init_world) > 0.03     # wider than the 3 cm default
