@@ -214,13 +214,18 @@ class HeightMap:
             free = zc < d - self._margin(d)                               # NaN d -> False (unseen)
         unseen = in_view & ~free & (levels[None, :] >= z_lo[:, None])
         if band_lo_m is not None and unseen.any():
-            # the reading in front of a sample lies (1 - d/zc) of the way from it to the camera
-            C = invert_pose(self.T_cam_world)[:3, 3]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                side_m = (1.0 - d / zc) * np.hypot(x - C[0], y - C[1])[:, None]
-            behind = np.isfinite(d) & (side_m > occluder_clear_m) & (levels[None, :] >= band_lo_m)
             cells = np.ones(ix.shape, bool) if band_cells is None else np.asarray(band_cells, bool).ravel()
-            ok = cells & ~(unseen & ~behind).any(axis=1) & unseen.any(axis=1)
+            # candidates: band cells whose unseen samples all lie at or above band_lo_m
+            ok = cells & unseen.any(axis=1) & ~(unseen & (levels[None, :] < band_lo_m)).any(axis=1)
+            if ok.any():
+                # the reading in front of a sample lies (1 - d/zc) of the way from it to the camera
+                C = invert_pose(self.T_cam_world)[:3, 3]
+                ci, li = np.nonzero(unseen & ok[:, None])
+                dd, zz = d[ci, li].astype(np.float64), zc[ci, li].astype(np.float64)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    side_m = (1.0 - dd / zz) * np.hypot(x[ci] - C[0], y[ci] - C[1])
+                not_band = ~(np.isfinite(dd) & (side_m > occluder_clear_m))
+                ok[ci[not_band]] = False
             if ok.any():
                 band_top[ok] = np.where(unseen[ok], levels[None, :], -np.inf).max(axis=1)
                 unseen[ok] = False
