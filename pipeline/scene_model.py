@@ -118,6 +118,17 @@ class HeightMap:
         sm = self.sensor
         return np.maximum(lin, np.float32(sm.n_sigmas) * (np.float32(sm.sigma0_m) + np.float32(sm.sigma_z2) * df * df))
 
+    def surface_band_m(self, p_world: np.ndarray) -> float:
+        """How far above a surface point the free-space test cannot see: a point must be the free
+        margin in front of the reading to count as free, and the (min-pooled) reading itself lies up
+        to ~2 sigma in front of the true surface; 0 without visibility or behind the camera."""
+        if not self.has_visibility:
+            return 0.0
+        z = float((self.T_cam_world[:3, :3] @ np.asarray(p_world, float) + self.T_cam_world[:3, 3])[2])
+        if z <= 0:
+            return 0.0
+        return float(self._margin(np.array([z], np.float32))[0] + 2.0 * self.sensor.sigma_m(z))
+
     def observed_free(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(free, in_view) per world point (N, 3): in_view = projects into the image; free = in view
         and in front of the first surface there (the camera's ray passed through it)."""
@@ -145,17 +156,33 @@ class HeightMap:
     def unseen_top(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
                    step_m: float = 0.02, z_fine: float | None = None, coarse_m: float = 0.05,
                    fine_band_m: float | None = None) -> np.ndarray:
+        return self.unseen_top_banded(ix, iy, z_lo, z_hi, step_m, z_fine, coarse_m, fine_band_m)[0]
+
+    def unseen_top_banded(self, ix: np.ndarray, iy: np.ndarray, z_lo: np.ndarray, z_hi: float,
+                          step_m: float = 0.02, z_fine: float | None = None, coarse_m: float = 0.05,
+                          fine_band_m: float | None = None, band_lo_m: float | None = None,
+                          band_cells: np.ndarray | None = None,
+                          occluder_clear_m: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
         """Highest z in [z_lo, z_hi] of the column over each cell (ix, iy) that the camera did not
         see free, NaN where the whole range was seen free (or lies outside the view). A point behind
         the first surface along its ray, or where the camera has no reading, is unseen. Sampled every
         step_m up to z_fine (default z_hi; from z_fine - 2 fine_band_m when that is given) and every
         coarse_m elsewhere: what must be resolved finely is near the marker's surface; far above or
-        below it an unseen region is a volume (the shadow of something tall, a hidden table top)."""
+        below it an unseen region is a volume (the shadow of something tall, a hidden table top).
+
+        Occluded band (band_lo_m given): in a cell of band_cells whose column is seen free from z_lo
+        up to band_lo_m, unseen samples at or above band_lo_m that lie behind a *reading* more than
+        occluder_clear_m sideways of the cell (something standing in front, between the camera and
+        the column, not over it: its readings would be in the height map there) are reported in the
+        second array (their top) instead of the first. Anything in that band would have to hang over
+        the cell or overhang from its side, since the space under it was seen free. Holes (no reading)
+        and samples below band_lo_m always count as unseen."""
         ix, iy = np.asarray(ix).ravel(), np.asarray(iy).ravel()
         z_lo = np.broadcast_to(np.asarray(z_lo, np.float64), ix.shape).ravel()
         out = np.full(ix.shape, np.nan)
+        band_top = np.full(ix.shape, np.nan)
         if not self.has_visibility or len(ix) == 0 or not np.isfinite(z_lo).any():
-            return out
+            return out, band_top
         zmin = float(np.nanmin(z_lo))
         z_fine = z_hi if z_fine is None else min(z_fine, z_hi)
         # fine within fine_below_m under z_fine's band too (the marker's surface), coarse further down
@@ -186,11 +213,27 @@ class HeightMap:
         with np.errstate(invalid="ignore"):
             free = zc < d - self._margin(d)                               # NaN d -> False (unseen)
         unseen = in_view & ~free & (levels[None, :] >= z_lo[:, None])
+        if band_lo_m is not None and unseen.any():
+            cells = np.ones(ix.shape, bool) if band_cells is None else np.asarray(band_cells, bool).ravel()
+            # candidates: band cells whose unseen samples all lie at or above band_lo_m
+            ok = cells & unseen.any(axis=1) & ~(unseen & (levels[None, :] < band_lo_m)).any(axis=1)
+            if ok.any():
+                # the reading in front of a sample lies (1 - d/zc) of the way from it to the camera
+                C = invert_pose(self.T_cam_world)[:3, 3]
+                ci, li = np.nonzero(unseen & ok[:, None])
+                dd, zz = d[ci, li].astype(np.float64), zc[ci, li].astype(np.float64)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    side_m = (1.0 - dd / zz) * np.hypot(x[ci] - C[0], y[ci] - C[1])
+                not_band = ~(np.isfinite(dd) & (side_m > occluder_clear_m))
+                ok[ci[not_band]] = False
+            if ok.any():
+                band_top[ok] = np.where(unseen[ok], levels[None, :], -np.inf).max(axis=1)
+                unseen[ok] = False
         any_u = unseen.any(axis=1)
         if any_u.any():
             top = np.where(unseen[any_u], levels[None, :], -np.inf).max(axis=1)
             out[any_u] = top
-        return out
+        return out, band_top
 
     @property
     def unknown(self) -> np.ndarray:
