@@ -77,3 +77,24 @@ def home_pose(xyz=(0.0, 0.0, 0.0), yaw_deg: float = 0.0) -> np.ndarray:
     T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     T[:3, 3] = xyz
     return T
+
+
+def R_ned_frd(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """PX4's body FRD -> local NED rotation, Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+    cr, sr, cp, sp = np.cos(roll_rad), np.sin(roll_rad), np.cos(pitch_rad), np.sin(pitch_rad)
+    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+                     [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+                     [-sp, sr * cp, cr * cp]])
+
+
+_R_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
+
+
+def T_world_body_flu(p_body_world, R_ned_frd_: np.ndarray) -> np.ndarray:
+    """T_world_body (world ENU, body FLU) from the body's world position and PX4's FRD -> NED attitude."""
+    T = np.eye(4)
+    T[:3, :3] = _R_ENU_NED @ R_ned_frd_ @ _R_FRD_FLU
+    T[:3, 3] = np.asarray(p_body_world, float)
+    return T
