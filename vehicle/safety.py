@@ -38,18 +38,22 @@ class Geofence:
         p = np.atleast_2d(p_world)
         return np.any((p < np.asarray(self.min_world)) | (p > np.asarray(self.max_world)), axis=1)
 
+    def describe(self) -> str:
+        return f"box {list(self.min_world)}..{list(self.max_world)}"
+
 
 def check_fence(p_world: np.ndarray, fence: Geofence, what: str, t_s: np.ndarray | None = None) -> None:
-    """Raise if any point leaves the fence. The box is convex, so straight segments between
-    inside samples stay inside: checking the samples is enough."""
+    """Raise if any point leaves the fence (a Geofence box, or vehicle.fence.PolygonGeofence). The box
+    is convex, so straight segments between inside samples stay inside: checking the samples is
+    enough; the polygon checks the segments too."""
     bad = np.flatnonzero(fence.outside(p_world))
     if bad.size:
         i = int(bad[0])
         when = f" at t={t_s[i]:.2f} s" if t_s is not None else ""
         p = np.round(np.atleast_2d(p_world)[i], 3).tolist()
         raise VehicleError(VehicleStatus.GEOFENCE_VIOLATION,
-                           f"{what} leaves the geofence{when}: point {p} is outside the box "
-                           f"{list(fence.min_world)}..{list(fence.max_world)} ({bad.size} samples outside); "
+                           f"{what} leaves the geofence{when}: point {p} is outside the {fence.describe()} "
+                           f"({bad.size} samples outside); "
                            "re-plan inside the fence or widen it")
 
 
