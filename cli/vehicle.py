@@ -19,22 +19,26 @@ def register(sub) -> None:
                        description="Fly the placement plan: takeoff if landed, path, descent, release, retract, hold. "
                                    "Asks for confirmation unless --yes. Prints one JSON object with --json.")
     e.add_argument("plan", help="PLAN.json: the JSON `aermani-place place TASK --json` prints ('-' for stdin)")
-    e.add_argument("--connect", default="udpin://0.0.0.0:14540", help="MAVLink URL (default udpin://0.0.0.0:14540)")
+    e.add_argument("--profile", default=None, metavar="FILE",
+                   help="vehicle profile (TOML; or a shipped one by name: sim, px4-sitl); the flags below override "
+                        "single fields of it. Without it: the built-in profile (the defaults shown)")
+    e.add_argument("--connect", default=None, help="MAVLink URL (default udpin://0.0.0.0:14540)")
     e.add_argument("--yes", action="store_true", help="do not ask for confirmation")
     e.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
-    e.add_argument("--rate-hz", type=float, default=20.0, help="offboard setpoint rate (default 20)")
-    e.add_argument("--connect-timeout", type=float, default=10.0, help="seconds to wait for the autopilot")
-    e.add_argument("--abort-action", choices=["hold", "climb"], default="hold", help="what Ctrl-C / abort does")
-    e.add_argument("--end-action", choices=["hold", "land"], default="hold", help="after the retract")
-    e.add_argument("--safe-z", type=float, default=2.0, help="gripper altitude (world z) an abort climb goes to")
+    e.add_argument("--rate-hz", type=float, default=None, help="offboard setpoint rate (default 20)")
+    e.add_argument("--connect-timeout", type=float, default=None, help="seconds to wait for the autopilot (default 10)")
+    e.add_argument("--abort-action", choices=["hold", "climb"], default=None, help="what Ctrl-C / abort does (default hold)")
+    e.add_argument("--end-action", choices=["hold", "land"], default=None, help="after the retract (default hold)")
+    e.add_argument("--safe-z", type=float, default=None, help="gripper altitude (world z) an abort climb goes to (default 2)")
     e.add_argument("--fence", type=float, nargs=6, metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
                    default=None, help="geofence box in world metres (default -10 -10 -0.1 10 10 6)")
-    e.add_argument("--max-speed", type=float, default=2.0, help="m/s; the whole plan is checked before arming")
-    e.add_argument("--gripper-offset", type=float, default=0.35, help="gripper point this far below the body (m)")
-    e.add_argument("--gripper-instance", type=int, default=1)
-    e.add_argument("--home", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"),
-                   help="vehicle home (local NED origin) in world metres")
-    e.add_argument("--pose-source", default="vehicle",
+    e.add_argument("--max-speed", type=float, default=None, help="m/s; the whole plan is checked before arming (default 2)")
+    e.add_argument("--gripper-offset", type=float, default=None,
+                   help="gripper point this far below the body (m, default 0.35)")
+    e.add_argument("--gripper-instance", type=int, default=None, help="DO_GRIPPER instance (default 1)")
+    e.add_argument("--home", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="vehicle home (local NED origin) in world metres (default 0 0 0)")
+    e.add_argument("--pose-source", default=None,
                    help="where the position comes from: 'vehicle' (the autopilot's own estimate, default), "
                         "'sitl-truth' (PX4 SITL ground truth as motion capture), 'udp-pose' (a mocap/VIO bridge); "
                         "an external source also sets the EKF2 parameters it needs")
@@ -44,30 +48,91 @@ def register(sub) -> None:
     e.add_argument("--setup-only", action="store_true",
                    help="connect, start the pose source and set its vehicle parameters, then stop without arming; "
                         "those the autopilot reads at boot (reboot_required in the JSON) need a reboot before the flight")
-    e.add_argument("--placement-tolerance", type=float, default=0.03,
+    e.add_argument("--placement-tolerance", type=float, default=None,
                    help="m; refuse before arming when the position estimate cannot release this close (default 0.03)")
-    e.add_argument("--gate-sigma", type=float, default=2.0, help="gates are at least this many sigma of the estimate")
-    e.add_argument("--release-tolerance", type=float, default=0.01, help="m; release gate before widening to the estimate")
-    e.add_argument("--approach-tolerance", type=float, default=0.05, help="m; settle gate before widening to the estimate")
-    e.add_argument("--settle-wait", type=float, default=6.0, help="s at the approach pose before giving up")
-    e.add_argument("--release-wait", type=float, default=4.0, help="s at the release point before giving up")
-    e.add_argument("--release-dwell", type=float, default=0.3,
+    e.add_argument("--gate-sigma", type=float, default=None, help="gates are at least this many sigma of the estimate (default 2)")
+    e.add_argument("--release-tolerance", type=float, default=None, help="m; release gate before widening to the estimate (default 0.01)")
+    e.add_argument("--approach-tolerance", type=float, default=None, help="m; settle gate before widening to the estimate (default 0.05)")
+    e.add_argument("--settle-wait", type=float, default=None, help="s at the approach pose before giving up (default 6)")
+    e.add_argument("--release-wait", type=float, default=None, help="s at the release point before giving up (default 4)")
+    e.add_argument("--release-dwell", type=float, default=None,
                    help="s the release gate must hold unbroken before the gripper opens (default 0.3)")
-    e.add_argument("--accel-feedforward", action="store_true",
+    e.add_argument("--accel-feedforward", action=argparse.BooleanOptionalAction, default=None,
                    help="send the plan's acceleration with each setpoint (off by default; see docs/vehicle.md)")
-    e.add_argument("--tracking-error-max", type=float, default=0.15, help="m in descent before abort + climb")
+    e.add_argument("--tracking-error-max", type=float, default=None, help="m in descent before abort + climb (default 0.15)")
     e.add_argument("--no-position-check", action="store_true",
                    help="fly on the gates even when the estimate cannot support the tolerance (not recommended)")
     e.set_defaults(func=_execute)
 
+    vp = sub.add_parser("vehicle-profile", help="check a vehicle profile (TOML)",
+                        description="Vehicle profiles: one TOML file per vehicle (vehicle/profiles/ has sim, px4-sitl "
+                                    "and a commented lab example).")
+    vps = vp.add_subparsers(dest="profile_command", metavar="ACTION")
+    vps.required = True
+    c = vps.add_parser("check", help="print the resolved profile as JSON, or name the bad field (exit 2)")
+    c.add_argument("file", help="profile TOML (or a shipped one by name: sim, px4-sitl)")
+    c.set_defaults(func=_profile_check)
 
-def _pose_options(args) -> dict:
-    opts = {}
-    if args.pose_noise is not None and args.pose_source == "sitl-truth":
-        opts["sigma_m"] = args.pose_noise
-    if args.pose_port is not None and args.pose_source == "udp-pose":
-        opts["port"] = args.pose_port
-    return opts
+
+# execute's flags -> the profile field each one overrides (only flags given on the command line do)
+FLAG_FIELDS = {
+    "connect": "connection.url",
+    "connect_timeout": "connection.connect_timeout_s",
+    "rate_hz": "stream.setpoint_rate_hz",
+    "abort_action": "abort.action",
+    "end_action": "landing.after_retract",
+    "safe_z": "abort.safe_z_world_m",
+    "max_speed": "limits.max_speed_m_s",
+    "gripper_instance": "gripper.instance",
+    "placement_tolerance": "placement.tolerance_m",
+    "gate_sigma": "placement.gate_sigma_k",
+    "release_tolerance": "placement.release.tolerance_m",
+    "approach_tolerance": "placement.settle.tolerance_m",
+    "settle_wait": "placement.settle.wait_s",
+    "release_wait": "placement.release.wait_s",
+    "release_dwell": "placement.release.dwell_s",
+    "accel_feedforward": "stream.acceleration_feedforward",
+    "tracking_error_max": "limits.tracking_error_max_m",
+}
+
+
+def profile_overrides(args, profile) -> dict:
+    """The profile fields the command line sets, as executor_config's overrides."""
+    out = {field: getattr(args, flag) for flag, field in FLAG_FIELDS.items() if getattr(args, flag, None) is not None}
+    if args.fence is not None:
+        f = [float(x) for x in args.fence]
+        out["geofence"] = {"shape": "box", "min_xy_m": f[0:2], "max_xy_m": f[3:5], "floor_m": f[2], "ceiling_m": f[5]}
+    if args.gripper_offset is not None:
+        out["gripper.p_body_gripper_m"] = (0.0, 0.0, -abs(args.gripper_offset))
+    if args.home is not None:
+        out["frame.home_world_m"] = tuple(args.home)
+    source = profile.pose_source.name
+    options = dict(profile.pose_source.options)
+    if args.pose_source is not None and args.pose_source != source:
+        source, options = args.pose_source, {}  # the profile's options belong to its own source
+        out["pose_source.name"] = source
+    if args.pose_noise is not None and source == "sitl-truth":
+        options["sigma_m"] = args.pose_noise
+    if args.pose_port is not None and source == "udp-pose":
+        options["port"] = args.pose_port
+    if options != dict(profile.pose_source.options):
+        out["pose_source.options"] = options
+    if args.no_ekf2_params:
+        out["pose_source.set_ekf2_params"] = False
+    if args.no_position_check:
+        out["placement.require_position_quality"] = False
+    return out
+
+
+def _profile_check(args) -> int:
+    from vehicle.profile import ProfileError, load_profile
+    try:
+        prof = load_profile(args.file)
+    except ProfileError as e:
+        print(f"vehicle-profile: {e.message}", file=sys.stderr)
+        return 2
+    print(json.dumps(prof.to_json(), indent=2))
+    return 0
 
 
 def _sim_vehicle(args) -> int:
@@ -83,17 +148,11 @@ def _fail(args, status: str, message: str, code: int) -> int:
     return code
 
 
-def _execute(args) -> int:
-    import asyncio
-    import signal
-
+def _read_plan(args):
+    """The Trajectory in args.plan, or the exit code after saying why not."""
     from pipeline.errors import InputError
     from pipeline.trajectory import Trajectory
-    from vehicle import frames
-    from vehicle.executor import Executor, ExecutorConfig
-    from vehicle.safety import Geofence, VehicleError
     from vehicle.status import VehicleStatus
-
     try:
         text = sys.stdin.read() if args.plan == "-" else open(args.plan, encoding="utf-8").read()
         doc = json.loads(text)
@@ -104,42 +163,43 @@ def _execute(args) -> int:
         return _fail(args, str(VehicleStatus.INVALID_PLAN),
                      f"the plan's status is {st!r}, not 'ok': nothing to fly (re-run `place` and fix the failure first)", 2)
     try:
-        plan = Trajectory.from_plan_json(doc)
+        return Trajectory.from_plan_json(doc)
     except InputError as e:
         return _fail(args, str(VehicleStatus.INVALID_PLAN), f"invalid plan: {e}", 2)
+
+
+def _execute(args) -> int:
+    import asyncio
+    import signal
+
+    from vehicle.executor import Executor
+    from vehicle.profile import ProfileError, default_profile, executor_config, load_profile
+    from vehicle.safety import VehicleError
+    from vehicle.status import VehicleStatus
+
+    # the profile first: a bad one is refused before anything is read, connected or armed
     try:
-        cfg = ExecutorConfig(connection_url=args.connect, connect_timeout_s=args.connect_timeout,
-                             setpoint_rate_hz=args.rate_hz, abort_action=args.abort_action, end_action=args.end_action,
-                             safe_z_world=args.safe_z, max_speed_m_s=args.max_speed,
-                             p_body_gripper=(0.0, 0.0, -abs(args.gripper_offset)), gripper_instance=args.gripper_instance,
-                             T_world_home=frames.home_pose(args.home),
-                             geofence=Geofence(tuple(args.fence[:3]), tuple(args.fence[3:])) if args.fence else Geofence(),
-                             pose_source=args.pose_source, pose_source_options=_pose_options(args),
-                             set_ekf2_params=not args.no_ekf2_params, placement_tolerance_m=args.placement_tolerance,
-                             gate_sigma_k=args.gate_sigma, release_tolerance_m=args.release_tolerance,
-                             approach_tolerance_m=args.approach_tolerance, settle_wait_s=args.settle_wait,
-                             release_wait_s=args.release_wait, release_dwell_s=args.release_dwell,
-                             acceleration_feedforward=args.accel_feedforward, tracking_error_max_m=args.tracking_error_max,
-                             require_position_quality=not args.no_position_check)
-    except ValueError as e:
-        return _fail(args, str(VehicleStatus.INVALID_PLAN), str(e), 2)
-    from vehicle.pose import available
-    if args.pose_source not in available():
-        return _fail(args, str(VehicleStatus.POSE_SOURCE_FAILED),
-                     f"unknown pose source {args.pose_source!r}; available: {', '.join(available())}", 2)
+        profile = load_profile(args.profile) if args.profile else default_profile()
+        cfg = executor_config(profile, profile_overrides(args, profile))
+    except ProfileError as e:
+        return _fail(args, "invalid_profile", e.message, 2)
+    plan = _read_plan(args)
+    if isinstance(plan, int):
+        return plan
     ex = Executor(cfg)
     try:
         ex.check_plan(plan)  # refuse a bad plan before connecting or asking anyone
     except VehicleError as e:
         return _fail(args, str(e.vehicle_status), e.message, 1)
     g = ex.gates()
-    print(f"plan check: ok (fence, speed); pose source {args.pose_source}; gates: settle {g.approach_tolerance_m * 100:.1f} cm "
+    print(f"plan check: ok (fence, speed); profile {profile.name}; pose source {cfg.pose_source}; gates: settle {g.approach_tolerance_m * 100:.1f} cm "
           f"/ {g.approach_max_speed_m_s:.2f} m/s, release {g.release_tolerance_m * 100:.1f} cm / "
           f"{g.release_max_speed_m_s:.2f} m/s, placement tolerance {g.placement_tolerance_m * 100:.1f} cm at "
           f"{g.k_sigma:g} sigma of the estimate (widened to the vehicle's covariance once connected)", file=sys.stderr)
     if not args.yes and not args.setup_only:
         rp = [round(float(x), 3) for x in plan.release_p_world]
-        print(f"About to fly a {plan.duration_s:.1f} s placement on {args.connect}, releasing at {rp}.", file=sys.stderr)
+        print(f"About to fly a {plan.duration_s:.1f} s placement on {cfg.connection_url} (profile {profile.name}), "
+              f"releasing at {rp}.", file=sys.stderr)
         print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
         answer = sys.stdin.readline().strip().lower() if args.plan != "-" else ""
         if answer not in ("y", "yes"):

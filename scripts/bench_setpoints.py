@@ -31,7 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vehicle.demo_plan import simple_placement_plan  # noqa: E402
-from vehicle.executor import Executor, ExecutorConfig, interval_stats  # noqa: E402
+from vehicle.executor import Executor, interval_stats  # noqa: E402
+from vehicle.profile import executor_config, load_profile  # noqa: E402
 
 
 def free_port() -> int:
@@ -67,7 +68,8 @@ async def one_run(rate_hz: float, p_star, events_path: Path) -> dict:
     sim = subprocess.Popen([sys.executable, "-m", "vehicle.sim", "--port", str(port), "--start", "hover",
                             "--events", str(events_path)], cwd=ROOT, stderr=subprocess.DEVNULL)
     try:
-        ex = Executor(ExecutorConfig(connection_url=f"udpin://127.0.0.1:{port}", setpoint_rate_hz=rate_hz))
+        ex = Executor(executor_config(load_profile("sim"), {"connection.url": f"udpin://127.0.0.1:{port}",
+                                                              "stream.setpoint_rate_hz": rate_hz}))
         async with ex:
             await ex.connect()
             plan = simple_placement_plan(p_star)
