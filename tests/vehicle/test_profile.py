@@ -365,3 +365,18 @@ def test_nothing_but_the_profile_builds_an_executor_configuration():
     assert found - set(PENDING) == set(), "build ExecutorConfig through vehicle.profile.executor_config"
     # a pending one that is gone must leave the list too
     assert set(PENDING) - found == set()
+
+
+def test_execute_with_the_sim_profile_flies(tmp_path, sim_factory):
+    """The profile path end to end: `execute --profile sim` (its URL overridden by --connect) flies the
+    simulated vehicle to `done`."""
+    sim = sim_factory("--start", "hover")
+    plan = tmp_path / "PLAN.json"
+    plan.write_text(json.dumps(plan_document((0.4, 0.2, 0.4))))
+    r = run_cli("execute", str(plan), "--profile", "sim", "--connect", f"udpin://127.0.0.1:{sim_factory.port}",
+                "--yes", "--json")
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["status"] == "done" and out["release_error_m"] <= 0.03
+    assert "profile sim" in r.stderr
+    assert sim.event("released") is not None
