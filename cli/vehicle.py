@@ -7,7 +7,7 @@ import sys
 
 
 def register(sub) -> None:
-    from vehicle.sim.vehicle_sim import add_arguments  # light: argparse only, no MAVSDK
+    from vehicle.sim.cli import add_arguments  # light: argparse only, no MAVSDK or pymavlink
 
     p = sub.add_parser("sim-vehicle", help="run the simulated PX4 quadrotor (MAVLink over UDP)",
                        description="Simulated PX4 quadrotor: sends MAVLink to 127.0.0.1:PORT, where MAVSDK listens "
@@ -136,7 +136,7 @@ def _profile_check(args) -> int:
 
 
 def _sim_vehicle(args) -> int:
-    from vehicle.sim.vehicle_sim import run_from_args
+    from vehicle.sim.cli import run_from_args
     return run_from_args(args)
 
 
@@ -148,44 +148,17 @@ def _fail(args, status: str, message: str, code: int) -> int:
     return code
 
 
-def _read_plan(args):
-    """The Trajectory in args.plan, or the exit code after saying why not."""
-    from pipeline.errors import InputError
-    from pipeline.trajectory import Trajectory
-    from vehicle.status import VehicleStatus
-    try:
-        text = sys.stdin.read() if args.plan == "-" else open(args.plan, encoding="utf-8").read()
-        doc = json.loads(text)
-    except (OSError, ValueError) as e:
-        return _fail(args, str(VehicleStatus.INVALID_PLAN), f"cannot read {args.plan}: {e}", 2)
-    if not isinstance(doc, dict) or doc.get("status") != "ok":
-        st = doc.get("status") if isinstance(doc, dict) else None
-        return _fail(args, str(VehicleStatus.INVALID_PLAN),
-                     f"the plan's status is {st!r}, not 'ok': nothing to fly (re-run `place` and fix the failure first)", 2)
-    try:
-        return Trajectory.from_plan_json(doc)
-    except InputError as e:
-        return _fail(args, str(VehicleStatus.INVALID_PLAN), f"invalid plan: {e}", 2)
-
-
 def _execute(args) -> int:
-    import asyncio
-    import signal
-
     from vehicle.executor import Executor
-    from vehicle.profile import ProfileError, default_profile, executor_config, load_profile
     from vehicle.safety import VehicleError
-    from vehicle.status import VehicleStatus
 
     # the profile first: a bad one is refused before anything is read, connected or armed
-    try:
-        profile = load_profile(args.profile) if args.profile else default_profile()
-        cfg = executor_config(profile, profile_overrides(args, profile))
-    except ProfileError as e:
-        return _fail(args, "invalid_profile", e.message, 2)
-    plan = _read_plan(args)
-    if isinstance(plan, int):
-        return plan
+    profile, cfg, code = _config(args)
+    if cfg is None:
+        return code
+    plan, code = _read_plan(args)
+    if plan is None:
+        return code
     ex = Executor(cfg)
     try:
         ex.check_plan(plan)  # refuse a bad plan before connecting or asking anyone
@@ -196,37 +169,85 @@ def _execute(args) -> int:
           f"/ {g.approach_max_speed_m_s:.2f} m/s, release {g.release_tolerance_m * 100:.1f} cm / "
           f"{g.release_max_speed_m_s:.2f} m/s, placement tolerance {g.placement_tolerance_m * 100:.1f} cm at "
           f"{g.k_sigma:g} sigma of the estimate (widened to the vehicle's covariance once connected)", file=sys.stderr)
-    if not args.yes and not args.setup_only:
-        rp = [round(float(x), 3) for x in plan.release_p_world]
-        print(f"About to fly a {plan.duration_s:.1f} s placement on {cfg.connection_url} (profile {profile.name}), "
-              f"releasing at {rp}.", file=sys.stderr)
-        print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
-        answer = sys.stdin.readline().strip().lower() if args.plan != "-" else ""
-        if answer not in ("y", "yes"):
-            return _fail(args, "not_confirmed", "not confirmed: nothing was armed or moved", 1)
-
-    async def run() -> dict:
-        loop = asyncio.get_running_loop()
-        try:
-            loop.add_signal_handler(signal.SIGINT, ex.abort, "operator interrupt (Ctrl-C)")
-        except (NotImplementedError, RuntimeError):
-            pass
-        async with ex:
-            try:
-                await ex.connect()
-            except VehicleError as e:
-                return {"status": str(e.vehicle_status), "message": e.message}
-            if args.setup_only:
-                need = ex.reboot_required
-                return {"status": "setup", "setpoint_rate_hz": 0.0, "reboot_required": need,
-                        "message": (f"vehicle parameters set; {', '.join(need)} take effect at the autopilot's next boot: "
-                                    "reboot it (PX4 SITL: restart it in the same working directory) before flying")
-                        if need else "vehicle parameters set; nothing needs a reboot. Nothing was armed."}
-            return (await ex.execute(plan)).to_json()
-
-    out = asyncio.run(run())
+    if not args.yes and not args.setup_only and not _confirmed(args, plan, cfg, profile):
+        return _fail(args, "not_confirmed", "not confirmed: nothing was armed or moved", 1)
+    import asyncio
+    out = asyncio.run(_connect_and_fly(ex, plan, args))
     if "setpoint_rate_hz" not in out:
         return _fail(args, out["status"], out["message"], 1)
+    return _report(args, out)
+
+
+def _read_plan(args):
+    """(Trajectory, 0) from the PLAN.json `place --json` printed, or (None, exit code) after saying why."""
+    from pipeline.errors import InputError
+    from pipeline.trajectory import Trajectory
+    from vehicle.status import VehicleStatus
+    try:
+        text = sys.stdin.read() if args.plan == "-" else open(args.plan, encoding="utf-8").read()
+        doc = json.loads(text)
+    except (OSError, ValueError) as e:
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN), f"cannot read {args.plan}: {e}", 2)
+    if not isinstance(doc, dict) or doc.get("status") != "ok":
+        st = doc.get("status") if isinstance(doc, dict) else None
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN),
+                           f"the plan's status is {st!r}, not 'ok': nothing to fly (re-run `place` and fix the failure first)", 2)
+    try:
+        return Trajectory.from_plan_json(doc), 0
+    except InputError as e:
+        return None, _fail(args, str(VehicleStatus.INVALID_PLAN), f"invalid plan: {e}", 2)
+
+
+def _config(args):
+    """(profile, ExecutorConfig, 0) from --profile (or the built-in one) and the flags given, or
+    (None, None, exit code) after naming the bad field."""
+    from vehicle.profile import ProfileError, default_profile, executor_config, load_profile
+
+    try:
+        profile = load_profile(args.profile) if args.profile else default_profile()
+        return profile, executor_config(profile, profile_overrides(args, profile)), 0
+    except ProfileError as e:
+        return None, None, _fail(args, "invalid_profile", e.message, 2)
+
+
+def _confirmed(args, plan, cfg, profile) -> bool:
+    rp = [round(float(x), 3) for x in plan.release_p_world]
+    print(f"About to fly a {plan.duration_s:.1f} s placement on {cfg.connection_url} (profile {profile.name}), "
+          f"releasing at {rp}.", file=sys.stderr)
+    print("Type 'yes' to arm and fly: ", end="", file=sys.stderr, flush=True)
+    answer = sys.stdin.readline().strip().lower() if args.plan != "-" else ""
+    return answer in ("y", "yes")
+
+
+async def _connect_and_fly(ex, plan, args) -> dict:
+    """Connect, then fly (or, with --setup-only, stop after the pose source's parameters). Ctrl-C aborts."""
+    import asyncio
+    import signal
+
+    from vehicle.safety import VehicleError
+
+    loop = asyncio.get_running_loop()
+    try:
+        loop.add_signal_handler(signal.SIGINT, ex.abort, "operator interrupt (Ctrl-C)")
+    except (NotImplementedError, RuntimeError):
+        pass
+    async with ex:
+        try:
+            await ex.connect()
+        except VehicleError as e:
+            return {"status": str(e.vehicle_status), "message": e.message}
+        if args.setup_only:
+            need = ex.reboot_required
+            return {"status": "setup", "setpoint_rate_hz": 0.0, "reboot_required": need,
+                    "message": (f"vehicle parameters set; {', '.join(need)} take effect at the autopilot's next boot: "
+                                "reboot it (PX4 SITL: restart it in the same working directory) before flying")
+                    if need else "vehicle parameters set; nothing needs a reboot. Nothing was armed."}
+        return (await ex.execute(plan)).to_json()
+
+
+def _report(args, out: dict) -> int:
+    from vehicle.status import VehicleStatus
+
     if out.get("reboot_required") and out["status"] != "setup":
         print(f"execute: warning: set {', '.join(out['reboot_required'])} on the vehicle; read at boot only - this flight "
               "used the old values: reboot the autopilot before the next one (or run --setup-only first)", file=sys.stderr)

@@ -13,7 +13,6 @@ built-in one (`default_profile()`) is today's defaults, field for field.
 """
 from __future__ import annotations
 
-import inspect
 import math
 import tomllib
 from pathlib import Path
@@ -182,16 +181,18 @@ class PoseSourceSpec(_Section):
 
     @model_validator(mode="after")
     def _known(self) -> "PoseSourceSpec":
-        from .pose import registry
-        names = registry.available()
-        if self.name not in names:
-            raise _at("name", f"unknown pose source {self.name!r}; available: {', '.join(names)}")
-        params = inspect.signature(registry._FACTORIES[self.name]).parameters
-        if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
-            allowed = [k for k in params if k != "self"]
-            for k in self.options:
-                if k not in allowed:
-                    raise _at(f"options.{k}", f"not an option of {self.name!r} (its options: {', '.join(allowed) or 'none'})")
+        # the project's backend registry holds each source's option model (vehicle/pose/options.py)
+        from pipeline import registry
+        from pipeline.errors import InputError
+
+        from .pose.registry import KIND, available
+        if self.name not in available():
+            raise _at("name", f"unknown pose source {self.name!r}; available: {', '.join(available())}")
+        try:
+            registry.validate_options(KIND, self.name, self.options)
+        except InputError as e:
+            opt = str(getattr(e, "field", "") or "").split(".")[2:]  # '<kind>.<name>.<option>'
+            raise _at(".".join(["options", *opt]) if opt else "options", getattr(e, "problem", None) or str(e)) from None
         return self
 
 
@@ -435,7 +436,7 @@ def config_kwargs(profile: VehicleProfile) -> dict[str, Any]:
 def executor_config(profile: VehicleProfile | None = None, overrides: Mapping[str, Any] | None = None):
     """THE way to an ExecutorConfig: the profile (built-in when None) with `overrides` (dotted profile
     fields) applied and validated. Raises ProfileError naming the field."""
-    from .executor import ExecutorConfig
+    from .config import ExecutorConfig
     prof = apply_overrides(profile if profile is not None else default_profile(), overrides)
     try:
         return ExecutorConfig(**config_kwargs(prof))

@@ -330,8 +330,6 @@ BUILDER = "vehicle/profile.py"
 # Known builders outside the profile, each until the restructuring that removes it lands (see the reason).
 PENDING = {
     ("server/vehicle_link.py", "ExecutorConfig"): "the console's link: routed through executor_config with the console side of #20",
-    ("vehicle/executor.py", "ExecutorConfig"): "Executor(config=None) falls back to the dataclass defaults (== the built-in profile, "
-                                               "test_sim_profile_is_exactly_todays_defaults) until h-vehicle's split",
 }
 
 
