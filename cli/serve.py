@@ -17,6 +17,9 @@ def register(sub) -> None:
     p.add_argument("--scenes", type=Path, default=None, help="scene library folder (default DATA/scenes)")
     p.add_argument("--vehicle", default=None, help="MAVLink URL to connect at start, e.g. udpin://0.0.0.0:14540 "
                                                    "(default: none, plans only)")
+    p.add_argument("--vehicle-profile", type=Path, default=None, metavar="FILE",
+                   help="the vehicle profile (TOML, or a shipped one by name: sim, px4-sitl): fence, frame, pose source, "
+                        "tolerance... Without one a real vehicle plans but does not fly; --demo uses sim")
     p.add_argument("--demo", action="store_true", help="demo scene library + the simulated vehicle as a child process")
     p.add_argument("--no-view3d", action="store_true", help="do not start the viser 3D view")
     p.add_argument("--view3d-port", type=int, default=None, help="port of the 3D view (default: a free one)")
@@ -39,12 +42,21 @@ def _serve(args) -> int:
 
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "data_dir": args.data, "scenes_dir": args.scenes,
                                    "vehicle_url": args.vehicle, "view3d_port": args.view3d_port,
-                                   "abort_action": args.abort_action}.items() if v is not None}
+                                   "abort_action": args.abort_action, "vehicle_profile": args.vehicle_profile}.items()
+                 if v is not None}
     if args.demo:
         overrides["demo"] = True
     if args.no_view3d:
         overrides["view3d"] = False
     settings = ServerSettings(**overrides)
+    if settings.vehicle_profile is not None:
+        from vehicle.profile import ProfileError, load_profile, resolve_path
+        try:   # refused before anything starts, naming the field
+            settings.vehicle_profile = resolve_path(settings.vehicle_profile)
+            load_profile(settings.vehicle_profile)
+        except ProfileError as e:
+            print(f"serve: {e.message}", file=sys.stderr)
+            return 2
     token_configured = settings.token is not None and bool(settings.token.get_secret_value())
     token = settings.ensure_token()
     read_token = settings.ensure_read_token()
@@ -72,9 +84,13 @@ def _serve(args) -> int:
         if console.sim is not None:
             print(f"  simulated vehicle: {console.sim.url} (child process {console.sim.proc.pid})", flush=True)
         elif settings.vehicle_url:
-            print(f"  vehicle: {settings.vehicle_url} ({'connected' if console.vehicle.connected else 'NOT connected'})", flush=True)
+            print(f"  vehicle: {settings.vehicle_url} ({'connected' if console.vehicle.connected else 'NOT connected: retrying'})",
+                  flush=True)
         else:
             print("  vehicle: none (plans only; connect one from the page or POST /api/v1/vehicle/connect)", flush=True)
+        prof = console.vehicle.profile
+        print(f"  vehicle profile: {prof.name} ({prof.source})" if prof is not None else
+              "  vehicle profile: none (a real vehicle plans but does not fly: --vehicle-profile FILE)", flush=True)
         print("  Ctrl-C stops the console and everything it started.", flush=True)
 
     console.announce = announce

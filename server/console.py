@@ -70,7 +70,10 @@ class Console:
             await asyncio.to_thread(ensure_demo_library, s.scenes_path)
         self.scenes = SceneLibrary(s.scenes_path, s.max_image_megapixels)
         self.store = AsyncStore(open_store(s.db_url))
-        self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo)
+        from .vehicle_profile import load_console_profile
+        # a bad profile stops the start here, naming the field: nothing connects or arms
+        self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo,
+                                      profile=load_console_profile(s.vehicle_profile, s.demo))
         upstream_secret = self._start_view()
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
                                 s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
@@ -117,7 +120,7 @@ class Console:
             url = s.vehicle_url
         if url:
             try:
-                await self.vehicle.connect(url, simulated=s.demo)
+                await self.vehicle.connect(url, simulated=s.demo, keep_trying=True)
             except DomainError as e:
                 log.warning("vehicle not connected at start: %s", e.detail)
 

@@ -50,6 +50,17 @@ class NotConnected(Conflict):
     code = "not_connected"
 
 
+class NoProfile(Conflict):
+    """A vehicle that is not the simulated one, on a console started without a vehicle profile: it
+    plans, but does not fly (the detail names the fix)."""
+    code = "no_vehicle_profile"
+
+
+class PositionQualityRefused(Conflict):
+    """The vehicle's position estimate cannot support the profile's placement tolerance."""
+    code = "position_quality"
+
+
 class Unavailable(Conflict):
     """A part of the console that is not running (the 3D view)."""
     code = "unavailable"

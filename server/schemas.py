@@ -181,6 +181,25 @@ class VehicleStatusOut(BaseModel):
     holder_job_id: str | None = None
     abort_action: str
     last_error: str | None = None
+    ready: bool = Field(False, description="connected and brought up (pose source, parameters): a job may fly")
+    reconnects: int = 0
+    profile: dict[str, Any] | None = Field(None, description="the vehicle profile: name, source, fence, pose source, "
+                                                             "placement tolerance (null: none given)")
+    position_quality: dict[str, Any] | None = Field(None, description="the estimate (source, covariance) against the "
+                                                                      "profile's tolerance; `fix` says what to change")
+    reboot_required: list[str] = Field(default_factory=list)
+    setup: dict[str, Any] | None = None
+    can_fly: bool = True
+    fly_refusal: str | None = None
+
+
+class VehicleSetupOut(BaseModel):
+    profile: str
+    pose_source: str
+    params_set: list[str] = Field(description="the pose source's vehicle parameters set now")
+    boot_params: list[str] = Field(description="those of them the autopilot reads at boot only")
+    reboot_required: list[str] = Field(description="boot-time parameters changed now: reboot the autopilot")
+    message: str
 
 
 class VehicleConnect(StrictModel):

@@ -23,6 +23,7 @@ class ServerSettings(BaseSettings):
     allowed_origins: list[str] = Field(default_factory=list)   # origins besides the console's own that may open
                                                       # the 3D view (a reverse proxy's public https origin)
     vehicle_url: str | None = None                    # MAVLink URL to connect at start (None: plans only)
+    vehicle_profile: Path | None = None               # the vehicle profile (TOML); the demo: vehicle/profiles/sim.toml
     demo: bool = False                                # demo scene library + simulated vehicle child process
     demo_vehicle_port: int = 0                        # 0: a free UDP port
     cors_origins: list[str] = Field(default_factory=list)   # closed unless configured
@@ -31,7 +32,7 @@ class ServerSettings(BaseSettings):
     model_concurrency: int = 32                       # model calls in flight at once (async)
     cpu_workers: int = 2                              # threads for the CPU stages (ground..plan), and as many processes
     cpu_processes: bool = True                        # the backends' decode + marker detection in worker processes
-    abort_action: str = "hold"                        # what an abort during a flight does: hold | climb
+    abort_action: str | None = None                   # what an abort during a flight does: hold | climb (None: the profile's)
     view3d: bool = True                               # the viser 3D view on its own port
     view3d_port: int = 0                              # 0: a free port (viser binds 127.0.0.1 only, reached through /view3d/)
     view3d_max_points: int = 30_000                   # scene cloud budget: software WebGL draws 100k points in ~1 s, 30k in ~0.4 s

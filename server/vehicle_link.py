@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .domain_errors import InvalidInput, NotConnected, VehicleBusy
+from .domain_errors import InvalidInput, NoProfile, NotConnected, PositionQualityRefused, VehicleBusy
 from .hub import VEHICLE, EventHub
 
 log = logging.getLogger("aermani.console.vehicle")
@@ -93,10 +93,18 @@ class SimChild:
 
 
 class VehicleManager:
-    def __init__(self, hub: EventHub, abort_action: str = "hold", is_simulated: bool = False):
+    """The console's one vehicle link. Its executor's configuration comes from the vehicle profile
+    (`serve --vehicle-profile`; the demo: sim.toml) through vehicle.profile.executor_config, with
+    the URL, the timeout and `serve --abort-action` as overrides. Without a profile a real vehicle
+    plans but does not fly (reserve: 409 naming the fix)."""
+
+    def __init__(self, hub: EventHub, abort_action: str | None = None, is_simulated: bool = False, profile=None):
+        from .vehicle_profile import LinkSupervisor
         self.hub = hub
-        self.abort_action = abort_action
+        self.profile = profile
+        self._abort_override = abort_action
         self.executor = None
+        self._pending = None                 # the executor while it connects (heartbeat, pose source...)
         self.url: str | None = None
         self.holder_job_id: str | None = None
         self.is_simulated = is_simulated
@@ -106,21 +114,49 @@ class VehicleManager:
         self._listeners: list[Callable[[dict], None]] = []
         self._lock = asyncio.Lock()
         self.last_error: str | None = None
+        self.t_connected_s = -math.inf
+        self.supervisor = LinkSupervisor(self)
+        self._plan_checker = None
+
+    @property
+    def connecting(self) -> bool:
+        return self._pending is not None
+
+    def _profile(self):
+        from vehicle.profile import default_profile
+        return self.profile if self.profile is not None else default_profile()
+
+    def _config(self, url: str, timeout_s: float | None):
+        from vehicle.profile import ProfileError, executor_config
+
+        from .vehicle_profile import connection_overrides
+        try:
+            return executor_config(self._profile(), connection_overrides(url, timeout_s, self._abort_override))
+        except ProfileError as e:
+            raise InvalidInput(e.message, field="url") from None
+
+    @property
+    def abort_action(self) -> str:
+        return self._abort_override or self._profile().abort.action
 
     # ------------------------------------------------------------------ connection
-    async def connect(self, url: str, timeout_s: float = 10.0, simulated: bool | None = None) -> None:
-        from vehicle.executor import Executor, ExecutorConfig
+    async def connect(self, url: str, timeout_s: float | None = None, simulated: bool | None = None,
+                      keep_trying: bool = False, supervised: bool = False) -> None:
+        """Listen on `url` and bring the vehicle up (the profile's pose source and its parameters).
+        The supervisor then keeps the link: it reconnects by itself when the autopilot comes back
+        after a loss (`keep_trying`: also when this first attempt fails)."""
+        from vehicle.executor import Executor
         from vehicle.safety import VehicleError
 
+        if keep_trying:
+            self.supervisor.want(url)
         async with self._lock:
             if self.holder_job_id is not None:
                 raise VehicleBusy(f"job {self.holder_job_id} is flying: abort it or wait before reconnecting",
                                   holder_job_id=self.holder_job_id)
             await self._disconnect()
-            try:
-                ex = Executor(ExecutorConfig(connection_url=url, connect_timeout_s=timeout_s, abort_action=self.abort_action))
-            except ValueError as e:
-                raise InvalidInput(str(e), field="url") from None
+            ex = Executor(self._config(url, timeout_s))
+            self._pending, self.url = ex, url
             try:
                 await ex.connect()
             except VehicleError as e:
@@ -131,13 +167,47 @@ class VehicleManager:
                 await ex.close()
                 self.last_error = str(e)
                 raise InvalidInput(f"cannot connect to {url!r}: {e}", field="url") from None
+            finally:
+                self._pending = None
             self.executor, self.url, self.last_error = ex, url, None
+            self.t_connected_s = time.monotonic()
             if simulated is not None:
                 self.is_simulated = simulated
             self._forward = asyncio.create_task(self._forward_events(ex))
             self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
+        if not supervised:
+            self.supervisor.want(url)
+
+    async def drop_link(self, reason: str) -> None:
+        """The supervisor's: the autopilot went silent while no job flies - drop the executor (its
+        stream, pose source and MAVSDK) so a fresh one takes the link up again."""
+        async with self._lock:
+            if self.holder_job_id is not None or self.executor is None:
+                return
+            url = self.url
+            await self._disconnect()
+            self.url, self.last_error = url, reason
+            self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
+
+    async def setup(self) -> dict[str, Any]:
+        """POST /vehicle/setup: the profile's vehicle setup - the pose source's EKF2 parameters, set on
+        a fresh connection (as `execute --setup-only`); those the autopilot reads at boot are listed."""
+        from .vehicle_profile import setup_message
+        if self.url is None:
+            raise NotConnected("no vehicle to set up: start the console with --vehicle URL or POST /api/v1/vehicle/connect")
+        prof = self._profile()
+        await self.connect(self.url)
+        ex = self.executor
+        src = ex.pose_source
+        params = sorted(src.ekf2_params) if src is not None and prof.pose_source.set_ekf2_params else []
+        boot = sorted(src.boot_params) if src is not None and prof.pose_source.set_ekf2_params else []
+        need = list(ex.reboot_required)
+        return {"profile": prof.name, "pose_source": prof.pose_source.name, "params_set": params, "boot_params": boot,
+                "reboot_required": need, "message": setup_message(need)}
 
     async def disconnect(self) -> None:
+        if self.holder_job_id is None:
+            await self.supervisor.stop()   # the operator's disconnect: no reconnecting by itself
         async with self._lock:
             if self.holder_job_id is not None:
                 raise VehicleBusy(f"job {self.holder_job_id} is flying: abort it before disconnecting",
@@ -155,6 +225,7 @@ class VehicleManager:
         self.executor, self.url = None, None
 
     async def close(self) -> None:
+        await self.supervisor.stop()
         if self.executor is not None:
             self.executor.abort("console shutting down")
         await self._disconnect()
@@ -182,7 +253,7 @@ class VehicleManager:
 
     @property
     def connected(self) -> bool:
-        ex = self.executor
+        ex = self.executor or self._pending
         return ex is not None and ex._system is not None
 
     def gripper_world(self) -> np.ndarray | None:
@@ -193,7 +264,8 @@ class VehicleManager:
         return frames.body_to_gripper(ex.p_body_world, ex.cfg.p_body_gripper)
 
     def status(self) -> dict[str, Any]:
-        ex = self.executor
+        from .vehicle_profile import profile_status
+        ex = self.executor or self._pending
         r = lambda a: None if a is None else [round(float(x), 4) for x in a]  # noqa: E731
         fresh = ex is not None and ex._position_fresh()
         age = None if ex is None or not math.isfinite(ex.t_position_s) else round(time.monotonic() - ex.t_position_s, 3)
@@ -204,7 +276,10 @@ class VehicleManager:
                 "landed_state": None if ex is None else ex.landed_state,
                 "p_body_world": r(ex.p_body_world) if ex is not None and fresh else None,
                 "p_gripper_world": r(pg), "battery": self._battery, "setpoint": self._rate,
-                "holder_job_id": self.holder_job_id, "abort_action": self.abort_action, "last_error": self.last_error}
+                "holder_job_id": self.holder_job_id, "abort_action": self.abort_action, "last_error": self.last_error,
+                "ready": self.executor is not None and not self.connecting,
+                "reconnects": self.supervisor.reconnects,
+                **profile_status(self.profile, ex, self.is_simulated)}
 
     # ------------------------------------------------------------------ flying
     def reserve(self, job_id: str) -> None:
@@ -212,9 +287,16 @@ class VehicleManager:
         if self.holder_job_id is not None and self.holder_job_id != job_id:
             raise VehicleBusy(f"the vehicle is flying job {self.holder_job_id}: wait for it or abort it first",
                               holder_job_id=self.holder_job_id)
-        if not self.connected:
-            raise NotConnected("no vehicle is connected: connect one (POST /api/v1/vehicle/connect) "
-                               "or start the console with --demo / --vehicle URL")
+        from .vehicle_profile import fly_refusal, position_refusal
+        if self.executor is None or self.connecting:
+            raise NotConnected("no vehicle is connected" + (" yet (it is connecting)" if self.connecting else "") +
+                               ": connect one (POST /api/v1/vehicle/connect) or start the console with --demo / --vehicle URL")
+        refusal = fly_refusal(self.profile, self.is_simulated)
+        if refusal is not None:
+            raise NoProfile(refusal)
+        refusal = position_refusal(self._profile(), self.executor)
+        if refusal is not None:
+            raise PositionQualityRefused(refusal)
         if not self.executor._position_fresh():
             raise NotConnected("the vehicle's telemetry is stale (no position for more than "
                                f"{self.executor.cfg.stale_telemetry_s:.1f} s): check the link before flying")
@@ -227,9 +309,15 @@ class VehicleManager:
             self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
 
     def check_plan(self, trajectory) -> None:
-        """Fence + speed before anything is reserved (raises vehicle.safety.VehicleError)."""
-        if self.executor is not None:
-            self.executor.check_plan(trajectory)
+        """The profile's fence + speed before anything is reserved, connected or not (raises
+        vehicle.safety.VehicleError)."""
+        ex = self.executor
+        if ex is None:
+            if self._plan_checker is None:
+                from vehicle.executor import Executor
+                self._plan_checker = Executor(self._config(self.url or "udpin://0.0.0.0:14540", None))  # no I/O
+            ex = self._plan_checker
+        ex.check_plan(trajectory)
 
     async def execute(self, trajectory):
         return await self.executor.execute(trajectory)

@@ -1,4 +1,5 @@
-"""/api/v1/vehicle: the one vehicle connection (status, connect, disconnect)."""
+"""/api/v1/vehicle: the one vehicle connection (status with its profile and position quality, connect,
+disconnect, the profile's setup)."""
 from __future__ import annotations
 
 from typing import Any
@@ -7,7 +8,7 @@ from fastapi import APIRouter
 
 from ..deps import Auth, VehicleDep
 from ..errors import responses
-from ..schemas import VehicleConnect, VehicleStatusOut
+from ..schemas import VehicleConnect, VehicleSetupOut, VehicleStatusOut
 
 router = APIRouter(prefix="/vehicle", tags=["vehicle"])
 
@@ -29,3 +30,10 @@ async def connect(body: VehicleConnect, vehicle: VehicleDep) -> Any:
 async def disconnect(vehicle: VehicleDep) -> Any:
     await vehicle.disconnect()
     return vehicle.status()
+
+
+@router.post("/setup", response_model=VehicleSetupOut, dependencies=Auth, responses=responses(401, 409, 422),
+             summary="Apply the vehicle profile's setup (the pose source's EKF2 parameters) on a fresh connection; "
+                     "lists the parameters the autopilot reads at boot (reboot it; the console reconnects by itself)")
+async def setup(vehicle: VehicleDep) -> Any:
+    return await vehicle.setup()

@@ -327,10 +327,8 @@ def test_polygon_fence_refuses_a_plan_before_anything():
 # --- one builder --------------------------------------------------------------------------------------
 
 BUILDER = "vehicle/profile.py"
-# Known builders outside the profile, each until the restructuring that removes it lands (see the reason).
-PENDING = {
-    ("server/vehicle_link.py", "ExecutorConfig"): "the console's link: routed through executor_config with the console side of #20",
-}
+# Known builders outside the profile, each with the reason, until it is routed through the profile.
+PENDING: dict[tuple[str, str], str] = {}
 
 
 def _builders() -> set[tuple[str, str]]:
