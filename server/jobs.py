@@ -252,7 +252,7 @@ class JobEngine:
         try:
             result, doc = await self._cpu_call(
                 revisions.make_revision, self.scenes, job["scene_id"], job.get("options") or {}, req,
-                self.vehicle.gripper_world(), self.job_dir(job_id) / f"rev-{revision}", on_stage)
+                self.vehicle.plan_start_world(), self.job_dir(job_id) / f"rev-{revision}", on_stage)
         except InputError as e:
             raise InvalidInput(str(e), field=e.field) from None
         await self.store.add_revision(job_id, revision, req.source, doc)

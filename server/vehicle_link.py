@@ -115,6 +115,10 @@ class VehicleManager:
         self._lock = asyncio.Lock()
         self.last_error: str | None = None
         self.t_connected_s = -math.inf
+        # boot-time parameters set on this autopilot since it last went silent (a restart): a second
+        # connection finds them at their value already, but they are not in effect before a reboot
+        self.boot_pending: set[str] = set()
+        self._boot_url: str | None = None
         self.supervisor = LinkSupervisor(self)
         self._plan_checker = None
 
@@ -154,6 +158,8 @@ class VehicleManager:
             if self.holder_job_id is not None:
                 raise VehicleBusy(f"job {self.holder_job_id} is flying: abort it or wait before reconnecting",
                                   holder_job_id=self.holder_job_id)
+            if url != self._boot_url:   # another autopilot: nothing of the last one's boot applies
+                self.boot_pending, self._boot_url = set(), url
             await self._disconnect()
             ex = Executor(self._config(url, timeout_s))
             self._pending, self.url = ex, url
@@ -169,6 +175,7 @@ class VehicleManager:
                 raise InvalidInput(f"cannot connect to {url!r}: {e}", field="url") from None
             finally:
                 self._pending = None
+            self.boot_pending |= set(ex.reboot_required)
             self.executor, self.url, self.last_error = ex, url, None
             self.t_connected_s = time.monotonic()
             if simulated is not None:
@@ -187,6 +194,7 @@ class VehicleManager:
             url = self.url
             await self._disconnect()
             self.url, self.last_error = url, reason
+            self.boot_pending = set()   # silent: restarted (or gone); what it reads at boot is read again
             self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
 
     async def setup(self) -> dict[str, Any]:
@@ -201,7 +209,7 @@ class VehicleManager:
         src = ex.pose_source
         params = sorted(src.ekf2_params) if src is not None and prof.pose_source.set_ekf2_params else []
         boot = sorted(src.boot_params) if src is not None and prof.pose_source.set_ekf2_params else []
-        need = list(ex.reboot_required)
+        need = sorted(self.boot_pending)
         return {"profile": prof.name, "pose_source": prof.pose_source.name, "params_set": params, "boot_params": boot,
                 "reboot_required": need, "message": setup_message(need)}
 
@@ -263,6 +271,16 @@ class VehicleManager:
             return None
         return frames.body_to_gripper(ex.p_body_world, ex.cfg.p_body_gripper)
 
+    def plan_start_world(self) -> np.ndarray | None:
+        """Where a new plan starts: the gripper where it is when the vehicle flies; on the ground (or
+        unknown) the planner's default start - the executor adds the takeoff and the move to it, as
+        `place` + `execute` do (a gripper below the floor is no start for a collision-free path)."""
+        ex = self.executor
+        if ex is None or ex.landed_state in (None, "ON_GROUND", "UNKNOWN", "LANDING"):
+            return None
+        pg = self.gripper_world()
+        return None if pg is None or pg[2] < 0.1 else pg
+
     def status(self) -> dict[str, Any]:
         from .vehicle_profile import profile_status
         ex = self.executor or self._pending
@@ -279,7 +297,7 @@ class VehicleManager:
                 "holder_job_id": self.holder_job_id, "abort_action": self.abort_action, "last_error": self.last_error,
                 "ready": self.executor is not None and not self.connecting,
                 "reconnects": self.supervisor.reconnects,
-                **profile_status(self.profile, ex, self.is_simulated)}
+                **profile_status(self.profile, ex, self.is_simulated, sorted(self.boot_pending))}
 
     # ------------------------------------------------------------------ flying
     def reserve(self, job_id: str) -> None:

@@ -52,7 +52,7 @@ def setup_message(reboot_required: list[str]) -> str:
     return "the profile's vehicle parameters are set; nothing needs a reboot"
 
 
-def profile_status(profile, executor, simulated: bool) -> dict[str, Any]:
+def profile_status(profile, executor, simulated: bool, reboot_required: list[str]) -> dict[str, Any]:
     """The profile's part of GET /api/v1/vehicle: the profile, the position quality against its
     tolerance, the setup still needed, and whether this console may fly the vehicle."""
     from vehicle.profile import default_profile
@@ -64,7 +64,7 @@ def profile_status(profile, executor, simulated: bool) -> dict[str, Any]:
         if tel.quality is not None:
             quality, age = tel.quality, time.monotonic() - tel.t_quality_s
     report = position_report(quality, prof, age)
-    reboot = list(executor.reboot_required) if executor is not None else []
+    reboot = list(reboot_required)
     refusal = fly_refusal(profile, simulated)
     return {"profile": None if profile is None else prof.summary(),
             "position_quality": report,

@@ -64,6 +64,19 @@ class Px4:
             return False
         return pid == 0
 
+    def stop_cleanly(self) -> None:
+        """SIGINT: PX4 shuts down and closes its flight log (ULog), as scripts/bench_px4.py stops it."""
+        if self.pid is None:
+            return
+        try:
+            os.killpg(self.pid, signal.SIGINT)
+        except ProcessLookupError:
+            return
+        t_end = time.monotonic() + 5
+        while self.alive() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        self.kill()
+
     def kill(self) -> None:
         if self.pid is None:
             return
