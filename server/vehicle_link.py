@@ -119,6 +119,8 @@ class VehicleManager:
         # connection finds them at their value already, but they are not in effect before a reboot
         self.boot_pending: set[str] = set()
         self._boot_url: str | None = None
+        self._t_boot_ms: float | None = None
+        self.autopilot_restarted = False
         self.supervisor = LinkSupervisor(self)
         self._plan_checker = None
 
@@ -176,6 +178,10 @@ class VehicleManager:
             finally:
                 self._pending = None
             self.boot_pending |= set(ex.reboot_required)
+            self._t_boot_ms, self.autopilot_restarted = None, False
+            # a restart seen on this link (MAVSDK takes a restarted autopilot up again by itself, the
+            # bring-up it needs is not redone): its boot clock goes back
+            ex.link.watch_in_mavsdk_thread("LOCAL_POSITION_NED", self._on_boot_clock)
             self.executor, self.url, self.last_error = ex, url, None
             self.t_connected_s = time.monotonic()
             if simulated is not None:
@@ -184,6 +190,15 @@ class VehicleManager:
             self.hub.publish(VEHICLE, {"kind": "vehicle", "data": self.status()})
         if not supervised:
             self.supervisor.want(url)
+
+    def _on_boot_clock(self, f: dict) -> None:
+        """MAVSDK's thread: LOCAL_POSITION_NED's time_boot_ms, to see the autopilot restart."""
+        t = f.get("time_boot_ms")
+        if not isinstance(t, (int, float)):
+            return
+        if self._t_boot_ms is not None and t + 1000 < self._t_boot_ms:
+            self.autopilot_restarted = True
+        self._t_boot_ms = t
 
     async def drop_link(self, reason: str) -> None:
         """The supervisor's: the autopilot went silent while no job flies - drop the executor (its

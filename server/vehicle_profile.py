@@ -75,8 +75,8 @@ def profile_status(profile, executor, simulated: bool, reboot_required: list[str
 
 class LinkSupervisor:
     """Keeps the console's vehicle link: when the autopilot goes silent (no position for
-    `lost_after_s`) while no job flies, the executor is dropped and the URL is tried again every
-    `retry_s` until the autopilot answers - a fresh executor, so a restarted autopilot gets the
+    `lost_after_s`) or restarted (its boot clock went back) while no job flies, the executor is
+    dropped and the URL is tried again until the autopilot answers - a fresh executor, so a restarted autopilot gets the
     profile's setup again and nothing of the old link resumes. A job in flight is left to the
     executor's own link check (`link_lost`); the link is taken up again after it ended."""
 
@@ -111,12 +111,17 @@ class LinkSupervisor:
     async def _run(self) -> None:
         while self.url is not None:
             await asyncio.sleep(self.poll_s)
-            if self.m.holder_job_id is not None or self.m.connecting or not self._silent():
+            if self.m.holder_job_id is not None or self.m.connecting:
+                continue
+            restarted = self.m.executor is not None and self.m.autopilot_restarted
+            if not (restarted or self._silent()):
                 continue
             if self.m.executor is not None:
-                log.warning("vehicle link lost (no position for %.1f s): reconnecting to %s", self.lost_after_s, self.url)
+                why = ("the autopilot restarted (its boot clock went back)" if restarted else
+                       f"no position from the vehicle for {self.lost_after_s:.1f} s")
+                log.warning("vehicle link: %s: reconnecting to %s", why, self.url)
                 self.t_link_lost = time.monotonic()
-                await self.m.drop_link("no position from the vehicle: reconnecting")
+                await self.m.drop_link(f"{why}: reconnecting")
             try:
                 await self.m.connect(self.url, self.retry_timeout_s, supervised=True)
                 self.reconnects += 1

@@ -148,7 +148,7 @@ class Console:
         t_end = time.monotonic() + timeout_s
         while (job := self.job(job_id))["state"] not in states:
             assert time.monotonic() < t_end, f"job {job_id} still {job['state']}:\n{self.log()[-2000:]}"
-            time.sleep(0.2)
+            time.sleep(0.5)
         return job
 
     def wait_phase(self, job_id: str, phase: str, timeout_s: float = 120.0) -> None:
