@@ -128,6 +128,11 @@ class VehicleManager:
     def connecting(self) -> bool:
         return self._pending is not None
 
+    @property
+    def busy(self) -> bool:
+        """A connect, setup or disconnect holds the link now."""
+        return self._lock.locked()
+
     def _profile(self):
         from vehicle.profile import default_profile
         return self.profile if self.profile is not None else default_profile()

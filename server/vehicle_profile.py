@@ -111,8 +111,8 @@ class LinkSupervisor:
     async def _run(self) -> None:
         while self.url is not None:
             await asyncio.sleep(self.poll_s)
-            if self.m.holder_job_id is not None or self.m.connecting:
-                continue
+            if self.m.holder_job_id is not None or self.m.connecting or self.m.busy:
+                continue   # a job flies, or a connect / setup / disconnect is under way
             restarted = self.m.executor is not None and self.m.autopilot_restarted
             if not (restarted or self._silent()):
                 continue

@@ -37,7 +37,9 @@ def _click_flow_to_done(page, console, name: str):
     expect(page.get_by_test_id("plan-revision")).to_have_text("1")
     what = page.locator("#confirm-what")
     expect(what).to_contain_text("Fly revision 1 on the simulated vehicle")
+    expect(what).to_contain_text('with profile "sim" (fence box')   # the vehicle profile the flight uses
     expect(what).to_contain_text("release at")
+    expect(page.locator("#vehicle-facts")).to_contain_text("profile sim")
     shot(page, f"{name}-1-plan")
     # a single click never confirms
     page.get_by_role("button", name="Confirm", exact=True).click()
