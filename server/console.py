@@ -82,6 +82,8 @@ class Console:
             self.bridge = ViewBridge(self.engine, self.scenes, self.view)
             self.engine.view = self.bridge
             self.view.enable_clicks()     # the client sends clicks; the door takes them out of the stream
+            if self.vehicle.profile is not None:   # the fence the console flies with, in the scene's world
+                self.view.show_fence(self.vehicle.profile.geofence.edges_world())
             self.door = View3DDoor(self.view.port, upstream_secret, self.bridge.on_click_ray, s.allowed_origins)
         interrupted = await self.engine.recover()
         if interrupted:

@@ -4,6 +4,7 @@
 import { post, showAlert } from "./api.js";
 import { $, fmt } from "./dom.js";
 import * as store from "./state.js";
+import { fenceText } from "./vehicle.js";
 
 const HOLD_MS = 1500;
 const HINT = "Press and hold for 1.5 s (mouse, Space or Enter) to fly.";
@@ -16,6 +17,9 @@ function refusal(job, v) {
   if (!can) return job.state === "done" ? "Done." : "Nothing to confirm: no flyable plan.";
   if (!v || !v.connected) return "No vehicle connected: the plan cannot be flown.";
   if (v.holder_job_id && v.holder_job_id !== job.id) return `The vehicle is flying job ${v.holder_job_id}.`;
+  if (v.can_fly === false) return v.fly_refusal;
+  if (v.ready === false) return "The vehicle is still coming up (pose source, parameters): wait for READY.";
+  if (v.position_quality && v.position_quality.supports_tolerance === false) return v.position_quality.fix;
   if (!store.get("token")) return "No token: open the URL that `aermani-place serve` printed.";
   return "";
 }
@@ -27,7 +31,10 @@ export function renderConfirm(job) {
   if (reason) { btn.disabled = true; what.textContent = reason; return; }
   const r = job.result;
   const veh = v.simulated ? "the simulated vehicle" : `the vehicle at ${v.url}`;
-  what.textContent = `Fly revision ${job.revision} on ${veh}: go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
+  const p = v.profile;
+  const prof = p ? ` with profile "${p.name}" (fence ${fenceText(p.fence)}, pose source ${p.pose_source}, `
+    + `tolerance ${(p.placement_tolerance_m * 100).toFixed(1)} cm)` : "";
+  what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
     + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`;
   btn.disabled = false;
   btn.dataset.revision = String(job.revision);

@@ -40,6 +40,30 @@ function renderVehicle() {
   const facts = $("vehicle-facts");
   if (v && v.connected) {
     const b = v.battery ? `${v.battery.remaining_percent.toFixed(0)} %` : "–";
-    facts.innerHTML = `mode <b>${esc(v.flight_mode || "–")}</b> · ${v.armed ? "<b>armed</b>" : "disarmed"} · gripper <b>${esc(fmt(v.p_gripper_world, 2))}</b> m · battery <b>${b}</b>`;
-  } else facts.textContent = v && v.last_error ? `last error: ${v.last_error}` : "";
+    facts.innerHTML = `mode <b>${esc(v.flight_mode || "–")}</b> · ${v.armed ? "<b>armed</b>" : "disarmed"} · gripper <b>${esc(fmt(v.p_gripper_world, 2))}</b> m · battery <b>${b}</b>`
+      + profileFacts(v);
+  } else facts.innerHTML = (v && v.last_error ? `last error: ${esc(v.last_error)}` : "") + (v ? profileFacts(v) : "");
+}
+
+export function fenceText(f) {
+  if (!f) return "–";
+  return f.shape === "box" ? `box ${fmt(f.min_world_m, 1)}..${fmt(f.max_world_m, 1)} m`
+    : `polygon of ${f.polygon_xy_m.length} corners, z ${f.floor_m}..${f.ceiling_m} m`;
+}
+
+// the vehicle profile (name, fence, pose source, tolerance), the estimate against its tolerance,
+// and the setup still needed: what the operator checks before confirming
+function profileFacts(v) {
+  const p = v.profile, q = v.position_quality;
+  let h = p ? `<br>profile <b>${esc(p.name)}</b> · fence <b>${esc(fenceText(p.fence))}</b> · pose source <b>${esc(p.pose_source)}</b>`
+      + ` · tolerance <b>${(p.placement_tolerance_m * 100).toFixed(1)} cm</b>`
+    : `<br><b>no vehicle profile</b>`;
+  if (q && q.sigma_xy_m !== null) {
+    const ok = q.supports_tolerance ? "supports it" : "<b>too coarse</b>";
+    h += ` · estimate 1σ <b>${(q.sigma_xy_m * 100).toFixed(1)} / ${(q.sigma_z_m * 100).toFixed(1)} cm</b> (${esc(q.source)}): ${ok}`;
+  }
+  if (q && q.fix && v.connected) h += `<br>${esc(q.fix)}`;
+  if (v.reboot_required && v.reboot_required.length) h += `<br><b>reboot the autopilot: ${esc(v.reboot_required.join(", "))}</b>`;
+  if (v.fly_refusal) h += `<br>${esc(v.fly_refusal)}`;
+  return h;
 }

@@ -125,6 +125,21 @@ class GeofenceSpec(_Section):
             raise _at("ceiling_m", f"{self.ceiling_m} must be above floor_m {self.floor_m}")
         return self
 
+    def edges_world(self) -> np.ndarray:
+        """(N, 2, 3) line segments outlining the fence in the world (for drawing): the outline at the
+        floor and at the ceiling, and the corners' verticals."""
+        if self.shape == "box":
+            (x0, y0), (x1, y1) = self.min_xy_m, self.max_xy_m
+            xy = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+        else:
+            xy = np.asarray(self.polygon_xy_m, float)
+        nxt = np.roll(xy, -1, axis=0)
+        z0, z1 = np.full((len(xy), 1), self.floor_m), np.full((len(xy), 1), self.ceiling_m)
+        floor = np.stack([np.hstack([xy, z0]), np.hstack([nxt, z0])], axis=1)
+        ceiling = np.stack([np.hstack([xy, z1]), np.hstack([nxt, z1])], axis=1)
+        verticals = np.stack([np.hstack([xy, z0]), np.hstack([xy, z1])], axis=1)
+        return np.concatenate([floor, ceiling, verticals])
+
     def geofence(self):
         """The executor's fence object."""
         if self.shape == "box":

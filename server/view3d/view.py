@@ -57,6 +57,7 @@ class View3D:
         self._scene_layer: SceneLayer | None = None
         self._plan_layer: PlanLayer | None = None
         self._vehicle: VehicleLayer | None = None
+        self._fence = None        # the vehicle profile's geofence outline (/fence)
         self._click = ClickMarker()
         self._scene_cache: dict[str, PreparedScene] = {}  # scene_id -> prepared arrays (not re-sent while shown)
         self._plan: PlanView | None = None
@@ -193,6 +194,20 @@ class View3D:
                 self._vehicle.remove()
             self._vehicle = None
 
+    # ---------------------------------------------------------------- fence
+    def show_fence(self, segments_world) -> None:
+        """Outline the vehicle profile's geofence ((N, 2, 3) segments, world metres; None removes it).
+        Drawn once per profile: it does not follow the scene or the plan."""
+        from ..phases import COLOURS
+        with self._lock, self._server.atomic():
+            if self._fence is not None:
+                self._fence.remove()
+                self._fence = None
+            if segments_world is not None and len(segments_world):
+                self._fence = self._server.scene.add_line_segments(
+                    "/fence", np.asarray(segments_world, np.float32), COLOURS["fence"], thickness=2.0,
+                    thickness_units="screen")
+
     # ---------------------------------------------------------------- clicks
     def on_scene_click(self, callback: Callable[[np.ndarray], None]) -> None:
         """Call `callback(p_world)` (shape (3,), float64) when a click in the 3D view hits the scene.
@@ -272,6 +287,8 @@ class View3D:
         for layer in (self._scene_layer, self._plan_layer, self._vehicle, self._click):
             if layer is not None:
                 out.update(layer.nodes())
+        if self._fence is not None:
+            out["/fence"] = self._fence
         return out
 
     def state(self) -> dict[str, Any]:

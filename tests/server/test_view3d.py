@@ -319,3 +319,15 @@ def test_open_tabs_follow_a_new_scene_and_job(view, task, result):
     finally:
         stop.set()
         th.join(10)
+
+
+def test_the_vehicle_profiles_fence_is_outlined(view):
+    from vehicle.profile import load_profile
+    edges = load_profile("lab-mocap.example").geofence.edges_world()
+    assert edges.shape == (18, 2, 3)   # 6 corners: floor ring, ceiling ring, verticals
+    view.show_fence(edges)
+    assert view.state()["nodes"]["/fence"]["shown"]
+    view.show_fence(load_profile("sim").geofence.edges_world())   # another profile replaces it
+    assert view.state()["nodes"]["/fence"]["shown"]
+    view.show_fence(None)
+    assert "/fence" not in view.state()["nodes"]
