@@ -70,7 +70,10 @@ class Console:
             await asyncio.to_thread(ensure_demo_library, s.scenes_path)
         self.scenes = SceneLibrary(s.scenes_path, s.max_image_megapixels)
         self.store = AsyncStore(open_store(s.db_url))
-        self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo)
+        from .vehicle_profile import load_console_profile
+        # a bad profile stops the start here, naming the field: nothing connects or arms
+        self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo,
+                                      profile=load_console_profile(s.vehicle_profile, s.demo))
         upstream_secret = self._start_view()
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
                                 s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
@@ -79,6 +82,8 @@ class Console:
             self.bridge = ViewBridge(self.engine, self.scenes, self.view)
             self.engine.view = self.bridge
             self.view.enable_clicks()     # the client sends clicks; the door takes them out of the stream
+            if self.vehicle.profile is not None:   # the fence the console flies with, in the scene's world
+                self.view.show_fence(self.vehicle.profile.geofence.edges_world())
             self.door = View3DDoor(self.view.port, upstream_secret, self.bridge.on_click_ray, s.allowed_origins)
         interrupted = await self.engine.recover()
         if interrupted:
@@ -117,7 +122,7 @@ class Console:
             url = s.vehicle_url
         if url:
             try:
-                await self.vehicle.connect(url, simulated=s.demo)
+                await self.vehicle.connect(url, simulated=s.demo, keep_trying=True)
             except DomainError as e:
                 log.warning("vehicle not connected at start: %s", e.detail)
 

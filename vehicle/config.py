@@ -1,7 +1,9 @@
 """The executor's configuration: everything one flight depends on, validated on construction.
 
-Units in names; world frame (z-up, metres) unless a name says otherwise. Built by the CLI
-(cli/vehicle.py) and the console from their options; `Executor(config)` does no I/O.
+Units in names; world frame (z-up, metres) unless a name says otherwise. Built in one place only,
+`vehicle.profile.executor_config(profile, overrides)`: the CLI and the console reach it through a
+vehicle profile and overrides of single fields (tests/vehicle/test_profile.py checks nothing else
+builds one); `Executor(config)` does no I/O.
 """
 from __future__ import annotations
 

@@ -63,7 +63,10 @@ class Executor:
     """`wrap_send` wraps the setpoint send path (tests: a send that stalls); production passes none."""
 
     def __init__(self, config: ExecutorConfig | None = None, *, wrap_send: SendWrapper | None = None):
-        self.cfg = config or ExecutorConfig()
+        if config is None:
+            from .profile import executor_config  # the built-in profile (= the dataclass defaults)
+            config = executor_config()
+        self.cfg = config
         self.bus = EventBus()
         self.telemetry = Telemetry(self.cfg, self.bus)
         self._wrap_send = wrap_send
