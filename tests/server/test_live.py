@@ -137,7 +137,8 @@ def test_abort_during_descent_holds_the_vehicle(serve_factory, tmp_path, scenes_
     port = free_udp_port()
     sim = SimProcess(port, tmp_path / "sim.jsonl", ["--start", "hover"]).start()
     try:
-        sp = serve_factory("--vehicle", f"udpin://127.0.0.1:{port}", "--no-view3d")
+        # a vehicle given by URL flies only with a profile (#20): the simulated vehicle's
+        sp = serve_factory("--vehicle", f"udpin://127.0.0.1:{port}", "--vehicle-profile", "sim", "--no-view3d")
         c = sp.client()
         gt = gt_pixel(scenes_dir / "demo-sample")
         j = c.post("/api/v1/jobs", json={"scene_id": "demo-sample", "localizer": {"name": "click", "config": {"pixel": gt}}}).json()
@@ -207,7 +208,7 @@ def test_a_key_in_the_environment_appears_nowhere(serve_factory, scenes_dir):
 def test_restart_after_kill9_interrupts_and_never_flies_again(serve_factory, tmp_path, scenes_dir):
     port = free_udp_port()
     sim = SimProcess(port, tmp_path / "sim.jsonl", ["--start", "hover"]).start()
-    args = ("--vehicle", f"udpin://127.0.0.1:{port}", "--no-view3d")
+    args = ("--vehicle", f"udpin://127.0.0.1:{port}", "--vehicle-profile", "sim", "--no-view3d")
     try:
         with GeminiEmulator(api_key=SECRET, delay_s=60.0) as emu:
             env = {"GEMINI_API_KEY": SECRET, "AERMANI_GEMINI_BASE_URL": emu.url}
