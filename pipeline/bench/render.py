@@ -91,13 +91,23 @@ class SceneRenderer:
         self.ambient = ambient
         self.background = np.asarray(background, float)
 
-    def render(self, intr: CameraIntrinsics, T_world_cam: np.ndarray) -> Render:
-        T_cam_world = invert_pose(T_world_cam)
+    def cast(self, intr: CameraIntrinsics, T_world_cam: np.ndarray):
+        """(open3d's cast_rays answer, the pinhole rays) of the camera at T_world_cam."""
         rays = self.scene.create_rays_pinhole(
             intrinsic_matrix=o3d.core.Tensor(intr.K, dtype=o3d.core.Dtype.Float64),
-            extrinsic_matrix=o3d.core.Tensor(T_cam_world, dtype=o3d.core.Dtype.Float64),
+            extrinsic_matrix=o3d.core.Tensor(invert_pose(T_world_cam), dtype=o3d.core.Dtype.Float64),
             width_px=intr.width, height_px=intr.height)
-        ans = self.scene.cast_rays(rays)
+        return self.scene.cast_rays(rays), rays
+
+    def part_lut(self, fill: int, dtype=np.int32) -> np.ndarray:
+        """geometry id -> part index, `fill` for ids of no part (look up with clipped ids)."""
+        lut = np.full(max(self.geom_to_part) + 2, fill, dtype)
+        for g, i in self.geom_to_part.items():
+            lut[g] = i
+        return lut
+
+    def render(self, intr: CameraIntrinsics, T_world_cam: np.ndarray) -> Render:
+        ans, rays = self.cast(intr, T_world_cam)
         t_hit = ans["t_hit"].numpy()
         gids = ans["geometry_ids"].numpy().astype(np.int64)
         normals = ans["primitive_normals"].numpy()
@@ -109,9 +119,7 @@ class SceneRenderer:
         depth = np.where(hit, t_hit * (r[..., 3:6] @ z_axis), 0.0).astype(np.float32)
         points = r[..., :3] + r[..., 3:6] * np.where(hit, t_hit, 0.0)[..., None]
         part_id = np.full(t_hit.shape, -1, np.int32)
-        lut = np.full(max(self.geom_to_part) + 2, -1, np.int32)
-        for g, i in self.geom_to_part.items():
-            lut[g] = i
+        lut = self.part_lut(-1)
         part_id[hit] = lut[np.clip(gids[hit], 0, len(lut) - 1)]
         albedo = np.tile(self.background, (*t_hit.shape, 1))
         for i, p in enumerate(self.parts):

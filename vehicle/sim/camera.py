@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline.bench.noise import StereoNoiseModel
 from pipeline.bench.render import Part, SceneRenderer, box
-from pipeline.geometry import CameraIntrinsics, invert_pose
+from pipeline.geometry import CameraIntrinsics
 
 from ..camera.base import CameraFrame
 from ..camera.wire import GRAB, encode_error, encode_frame
@@ -103,13 +103,7 @@ def render_fast(renderer: SceneRenderer, intr: CameraIntrinsics, T_world_cam: np
     without the part ids and normals the camera does not send: ~2x faster at 640x480, which is what
     keeps >= 5 frames/s on one loaded core (tests/vehicle/camera/test_sim_world.py checks it
     against render())."""
-    import open3d as o3d
-    T_cam_world = invert_pose(T_world_cam)
-    rays = renderer.scene.create_rays_pinhole(
-        intrinsic_matrix=o3d.core.Tensor(intr.K, dtype=o3d.core.Dtype.Float64),
-        extrinsic_matrix=o3d.core.Tensor(T_cam_world, dtype=o3d.core.Dtype.Float64),
-        width_px=intr.width, height_px=intr.height)
-    ans = renderer.scene.cast_rays(rays)
+    ans, rays = renderer.cast(intr, T_world_cam)
     t_hit = ans["t_hit"].numpy()
     hit = np.isfinite(t_hit)
     t = np.where(hit, t_hit, np.float32(0.0))
@@ -117,9 +111,7 @@ def render_fast(renderer: SceneRenderer, intr: CameraIntrinsics, T_world_cam: np
     d = r[..., 3:6]
     depth = (t * (d @ T_world_cam[:3, 2].astype(np.float32))).astype(np.float32)
     n_parts = len(renderer.parts)
-    lut = np.full(max(renderer.geom_to_part) + 2, n_parts, np.int64)   # n_parts = background
-    for g, i in renderer.geom_to_part.items():
-        lut[g] = i
+    lut = renderer.part_lut(n_parts, np.int64)   # n_parts = background
     gids = ans["geometry_ids"].numpy().astype(np.int64)
     part = np.where(hit, lut[np.clip(gids, 0, len(lut) - 1)], n_parts)
     colors = np.array([p.color for p in renderer.parts] + [renderer.background], np.float32)
