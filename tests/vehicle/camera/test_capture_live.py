@@ -4,6 +4,7 @@ console reads it (the raw link), frames over the camera's TCP port. The scene's 
 match the simulator's true camera pose at the exposure: 5 mm / 0.5 deg hovering, 2 cm at 0.5 m/s."""
 import asyncio
 import json
+from contextlib import asynccontextmanager
 
 import numpy as np
 import pytest
@@ -33,6 +34,25 @@ class Keep:
         return self.frame
 
 
+@asynccontextmanager
+async def sim_link(sim, buf: PoseBuffer | None = None):
+    """(system, link) of MAVSDK on the sim's port, its ODOMETRY fed to `buf` as the console reads it."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    from vehicle.link import MavLink
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
+        await m.add_any_connection(f"udpin://127.0.0.1:{sim.port}")
+        system = await m.first_autopilot(timeout_s=10.0)
+        assert system is not None, "no autopilot heard"
+        link = MavLink(system, target_system=await system.get_system_id())
+        if buf is not None:
+            link.watch("ODOMETRY", buf.on_odometry)
+        try:
+            yield system, link
+        finally:
+            await link.close()
+
+
 async def capture(cam, buf, T_body_cam):
     src = Keep(cam)
     scene = await asyncio.to_thread(capture_scene, src, buf, T_body_cam, grab_timeout_s=5.0, pose_wait_s=1.0)
@@ -40,20 +60,13 @@ async def capture(cam, buf, T_body_cam):
 
 
 async def test_captured_pose_matches_the_true_camera_pose_hovering_and_moving(sim_factory):
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
 
-    from vehicle.link import MavLink
     sim = sim_factory("--start", "hover", "--camera")
     cam_ev = sim.event("camera")
     T_body_cam = np.asarray(cam_ev["T_body_cam"])   # the profile's extrinsics in the field; the sim's here
     buf = PoseBuffer()
-    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
-        await m.add_any_connection(f"udpin://127.0.0.1:{sim.port}")
-        system = await m.first_autopilot(timeout_s=10.0)
-        assert system is not None, "no autopilot heard"
-        link = MavLink(system, target_system=await system.get_system_id())
-        link.watch("ODOMETRY", buf.on_odometry)
+    async with sim_link(sim, buf) as (system, _):
         cam = SimCamera(cam_ev["port"])
         try:
             await asyncio.to_thread(buf.wait_covering, 0.0, 5.0)
@@ -95,52 +108,32 @@ async def test_captured_pose_matches_the_true_camera_pose_hovering_and_moving(si
                               "v_world": v.round(3).tolist()}))
         finally:
             cam.close()
-            await link.close()
 
 
 async def test_the_capture_follows_the_reported_estimate_not_the_simulators_truth(sim_factory):
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-
-    from vehicle.link import MavLink
     sim = sim_factory("--start", "hover", "--camera", "--camera-noise", "none", "--estimate-noise", "0.3")
     cam_ev = sim.event("camera")
     buf = PoseBuffer()
-    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
-        await m.add_any_connection(f"udpin://127.0.0.1:{sim.port}")
-        system = await m.first_autopilot(timeout_s=10.0)
-        assert system is not None, "no autopilot heard"
-        link = MavLink(system, target_system=await system.get_system_id())
-        link.watch("ODOMETRY", buf.on_odometry)
+    async with sim_link(sim, buf):
         with SimCamera(cam_ev["port"]) as cam:
-            try:
-                await asyncio.to_thread(buf.wait_covering, 0.0, 5.0)
-                await asyncio.sleep(1.0)  # the estimate's error walks away from zero (tau 2 s)
-                frame, scene = await capture(cam, buf, np.asarray(cam_ev["T_body_cam"]))
-                dp, _ = errors(scene, frame)
-                assert dp > 0.01, dp   # a 0.3 m-sigma estimate: the scene is where the vehicle thinks it is
-            finally:
-                await link.close()
+            await asyncio.to_thread(buf.wait_covering, 0.0, 5.0)
+            await asyncio.sleep(1.0)  # the estimate's error walks away from zero (tau 2 s)
+            frame, scene = await capture(cam, buf, np.asarray(cam_ev["T_body_cam"]))
+            dp, _ = errors(scene, frame)
+            assert dp > 0.01, dp   # a 0.3 m-sigma estimate: the scene is where the vehicle thinks it is
 
 
 async def test_a_released_object_appears_in_the_next_frame(sim_factory):
     """Over the wire: DO_GRIPPER release over MAVLink, the drop rests on the floor under the vehicle
     and the camera process (fed the release) shows it in the next frame."""
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-
-    from vehicle.link import GRIPPER_ACTION_RELEASE, MAV_CMD_DO_GRIPPER, MavLink
+    from vehicle.link import GRIPPER_ACTION_RELEASE, MAV_CMD_DO_GRIPPER
     down = [0, -1, 0, 0, -1, 0, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1]   # at the body centre, looking straight down
     sim = sim_factory("--start", "hover", "--camera", "--camera-noise", "none", "--gripper-delay", "0.1",
                       "--camera-T-body-cam", *map(str, down))
     with SimCamera(sim.event("camera")["port"]) as cam:
         before = cam.grab()
-        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as m:
-            await m.add_any_connection(f"udpin://127.0.0.1:{sim.port}")
-            system = await m.first_autopilot(timeout_s=10.0)
-            link = MavLink(system, target_system=await system.get_system_id())
-            try:
-                await link.command_long(MAV_CMD_DO_GRIPPER, (1, GRIPPER_ACTION_RELEASE), timeout_s=5.0)
-            finally:
-                await link.close()
+        async with sim_link(sim) as (_, link):
+            await link.command_long(MAV_CMD_DO_GRIPPER, (1, GRIPPER_ACTION_RELEASE), timeout_s=5.0)
         rest = sim.event("released")["rest_p_world"]
         after = cam.grab()
     assert rest[2] == pytest.approx(0.0, abs=1e-6)   # hovering at home: onto the floor
