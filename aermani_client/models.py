@@ -1,0 +1,57 @@
+"""The client's models: the console's own request and response schemas (server/schemas.py, the
+source OpenAPI is generated from), re-exported so a planner needs one import. Nothing is
+redeclared here; tests/client/test_contract.py checks every field the client reads against the
+live console's OpenAPI, so a server change that breaks the client fails a test."""
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.errors import Problem
+from server.lifecycle import JobState
+from server.schemas import (Abort, Confirm, Info, Job, JobCreate, JobList, JobOptions, LocalizerInfo, LocalizerList,
+                            LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, VehicleStatusOut)
+
+__all__ = ["Abort", "Capture", "CaptureResult", "Confirm", "Info", "Job", "JobCreate", "JobList", "JobOptions",
+           "JobState", "LocalizerInfo", "LocalizerList", "LocalizerSpec", "Pixel", "Problem", "SceneDetail",
+           "SceneInfo", "SceneList", "VehicleStatusOut", "TERMINAL", "FIELDS_READ"]
+
+TERMINAL = frozenset({"done", "failed", "aborted", "interrupted"})   # a wait for these never hangs
+
+
+class Capture(BaseModel):
+    """POST /scenes/capture's body (the camera's route, built on branch h2-cam; replaced by its
+    server schema once that merges)."""
+    model_config = ConfigDict(extra="forbid")
+    name: str | None = Field(None, max_length=80)
+    start_job: dict[str, Any] | None = None
+
+
+class CaptureResult(BaseModel):
+    """What a capture returns: at least the new scene's id (lenient until the route's schema lands)."""
+    model_config = ConfigDict(extra="allow")
+    scene_id: str | None = None
+    id: str | None = None
+    job: Job | None = None
+
+    @property
+    def scene(self) -> str:
+        return self.scene_id or self.id or ""
+
+
+# The response fields the client (and the MCP server built on it) reads by name, per OpenAPI
+# component: the contract test fails when the live console stops documenting one of them.
+FIELDS_READ: dict[str, tuple[str, ...]] = {
+    "Job": ("id", "state", "terminal", "allowed_actions", "revision", "scene_id", "instruction", "status", "message",
+            "stage", "stages", "pixel", "p_init_world", "p_star_world", "result", "execution", "history", "revisions"),
+    "SceneList": ("scenes",),
+    "SceneInfo": ("id", "label", "instruction", "category", "has_edit", "has_object"),
+    "SceneDetail": ("id", "images", "width", "height"),
+    "VehicleStatusOut": ("connected", "simulated", "link_ok", "armed", "flight_mode", "p_body_world", "holder_job_id",
+                         "ready", "can_fly", "fly_refusal", "profile"),
+    "LocalizerList": ("localizers",),
+    "LocalizerInfo": ("name", "kind", "configured", "description"),
+    "Info": ("version", "demo"),
+    "Problem": ("type", "title", "status", "detail", "field", "state", "holder_job_id"),
+}
