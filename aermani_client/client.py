@@ -25,7 +25,7 @@ from urllib.parse import urlsplit
 import httpx
 
 from .errors import ApiProblem, ConsoleUnreachable, WaitTimeout, problem_from_response
-from .models import (TERMINAL, Abort, Capture, CaptureResult, Confirm, Info, Job, JobCreate, JobList, JobOptions,
+from .models import (TERMINAL, Abort, Capture, CaptureResult, Confirm, ConfirmationRequest, Decline, Info, Job, JobCreate, JobList, JobOptions,
                      LocalizerInfo, LocalizerList, LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList,
                      VehicleStatusOut)
 
@@ -180,6 +180,16 @@ class _Api:
         """Fly this plan revision (the operator's act: a planner calls it only where a person allowed it)."""
         return self._send(_Req("POST", f"/jobs/{job_id}/confirm", Job,
                                json=Confirm(plan_revision=plan_revision).model_dump()))
+
+    def request_confirmation(self, job_id: str, plan_revision: int, by: str = "planner", note: str = "") -> Job:
+        """Ask the operator to confirm this revision (the page shows who asks and why); flies nothing."""
+        body = ConfirmationRequest(plan_revision=plan_revision, by=by, note=note).model_dump()
+        return self._send(_Req("POST", f"/jobs/{job_id}/request-confirmation", Job, json=body))
+
+    def decline(self, job_id: str, plan_revision: int, reason: str = "declined by the operator") -> Job:
+        """The operator's no to this revision (the page's Decline): recorded; the job stays open."""
+        body = Decline(plan_revision=plan_revision, reason=reason).model_dump()
+        return self._send(_Req("POST", f"/jobs/{job_id}/decline", Job, json=body))
 
     def abort(self, job_id: str, reason: str = "planner abort") -> Job:
         return self._send(_Req("POST", f"/jobs/{job_id}/abort", Job, json=Abort(reason=reason).model_dump()))

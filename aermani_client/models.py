@@ -10,10 +10,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from server.errors import Problem
 from server.lifecycle import JobState
-from server.schemas import (Abort, Confirm, Info, Job, JobCreate, JobList, JobOptions, LocalizerInfo, LocalizerList,
+from server.schemas import (Abort, Confirm, ConfirmationRequest, Decline, Info, Job, JobCreate, JobList, JobOptions, LocalizerInfo, LocalizerList,
                             LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, VehicleStatusOut)
 
-__all__ = ["Abort", "Capture", "CaptureResult", "Confirm", "Info", "Job", "JobCreate", "JobList", "JobOptions",
+__all__ = ["Abort", "Capture", "CaptureResult", "Confirm", "ConfirmationRequest", "Decline", "Info", "Job", "JobCreate", "JobList", "JobOptions",
            "JobState", "LocalizerInfo", "LocalizerList", "LocalizerSpec", "Pixel", "Problem", "SceneDetail",
            "SceneInfo", "SceneList", "VehicleStatusOut", "TERMINAL", "FIELDS_READ"]
 
@@ -44,7 +44,10 @@ class CaptureResult(BaseModel):
 # component: the contract test fails when the live console stops documenting one of them.
 FIELDS_READ: dict[str, tuple[str, ...]] = {
     "Job": ("id", "state", "terminal", "allowed_actions", "revision", "scene_id", "instruction", "status", "message",
-            "stage", "stages", "pixel", "p_init_world", "p_star_world", "result", "execution", "history", "revisions"),
+            "stage", "stages", "pixel", "p_init_world", "p_star_world", "result", "execution", "history", "revisions",
+            "confirmation_request", "declined"),
+    "DeclineInfo": ("revision", "reason"),
+    "ConfirmationRequestInfo": ("revision", "by", "note"),
     "SceneList": ("scenes",),
     "SceneInfo": ("id", "label", "instruction", "category", "has_edit", "has_object"),
     "SceneDetail": ("id", "images", "width", "height"),

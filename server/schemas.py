@@ -103,6 +103,30 @@ class Confirm(StrictModel):
     plan_revision: int = Field(ge=0, le=1_000_000, description="the plan revision the operator saw")
 
 
+class Decline(StrictModel):
+    plan_revision: int = Field(ge=0, le=1_000_000, description="the plan revision the operator declines")
+    reason: str = Field("declined by the operator", max_length=200)
+
+
+class ConfirmationRequest(StrictModel):
+    plan_revision: int = Field(ge=0, le=1_000_000, description="the plan revision the planner asks the operator to fly")
+    by: str = Field("planner", max_length=80, description="who asks (an agent's name), shown to the operator")
+    note: str = Field("", max_length=300, description="what the planner wants the operator to know")
+
+
+class ConfirmationRequestInfo(BaseModel):
+    revision: int
+    by: str
+    note: str = ""
+    t: float
+
+
+class DeclineInfo(BaseModel):
+    revision: int = Field(description="the revision the operator declined (a newer one is not declined)")
+    reason: str
+    t: float
+
+
 class Abort(StrictModel):
     reason: str = Field("operator abort", max_length=200)
 
@@ -150,6 +174,9 @@ class Job(BaseModel):
     result: dict[str, Any] | None = Field(None, description="the current revision's full placement result (PLAN.json)")
     execution: dict[str, Any] | None = None
     replay_of: str | None = None
+    confirmation_request: ConfirmationRequestInfo | None = Field(
+        None, description="the latest planner request that the operator confirm a revision (POST .../request-confirmation)")
+    declined: DeclineInfo | None = Field(None, description="the latest revision the operator declined (POST .../decline)")
     created_at: float
     updated_at: float
     history: list[Transition] | None = None

@@ -24,7 +24,31 @@ function refusal(job, v) {
   return "";
 }
 
+// A planner's request to confirm this revision, and the operator's Decline (nothing flies; the
+// planner waiting on the answer is told). Both are about the current revision only.
+function renderDecision(job) {
+  const req = $("confirm-request"), dec = $("decline");
+  const open = job && job.state === "awaiting_confirmation";
+  const r = open && job.confirmation_request && job.confirmation_request.revision === job.revision ? job.confirmation_request : null;
+  const d = open && job.declined && job.declined.revision === job.revision ? job.declined : null;
+  req.hidden = !r && !d;
+  if (d) req.textContent = `You declined revision ${d.revision}: ${d.reason}.`;
+  else if (r) req.textContent = `${r.by} asks you to confirm revision ${r.revision}${r.note ? `: ${r.note}` : "."}`;
+  dec.disabled = !open || !!d || !store.get("token");
+  dec.dataset.revision = open ? String(job.revision) : "";
+}
+
+async function sendDecline() {
+  const job = store.get("job"), rev = Number($("decline").dataset.revision);
+  if (!job || !$("decline").dataset.revision) return;
+  try {
+    const j = await post(`/api/v1/jobs/${job.id}/decline`, { plan_revision: rev, reason: "declined by the operator in the console" });
+    showAlert(null); store.set("job", j);
+  } catch (e) { showAlert(`Decline refused: ${e.message}`); }
+}
+
 export function renderConfirm(job) {
+  renderDecision(job);
   const btn = $("confirm"), what = $("confirm-what");
   const v = store.get("vehicle");
   const reason = refusal(job, v);
@@ -79,6 +103,7 @@ async function sendConfirm(rev) {
 }
 
 export function bindConfirm() {
+  $("decline").addEventListener("click", sendDecline);
   const c = $("confirm");
   c.addEventListener("pointerdown", (ev) => { ev.preventDefault(); startHold(); });
   c.addEventListener("pointerup", () => endHold(true));

@@ -74,6 +74,7 @@ function followJob(id) {
     if (d.state === "running" && open && open.state !== "localizing") return;   // a late event of work already done
     stages[d.stage] = d; renderStages();
   });
+  es.addEventListener("confirmation", onJob);   // a planner asked for a confirm, or the operator declined
   es.addEventListener("vehicle", (ev) => onFlightEvent(JSON.parse(ev.data)));
   es.addEventListener("abort_requested", (ev) => { const d = JSON.parse(ev.data); setStatusBox("aborting", `Abort sent: the vehicle will ${d.action}.`, "", false); });
   es.addEventListener("notice", (ev) => showAlert(JSON.parse(ev.data).message));

@@ -8,13 +8,13 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, Query, Response
 from fastapi.responses import FileResponse, PlainTextResponse
 
-from .. import artefacts
+from .. import artefacts, confirmations
 from ..deps import Auth, EngineDep, ScenesDep
 from ..domain_errors import NotFound
 from ..errors import responses
 from ..jobs import JobEngine
 from ..lifecycle import JobState
-from ..schemas import Abort, Confirm, Job, JobCreate, JobList, Pixel
+from ..schemas import Abort, Confirm, ConfirmationRequest, Decline, Job, JobCreate, JobList, Pixel
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -74,6 +74,20 @@ async def confirm(job_id: str, body: Confirm, response: Response, engine: Engine
     if not started:
         response.status_code = 200
     return await _full(engine, job)
+
+
+@router.post("/{job_id}/request-confirmation", response_model=Job, dependencies=Auth,
+             responses=responses(401, 404, 409, 422),
+             summary="Ask the operator to confirm this plan revision (shown in the page; flies nothing)")
+async def request_confirmation(job_id: str, body: ConfirmationRequest, engine: EngineDep) -> Any:
+    return await _full(engine, await confirmations.request_confirmation(engine, job_id, body.plan_revision, body.by,
+                                                                        body.note))
+
+
+@router.post("/{job_id}/decline", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),
+             summary="The operator declines this plan revision: recorded, nothing flies, the job stays open")
+async def decline(job_id: str, body: Decline, engine: EngineDep) -> Any:
+    return await _full(engine, await confirmations.decline(engine, job_id, body.plan_revision, body.reason))
 
 
 @router.post("/{job_id}/abort", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),

@@ -29,12 +29,7 @@ def every_call() -> list[cl._Req]:
     r.info(), r.localizers(), r.scenes(), r.scene("s"), r.scene_image("s", "color"), r.capture("n")
     r.create_job("s", "put it there", "replay", idempotency_key="k"), r.job("j"), r.jobs("done")
     r.override("j", (1.0, 2.0)), r.confirm("j", 1), r.abort("j"), r.replay("j"), r.revision("j", 1)
-    r.artefact("j", "overlay.png"), r.vehicle()
-    for extra in ("decline", "create_task", "task", "tasks"):   # the calls later parts of the client add
-        if hasattr(r, extra):
-            fn = getattr(r, extra)
-            {"decline": lambda: fn("j", 1, "no"), "create_task": lambda: fn([{"instruction": "x", "scene_id": "s"}]),
-             "task": lambda: fn("t"), "tasks": lambda: fn()}[extra]()
+    r.artefact("j", "overlay.png"), r.vehicle(), r.request_confirmation("j", 1, "agent", "why"), r.decline("j", 1)
     return r.reqs
 
 
