@@ -42,10 +42,10 @@ class Event:
 
     @property
     def job(self) -> Job | None:
-        """The whole job a `snapshot` or `state` event carries."""
+        """The whole job a `snapshot`, `state` or `confirmation` event carries."""
         if self.kind == "snapshot":
             return Job.model_validate(self.data)
-        if self.kind == "state" and isinstance(self.data.get("job"), dict):
+        if self.kind in ("state", "confirmation") and isinstance(self.data.get("job"), dict):
             return Job.model_validate(self.data["job"])
         return None
 
