@@ -26,8 +26,8 @@ import httpx
 
 from .errors import ApiProblem, ConsoleUnreachable, WaitTimeout, problem_from_response
 from .models import (TERMINAL, Abort, Capture, CaptureResult, Confirm, ConfirmationRequest, Decline, Info, Job, JobCreate, JobList, JobOptions,
-                     LocalizerInfo, LocalizerList, LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList,
-                     VehicleStatusOut)
+                     LocalizerInfo, LocalizerList, LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, Task,
+                     TaskCreate, TaskList, TaskStepCreate, VehicleStatusOut)
 
 API = "/api/v1"
 SSE_READ_S = 30.0   # the console sends a keep-alive every 15 s: a silent stream is a dead one
@@ -204,6 +204,23 @@ class _Api:
         """edited.png, overlay.png, trajectory.json, height.svg, flight.json, ... as bytes."""
         return self._send(_Req("GET", f"/jobs/{job_id}/artefacts/{name}", bytes,
                                params={"revision": revision} if revision else None))
+
+    # -- multi-step tasks
+    def create_task(self, steps: list[TaskStepCreate | dict], name: str | None = None) -> Task:
+        """An ordered list of placements ({instruction, object?, scene_id?, localizer?, options?}); each
+        step's job waits for its own confirm."""
+        body = TaskCreate(name=name, steps=[s if isinstance(s, TaskStepCreate) else TaskStepCreate.model_validate(s)
+                                            for s in steps])
+        return self._send(_Req("POST", "/tasks", Task, json=body.model_dump(mode="json", exclude_none=True)))
+
+    def task(self, task_id: str) -> Task:
+        return self._send(_Req("GET", f"/tasks/{task_id}", Task))
+
+    def tasks(self, limit: int = 20, offset: int = 0) -> TaskList:
+        return self._send(_Req("GET", "/tasks", TaskList, params={"limit": limit, "offset": offset}))
+
+    def abort_task(self, task_id: str, reason: str = "planner abort") -> Task:
+        return self._send(_Req("POST", f"/tasks/{task_id}/abort", Task, json=Abort(reason=reason).model_dump()))
 
     # -- vehicle
     def vehicle(self) -> VehicleStatusOut:

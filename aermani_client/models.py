@@ -11,11 +11,12 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.errors import Problem
 from server.lifecycle import JobState
 from server.schemas import (Abort, Confirm, ConfirmationRequest, Decline, Info, Job, JobCreate, JobList, JobOptions, LocalizerInfo, LocalizerList,
-                            LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, VehicleStatusOut)
+                            LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, Task, TaskCreate, TaskList, TaskStep,
+                            TaskStepCreate, VehicleStatusOut)
 
 __all__ = ["Abort", "Capture", "CaptureResult", "Confirm", "ConfirmationRequest", "Decline", "Info", "Job", "JobCreate", "JobList", "JobOptions",
            "JobState", "LocalizerInfo", "LocalizerList", "LocalizerSpec", "Pixel", "Problem", "SceneDetail",
-           "SceneInfo", "SceneList", "VehicleStatusOut", "TERMINAL", "FIELDS_READ"]
+           "SceneInfo", "SceneList", "Task", "TaskCreate", "TaskList", "TaskStep", "TaskStepCreate", "VehicleStatusOut", "TERMINAL", "FIELDS_READ"]
 
 TERMINAL = frozenset({"done", "failed", "aborted", "interrupted"})   # a wait for these never hangs
 
@@ -56,5 +57,7 @@ FIELDS_READ: dict[str, tuple[str, ...]] = {
     "LocalizerList": ("localizers",),
     "LocalizerInfo": ("name", "kind", "configured", "description"),
     "Info": ("version", "demo"),
+    "Task": ("id", "state", "current_step", "failed_step", "message", "steps"),
+    "TaskStep": ("index", "instruction", "scene_id", "state", "job_id", "job_state", "message", "verification"),
     "Problem": ("type", "title", "status", "detail", "field", "state", "holder_job_id"),
 }

@@ -13,6 +13,7 @@ from .procs import CpuProcesses
 from .scenes import SceneLibrary
 from .settings import ServerSettings
 from .store import AsyncStore, open_store
+from .tasks import TaskRunner
 from .vehicle_link import SimChild, VehicleManager
 from .view_bridge import ViewBridge
 
@@ -85,7 +86,9 @@ class Console:
             if self.vehicle.profile is not None:   # the fence the console flies with, in the scene's world
                 self.view.show_fence(self.vehicle.profile.geofence.edges_world())
             self.door = View3DDoor(self.view.port, upstream_secret, self.bridge.on_click_ray, s.allowed_origins)
-        interrupted = await self.engine.recover()
+        # capture and verify come with the camera (its own branch); until then a step needs its scene
+        self.tasks = TaskRunner(self.store, self.engine, self.hub)
+        interrupted = await self.engine.recover() + await self.tasks.recover()
         if interrupted:
             log.warning("interrupted at restart (not resumed): %s", ", ".join(interrupted))
         await self._connect_vehicle()
@@ -128,6 +131,7 @@ class Console:
 
     async def stop(self) -> None:
         self.hub.close_all()
+        await self.tasks.shutdown()
         await self.engine.shutdown()
         await self.vehicle.close()
         if self.sim is not None:

@@ -16,6 +16,7 @@ from .jobs import JobEngine
 from .scenes import SceneLibrary
 from .settings import ServerSettings
 from .store import AsyncStore
+from .tasks import TaskRunner
 from .vehicle_link import VehicleManager
 
 
@@ -39,6 +40,10 @@ def get_vehicle(request: Request) -> VehicleManager:
     return request.app.state.console.vehicle
 
 
+def get_tasks(request: Request) -> TaskRunner:
+    return request.app.state.console.tasks
+
+
 def get_hub(request: Request) -> EventHub:
     return request.app.state.console.hub
 
@@ -53,6 +58,7 @@ StoreDep = Annotated[AsyncStore, Depends(get_store)]
 ScenesDep = Annotated[SceneLibrary, Depends(get_scenes)]
 VehicleDep = Annotated[VehicleManager, Depends(get_vehicle)]
 HubDep = Annotated[EventHub, Depends(get_hub)]
+TasksDep = Annotated[TaskRunner, Depends(get_tasks)]
 SettingsDep = Annotated[ServerSettings, Depends(get_settings)]
 
 

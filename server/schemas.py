@@ -190,6 +190,57 @@ class JobList(BaseModel):
     offset: int
 
 
+# ---------------------------------------------------------------------------------------------- multi-step tasks
+class TaskStepCreate(StrictModel):
+    instruction: str = Field(min_length=1, max_length=500, description="what to place where, e.g. \"place the battery in the red bin\"")
+    object: str | None = Field(None, max_length=120, description="the held object's name (recorded with the step)")
+    scene_id: str | None = Field(None, max_length=80, description="the scene to place in; none: capture one when the "
+                                                                "step starts (needs the camera's capture route)")
+    localizer: LocalizerSpec = Field(default_factory=LocalizerSpec)
+    options: JobOptions = Field(default_factory=JobOptions)
+
+
+class TaskCreate(StrictModel):
+    name: str | None = Field(None, max_length=120)
+    steps: list[TaskStepCreate] = Field(min_length=1, max_length=20, description="placements, run in this order")
+
+
+class TaskStep(BaseModel):
+    index: int
+    instruction: str
+    object: str | None = None
+    scene_id: str | None = None
+    localizer: dict[str, Any]
+    state: Literal["pending", "running", "done", "failed", "aborted", "interrupted", "skipped"] = Field(
+        description="pending, running (its job is localizing, awaiting the operator's confirm or flying), done, failed, "
+                    "aborted, interrupted (the console restarted), skipped (an earlier step stopped the task)")
+    job_id: str | None = Field(None, description="the step's placement job (GET /api/v1/jobs/{job_id})")
+    job_state: str | None = None
+    message: str | None = None
+    verification: dict[str, Any] | None = Field(None, description="the placement's verification, when the console "
+                                                                  "can verify (null: not available here)")
+    started_at: float | None = None
+    finished_at: float | None = None
+
+
+class Task(BaseModel):
+    id: str
+    url: str
+    name: str | None = None
+    state: Literal["running", "done", "failed", "aborted", "interrupted"]
+    current_step: int | None = Field(None, description="the index of the step running now")
+    failed_step: int | None = Field(None, description="the index of the step that stopped the task")
+    message: str
+    steps: list[TaskStep]
+    created_at: float
+    updated_at: float
+
+
+class TaskList(BaseModel):
+    tasks: list[Task]
+    total: int
+
+
 # ---------------------------------------------------------------------------------------------- vehicle, localizers
 class VehicleStatusOut(BaseModel):
     model_config = ConfigDict(extra="allow")

@@ -64,6 +64,15 @@ CREATE TABLE IF NOT EXISTS events (
   data TEXT NOT NULL
 );
 CREATE INDEX IF NOT EXISTS events_job ON events(job_id, id);
+CREATE TABLE IF NOT EXISTS tasks (
+  id TEXT PRIMARY KEY,
+  seq INTEGER NOT NULL,
+  created_at REAL NOT NULL,
+  updated_at REAL NOT NULL,
+  state TEXT NOT NULL,
+  doc TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS tasks_state ON tasks(state);
 """
 
 
@@ -92,6 +101,11 @@ class JobStore(Protocol):
     def add_event(self, job_id: str, kind: str, data: dict[str, Any]) -> int: ...
     def events_after(self, job_id: str, after_id: int) -> list[dict[str, Any]]: ...
     def jobs_in_states(self, states: list[str]) -> list[dict[str, Any]]: ...
+    def create_task(self, task: dict[str, Any]) -> dict[str, Any]: ...
+    def get_task(self, task_id: str) -> dict[str, Any] | None: ...
+    def save_task(self, task: dict[str, Any], durable: bool = False) -> dict[str, Any]: ...
+    def list_tasks(self, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]: ...
+    def tasks_in_states(self, states: list[str]) -> list[dict[str, Any]]: ...
     def close(self) -> None: ...
 
 
@@ -249,6 +263,44 @@ class SQLiteStore:
                                (job_id, after_id)).fetchall()
         return [{"id": r["id"], "t": r["t"], "kind": r["kind"], "data": json.loads(r["data"])} for r in rows]
 
+    # -- multi-step tasks (server/tasks.py): one document per task, its steps inside
+    @staticmethod
+    def _task_row(r: sqlite3.Row | None) -> dict[str, Any] | None:
+        if r is None:
+            return None
+        return {**json.loads(r["doc"]), "id": r["id"], "state": r["state"], "created_at": r["created_at"],
+                "updated_at": r["updated_at"]}
+
+    def create_task(self, task: dict[str, Any]) -> dict[str, Any]:
+        now = time.time()
+        doc = {k: v for k, v in task.items() if k not in ("id", "state", "created_at", "updated_at")}
+
+        def fn(db):
+            seq = db.execute("SELECT COALESCE(MAX(seq), 0) + 1 FROM tasks").fetchone()[0]
+            db.execute("INSERT INTO tasks (id, seq, created_at, updated_at, state, doc) VALUES (?, ?, ?, ?, ?, ?)",
+                       (task["id"], seq, now, now, task["state"], json.dumps(doc)))
+        self._tx(fn)
+        return self.get_task(task["id"])
+
+    def get_task(self, task_id: str) -> dict[str, Any] | None:
+        return self._task_row(self.db.execute("SELECT * FROM tasks WHERE id = ?", (task_id,)).fetchone())
+
+    def save_task(self, task: dict[str, Any], durable: bool = False) -> dict[str, Any]:
+        """Write the task's state and document as they are now (the task runner is its only writer)."""
+        doc = {k: v for k, v in task.items() if k not in ("id", "state", "created_at", "updated_at")}
+        self._tx(lambda db: db.execute("UPDATE tasks SET state = ?, doc = ?, updated_at = ? WHERE id = ?",
+                                       (task["state"], json.dumps(doc), time.time(), task["id"])), durable)
+        return self.get_task(task["id"])
+
+    def list_tasks(self, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]:
+        total = self.db.execute("SELECT COUNT(*) FROM tasks").fetchone()[0]
+        rows = self.db.execute("SELECT * FROM tasks ORDER BY seq DESC LIMIT ? OFFSET ?", (limit, offset)).fetchall()
+        return [self._task_row(r) for r in rows], int(total)
+
+    def tasks_in_states(self, states: list[str]) -> list[dict[str, Any]]:
+        rows = self.db.execute(f"SELECT * FROM tasks WHERE state IN ({','.join('?' * len(states))})", list(states)).fetchall()
+        return [self._task_row(r) for r in rows]
+
     def close(self) -> None:
         try:
             self.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
@@ -323,6 +375,22 @@ class AsyncStore:
 
     async def events_after(self, job_id: str, after_id: int) -> list[dict[str, Any]]:
         return await self._call(self.READ, self.store.events_after, job_id, after_id)
+
+    # -- tasks
+    async def create_task(self, task: dict[str, Any]) -> dict[str, Any]:
+        return await self._call(self.WRITE, self.store.create_task, task)
+
+    async def get_task(self, task_id: str) -> dict[str, Any] | None:
+        return await self._call(self.READ, self.store.get_task, task_id)
+
+    async def save_task(self, task: dict[str, Any], durable: bool = False) -> dict[str, Any]:
+        return await self._call(self.WRITE, self.store.save_task, task, durable)
+
+    async def list_tasks(self, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]:
+        return await self._call(self.READ, self.store.list_tasks, limit, offset)
+
+    async def tasks_in_states(self, states: list[str]) -> list[dict[str, Any]]:
+        return await self._call(self.READ, self.store.tasks_in_states, states)
 
     # -- the thread
     def _run(self) -> None:

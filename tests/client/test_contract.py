@@ -30,6 +30,7 @@ def every_call() -> list[cl._Req]:
     r.create_job("s", "put it there", "replay", idempotency_key="k"), r.job("j"), r.jobs("done")
     r.override("j", (1.0, 2.0)), r.confirm("j", 1), r.abort("j"), r.replay("j"), r.revision("j", 1)
     r.artefact("j", "overlay.png"), r.vehicle(), r.request_confirmation("j", 1, "agent", "why"), r.decline("j", 1)
+    r.create_task([{"instruction": "x", "scene_id": "s"}], "two"), r.task("t"), r.tasks(), r.abort_task("t")
     return r.reqs
 
 
