@@ -13,6 +13,7 @@ import { openJob, refreshHistory, renderJob } from "./job.js";
 import { bindScene, fillScenes, onSceneChange, renderLegend, showJobScene } from "./scene.js";
 import { bindSegment } from "./segment.js";
 import * as store from "./state.js";
+import { startTasks } from "./task.js";
 import { openVehicleStream } from "./vehicle.js";
 import { setup3D, show3D } from "./view.js";
 
@@ -53,7 +54,7 @@ async function boot() {
   }
   if (!store.get("token")) showAlert("No token: you can watch, but not run or fly. Open the URL that `aermani-place serve` printed.");
   fillScenes(); fillLocalizers(); renderLegend(); setup3D();
-  openVehicleStream();
+  openVehicleStream(); startTasks();
   await refreshHistory();
   if (hs.job) await openJob(hs.job); else { store.set("job", null); await onSceneChange(); }
 }
