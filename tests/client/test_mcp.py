@@ -214,6 +214,32 @@ def test_decline_in_the_page_answers_declined(console, page_factory):
         assert c.job(job_id).execution is None
 
 
+def test_streamable_http_transport(console):
+    from tests.e2e.conftest import _free_port
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "mcp", "--console", console.base, "--token", TOKEN,
+                             "--transport", "http", "--port", str(port)], cwd=ROOT, stdin=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
+    try:
+        t_end = time.monotonic() + 30
+        while True:
+            try:
+                httpx.get(f"http://127.0.0.1:{port}/mcp", timeout=2)
+                break
+            except httpx.TransportError:
+                assert proc.poll() is None and time.monotonic() < t_end, "the MCP HTTP server did not start"
+                time.sleep(0.2)
+
+        async def go():
+            async with McpClient(f"http://127.0.0.1:{port}/mcp") as m:
+                assert "get_job" in {t.name for t in (await m.list_tools()).tools}
+                assert "demo-sample" in {s["scene_id"] for s in _data(await m.call_tool("list_scenes", {}))}
+        in_thread(go)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
 def test_agent_confirm_on_the_simulated_vehicle(console):
     async def go():
         async with McpClient(_params(console.base, "--allow-agent-confirm")) as m:
