@@ -152,6 +152,10 @@ def test_tools_resources_and_the_plan(console):
             moved = _data(await m.call_tool("override_point", {"job_id": job["job_id"], "pixel_u": job["pixel_uv"][0] + 3,
                                                                "pixel_v": job["pixel_uv"][1]}))
             assert moved["revision"] == 2
+            paths = httpx.get(console.base + "/openapi.json", timeout=30).json()["paths"]
+            if "/api/v1/scenes/capture" not in paths:     # until the camera's capture route is on the console
+                no_scene = await m.call_tool("create_placement", {"instruction": "place the battery in the red bin"})
+                assert no_scene.is_error and "capture not available" in no_scene.content[0].text
             bad = await m.call_tool("get_job", {"job_id": "nope"})
             assert bad.is_error and "not_found" in bad.content[0].text
             v = _data(await m.call_tool("vehicle_status", {}))

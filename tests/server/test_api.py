@@ -141,7 +141,11 @@ MUTATIONS = [("post", "/api/v1/jobs", {"scene_id": "demo-sample"}), ("post", "/a
              ("post", "/api/v1/jobs/x/confirm", {"plan_revision": 1}), ("post", "/api/v1/jobs/x/abort", {}),
              ("post", "/api/v1/jobs/x/replay", {}), ("post", "/api/v1/vehicle/connect", {"url": "udpin://0.0.0.0:1"}),
              ("post", "/api/v1/vehicle/disconnect", {}), ("post", "/api/v1/scenes/demo-sample/segment", {"points": [[1, 1]]}),
-             ("post", "/api/v1/view", {"job_id": "x"})]
+             ("post", "/api/v1/view", {"job_id": "x"}),
+             ("post", "/api/v1/jobs/x/decline", {"plan_revision": 1}),
+             ("post", "/api/v1/jobs/x/request-confirmation", {"plan_revision": 1}),
+             ("post", "/api/v1/tasks", {"steps": [{"instruction": "x", "scene_id": "demo-sample"}]}),
+             ("post", "/api/v1/tasks/x/abort", {})]
 
 
 @pytest.mark.parametrize("method,path,body", MUTATIONS)
