@@ -62,6 +62,8 @@ class Plan:
     grasp_offset_m: float
     planner: str                    # "direct" or "ompl-rrtconnect"
     unseen_transit_m: float = 0.0   # length of the transit whose swept column the camera did not see free
+    # where that is: (M, 2, 3) straight stretches [from, to] of the transit (drawn on the page and in 3D)
+    unseen_spans_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
 
 
 class _Checker:
@@ -118,6 +120,21 @@ class _SeenChecker(_Checker):
             total += L * float(np.mean(u))
         return total
 
+    def unseen_spans(self, pts: list[np.ndarray]) -> np.ndarray:
+        """(M, 2, 3): the runs of unseen samples along the polyline, each widened by half a sample
+        step on both sides (a run of one sample is a stretch of one step, not a point)."""
+        spans = []
+        for a, b in zip(pts[:-1], pts[1:]):
+            n = max(2, int(np.ceil(float(np.linalg.norm(b - a)) / self.cfg.check_step_m)) + 1)
+            t = np.linspace(0, 1, n)
+            u = self.unseen(a + (b - a) * t[:, None])
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], u.astype(np.int8), [0]])))
+            half = 0.5 / (n - 1)
+            for i, j in zip(edges[::2], edges[1::2] - 1):
+                t0, t1 = max(0.0, t[i] - half), min(1.0, t[j] + half)
+                spans.append([a + (b - a) * t0, a + (b - a) * t1])
+        return np.array(spans, float).reshape(-1, 2, 3)
+
 
 def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: HeightMap,
                   cfg: PlanConfig = PlanConfig(), start_p_world=None) -> Plan:
@@ -145,31 +162,35 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
     if not chk.valid(start)[0]:
         raise StageFailure(Status.PLAN_FAILED, f"the start position {np.round(start, 2).tolist()} is within "
                                                f"{cfg.clearance_m:.2f} m of the scene; move the vehicle up first")
-    via, planner, unseen_m = _transit(start, approach, chk, hmap, cfg, grasp)
+    via, planner, unseen_m, spans = _transit(start, approach, chk, hmap, cfg, grasp)
     transit = [start, *via, approach]
     traj = _time_parametrize(transit, approach, release, cfg)
     return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
-                release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m)
+                release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m,
+                unseen_spans_world=spans)
 
 
 def _transit(start: np.ndarray, approach: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig,
-             grasp: float) -> tuple[list[np.ndarray], str, float]:
-    """(via points, planner, unseen length): through space seen free when such a path is found,
-    else the height-map path with the length of it that crosses unseen space."""
+             grasp: float) -> tuple[list[np.ndarray], str, float, np.ndarray]:
+    """(via points, planner, unseen length, unseen spans): through space seen free when such a path
+    is found, else the height-map path with the length and stretches of it that cross unseen space."""
+    none = np.zeros((0, 2, 3))
     seen = _SeenChecker(hmap, cfg, grasp) if getattr(hmap, "has_visibility", False) else None
     if seen is not None and chk.valid(start)[0] and not seen.unseen(start)[0] and not seen.unseen(approach)[0]:
         if seen.segment_valid(start, approach):
-            return [], "direct", 0.0
+            return [], "direct", 0.0, none
         try:
-            return _ompl_path(start, approach, seen, hmap, cfg), "ompl-rrtconnect", 0.0
+            return _ompl_path(start, approach, seen, hmap, cfg), "ompl-rrtconnect", 0.0, none
         except StageFailure:
             pass   # no path through seen-free space: the height map's path, and say how much is unseen
     if chk.segment_valid(start, approach):
         via, planner = [], "direct"
     else:
         via, planner = _ompl_path(start, approach, chk, hmap, cfg), "ompl-rrtconnect"
-    unseen_m = 0.0 if seen is None else seen.unseen_length_m([start, *via, approach])
-    return via, planner, unseen_m
+    if seen is None:
+        return via, planner, 0.0, none
+    path = [start, *via, approach]
+    return via, planner, seen.unseen_length_m(path), seen.unseen_spans(path)
 
 
 def _ompl_path(start: np.ndarray, goal: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig) -> list[np.ndarray]:

@@ -21,9 +21,10 @@ COLOURS: dict[str, tuple[int, int, int]] = {
     "click": (255, 255, 255),
     "frustum": (30, 30, 30),
     "fence": (200, 200, 0),        # olive-yellow: the vehicle profile's geofence
+    "unseen": (255, 42, 110),      # crimson: a stretch of the transit through space the camera did not see free
 }
 # Line widths in screen pixels (independent of zoom).
-WIDTH_PX: dict[str, float] = {"transit": 5.0, "descent": 6.0, "release": 6.0, "retract": 4.0}
+WIDTH_PX: dict[str, float] = {"transit": 5.0, "descent": 6.0, "release": 6.0, "retract": 4.0, "unseen": 11.0}
 
 
 def hex_colour(rgb: tuple[int, int, int]) -> str:

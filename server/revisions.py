@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pipeline.localize.base import LocalizationResult
-from pipeline.place import STAGES, PlaceConfig, place
+from pipeline.place import STAGES, PlaceConfig, config_for_task, place
 from pipeline.plan import PlanConfig
 
 from . import artefacts
@@ -51,7 +51,7 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
     """Run the placement and write the revision's files (CPU-bound: call it on the CPU pool).
     Returns (PlacementResult, its JSON document). Raises the pipeline's InputError on bad input."""
     task = scenes.task(scene_id)
-    cfg = place_config(options)
+    cfg = config_for_task(task, place_config(options))   # the scene's own sensor model (task.json scene.sensor)
     sm = scenes.scene_model(scene_id, cfg.scene)
     og = scenes.object_geometry(scene_id, cfg.object)
     result = place(task.scene, task.object, pixel=req.pixel, localization=req.localization, config=cfg,
@@ -61,6 +61,7 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
         doc["timings_ms"]["localize"] = round(req.localize_ms, 1)
     if req.localization is not None and req.localization.evidence.get("detection") is not None:
         doc["detection"] = req.localization.evidence["detection"]
+    doc["scene_sensor"] = cfg.scene.sensor   # the depth sensor model the scene was read with
     doc["source"] = req.source
     doc["made_by"] = req.made_by
     if task.p_gt_world is not None and result.p_star_world is not None:

@@ -20,9 +20,10 @@ if TYPE_CHECKING:
 log = logging.getLogger("aermani.console")
 
 
-def _scene_cfg():
-    from pipeline.place import PlaceConfig
-    return PlaceConfig().scene
+def _scene_cfg(task):
+    """The scene model the jobs use for this scene (its sensor), so the view shares their cached one."""
+    from pipeline.place import PlaceConfig, config_for_task
+    return config_for_task(task, PlaceConfig()).scene
 
 
 class ViewBridge:
@@ -44,7 +45,7 @@ class ViewBridge:
                 self.job_id = job["id"]
                 return   # drawn already (when it was planned), or a newer revision is
             task = self.scenes.task(job["scene_id"])
-            self.view.show_scene(job["scene_id"], task.scene, self.scenes.scene_model(job["scene_id"], _scene_cfg()))
+            self.view.show_scene(job["scene_id"], task.scene, self.scenes.scene_model(job["scene_id"], _scene_cfg(task)))
             obj = None
             if job.get("result") and task.object is not None:
                 from pipeline.objects import object_geometry

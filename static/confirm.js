@@ -24,6 +24,12 @@ function refusal(job, v) {
   return "";
 }
 
+// The transit stretch the scene camera did not see free is named before the hold, with where it is drawn.
+export function unseenText(plan) {
+  const m = plan && plan.unseen_transit_m;
+  return m > 0.005 ? ` ${m.toFixed(2)} m of the transit crosses space the camera has not seen (dashed crimson on the scene image and in 3D).` : "";
+}
+
 export function renderConfirm(job) {
   const btn = $("confirm"), what = $("confirm-what");
   const v = store.get("vehicle");
@@ -35,7 +41,8 @@ export function renderConfirm(job) {
   const prof = p ? ` with profile "${p.name}" (fence ${fenceText(p.fence)}, pose source ${p.pose_source}, `
     + `tolerance ${(p.placement_tolerance_m * 100).toFixed(1)} cm)` : "";
   what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
-    + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`;
+    + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`
+    + unseenText(r.plan);
   btn.disabled = false;
   btn.dataset.revision = String(job.revision);
   if (!hold) $("confirm-hint").textContent = HINT;

@@ -152,11 +152,13 @@ function renderPlan(job) {
     ["P_init", fmt(r.p_init_world)],
     ["P*", fmt(r.p_star_world)],
   ];
+  if (r.scene_sensor) rows.push(["Depth sensor", `${esc(r.scene_sensor)} model`]);
   if (moved !== null) rows.push(["Refinement", `${(moved * 100).toFixed(1)} cm: ${esc(rf.message || "")}`]);
   if (r.plan) {
     rows.push(["Duration", `${r.plan.duration_s.toFixed(1)} s (${esc(r.plan.planner)} path)`]);
     rows.push(["Release at", `${fmt(r.release_p_world)} m, t = ${Number(r.t_release_s).toFixed(1)} s`]);
     rows.push(["Approach", `${fmt(r.plan.approach_p_world)} m`]);
+    if (r.plan.unseen_transit_m > 0.005) rows.push(["Unseen transit", `<span class="warn">${r.plan.unseen_transit_m.toFixed(2)} m through space the camera has not seen</span>`]);
   }
   if (r.pe_cm !== undefined) rows.push(["vs ground truth", `${r.pe_cm.toFixed(2)} cm`]);
   box.innerHTML = `<dl>${rows.map(([k, v]) => `<dt>${k}</dt><dd>${v}</dd>`).join("")}</dl>`;

@@ -10,7 +10,7 @@ const FALLBACK_PHASES = [
   { name: "release", colour: "#eb00eb" },
   { name: "retract", colour: "#28c828" },
 ];
-const FALLBACK_COLOURS = { p_init: "#ffc800", p_star: "#00d2ff" };
+const FALLBACK_COLOURS = { p_init: "#ffc800", p_star: "#00d2ff", unseen: "#ff2a6e" };
 // colours go into SVG attributes and styles: only plain hex is taken from the wire
 const HEX = /^#[0-9a-f]{6}$/i;
 

@@ -108,6 +108,14 @@ function drawSceneOverlay(job) {
       prev = q;
     }
   }
+  // the transit's stretches through space the scene camera did not see free, under the path
+  const unseen = (r.plan && r.plan.unseen_spans_world) || [];
+  for (const [a, b] of unseen) {
+    const qa = proj(a), qb = proj(b);
+    if (qa && qb) parts.unshift(`<line x1="${qa[0]}" y1="${qa[1]}" x2="${qb[0]}" y2="${qb[1]}" stroke="${markerColour("unseen")}" stroke-width="${R * 0.7}" stroke-dasharray="${R / 2} ${R / 3}" opacity=".85"/>`);
+  }
+  const un = legend.querySelector('[data-key="unseen"]');
+  if (un) un.hidden = !unseen.length;
   const pi = r.p_init_world && proj(r.p_init_world), ps = r.p_star_world && proj(r.p_star_world);
   if (r.pixel) parts.push(`<circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="#000" stroke-width="${R / 3}"/><circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="${markerColour("p_init")}" stroke-width="${R / 5}"/>`);
   if (ps && pi && Math.hypot(ps[0] - pi[0], ps[1] - pi[1]) > 2) parts.push(`<circle cx="${ps[0]}" cy="${ps[1]}" r="${R / 2}" fill="${markerColour("p_star")}" stroke="#000" stroke-width="2"/>`);
@@ -120,8 +128,9 @@ function drawSceneOverlay(job) {
 export function renderLegend() {
   const ul = $("scene-legend");
   ul.innerHTML = "";
-  const item = (cls, colour, text) => {
+  const item = (cls, colour, text, key) => {
     const li = document.createElement("li"), sw = document.createElement("span");
+    if (key) { li.dataset.key = key; li.hidden = true; }
     sw.className = `swatch ${cls}`; sw.setAttribute("aria-hidden", "true");
     sw.style.setProperty("--c", colour);
     li.append(sw, text); ul.append(li);
@@ -129,6 +138,7 @@ export function renderLegend() {
   for (const p of phases()) item(RETRACE.has(p.name) ? "sw-line sw-dash" : "sw-line", p.colour, p.name);
   item("sw-ring", markerColour("p_init"), "P_init");
   item("sw-dot", markerColour("p_star"), "P*");
+  item("sw-line sw-dash", markerColour("unseen"), "unseen transit", "unseen");
 }
 
 export function bindScene() {

@@ -53,6 +53,8 @@ class PlanLayer:
     refine_offset: "viser.LineSegmentsHandle | None" = None
     trajectory: dict[str, "viser.LineSegmentsHandle"] = field(default_factory=dict)
     start: "viser.IcosphereHandle | None" = None
+    unseen: "viser.LineSegmentsHandle | None" = None
+    unseen_label: "viser.LabelHandle | None" = None
     status: "viser.LabelHandle | None" = None
 
     def nodes(self) -> dict[str, Any]:
@@ -63,7 +65,7 @@ class PlanLayer:
                 out[f"/plan/{name}"] = m.sphere
                 if m.label is not None:
                     out[f"/plan/{name}/label"] = m.label
-        for name in ("object_at_init", "object_at_star", "refine_offset", "start", "status"):
+        for name in ("object_at_init", "object_at_star", "refine_offset", "start", "unseen", "unseen_label", "status"):
             if getattr(self, name) is not None:
                 out[f"/plan/{name}"] = getattr(self, name)
         out.update({f"/plan/trajectory/{ph}": h for ph, h in self.trajectory.items()})
@@ -91,6 +93,7 @@ class PlanPainter:
                                     ("P* = P_init" if same else "P*") + rev, "top-left")
         self._refine_offset(view)
         self._trajectory(view, beside_m)
+        self._unseen(view)
         if view.release_p_world is not None:
             L.release = self._marker("release", L.release, view.release_p_world, COLOURS["release"], 0.014, "release",
                                      "bottom-left", label_dz=0.05)
@@ -140,6 +143,21 @@ class PlanPainter:
         self.layer.start = _upsert(self.layer.start, lambda: self.s.add_icosphere(
             "/plan/start", radius=0.012, color=COLOURS["transit"], position=start, subdivisions=2, material="toon3"),
             position=start)
+
+    def _unseen(self, view: PlanView) -> None:
+        """The transit's stretches through space the camera did not see free: a wide red band under
+        the transit line, labelled with their length (Confirm names it too)."""
+        sp = view.unseen_spans_world
+        if sp is None:
+            return
+        seg = sp.astype(np.float32)
+        self.used.update({"/plan/unseen", "/plan/unseen_label"})
+        self.layer.unseen = _upsert(self.layer.unseen, lambda: self.s.add_line_segments(
+            "/plan/unseen", seg, COLOURS["unseen"], thickness=WIDTH_PX["unseen"], thickness_units="screen"), points=seg)
+        length_m = float(np.linalg.norm(sp[:, 1] - sp[:, 0], axis=1).sum())
+        text, pos = f"unseen {length_m:.2f} m", sp[0].mean(axis=0) + [0.0, 0.0, 0.06]
+        self.layer.unseen_label = _upsert(self.layer.unseen_label, lambda: self.s.add_label(
+            "/plan/unseen_label", text, position=pos, anchor="bottom-center"), text=text, position=pos)
 
     def _status(self, view: PlanView) -> None:
         if view.status == "ok":

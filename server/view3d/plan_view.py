@@ -26,6 +26,7 @@ class PlanView:
     trajectory_p_world: np.ndarray | None = None      # (M, 3) gripper positions
     trajectory_phase: list[str] | None = None         # (M,) 'transit'|'descent'|'release'|'retract'
     release_p_world: np.ndarray | None = None          # (3,)
+    unseen_spans_world: np.ndarray | None = None       # (K, 2, 3) transit stretches the camera did not see free
     status: str = "ok"                                 # the pipeline status (a label when not ok)
     message: str = ""
 
@@ -48,6 +49,10 @@ class PlanView:
         self.release_p_world = point(self.release_p_world)
         self.object_at_init_world = cloud(self.object_at_init_world)
         self.object_at_star_world = cloud(self.object_at_star_world)
+        if self.unseen_spans_world is not None:
+            sp = np.asarray(self.unseen_spans_world, dtype=np.float64).reshape(-1, 2, 3)
+            sp = sp[np.all(np.isfinite(sp), axis=(1, 2))]
+            self.unseen_spans_world = sp if len(sp) else None
         if self.trajectory_p_world is not None:
             tp = np.asarray(self.trajectory_p_world, dtype=np.float64).reshape(-1, 3)
             if not np.all(np.isfinite(tp)):
@@ -73,6 +78,7 @@ class PlanView:
                    trajectory_p_world=None if traj is None else traj.p_world,
                    trajectory_phase=None if traj is None else list(traj.phase),
                    release_p_world=None if traj is None else traj.release_p_world,
+                   unseen_spans_world=None if result.plan is None else result.plan.unseen_spans_world,
                    status=str(result.status), message=result.message)
 
     @classmethod
@@ -96,6 +102,7 @@ class PlanView:
         return cls(job_id=job_id, revision=int(revision), p_init_world=p_init, p_star_world=p_star,
                    object_at_init_world=at_init, object_at_star_world=at_star, trajectory_p_world=tp,
                    trajectory_phase=ph, release_p_world=vec(plan_json.get("release_p_world")),
+                   unseen_spans_world=vec((plan_json.get("plan") or {}).get("unseen_spans_world") or None),
                    status=str(plan_json.get("status", "ok")), message=str(plan_json.get("message", "")))
 
 

@@ -255,7 +255,7 @@ def test_h_object_view_click_segments_and_the_job_uses_the_mask(page_factory, co
 
 
 _LEGEND = "Colours of the plan on the scene image"
-_SWATCHES = """() => [...document.querySelectorAll('#scene-legend li')].map((li) =>
+_SWATCHES = """() => [...document.querySelectorAll('#scene-legend li:not([hidden])')].map((li) =>
   [li.textContent, getComputedStyle(li.querySelector('.swatch')).getPropertyValue('--c').trim()])"""
 _STROKES = "() => [...new Set([...document.querySelectorAll('#scene-overlay line')].map((l) => l.getAttribute('stroke')))]"
 

@@ -123,6 +123,15 @@ def test_transit_through_unseen_space_is_planned_and_reported():
     assert plan.planner == "direct"
     # the swept column (0.25 m rim) overlaps the 0.4 m strip for about 0.9 m of the 2 m transit
     assert 0.4 < plan.unseen_transit_m < 1.5
+    # where: stretches on the transit line whose lengths add up to the reported figure (to a step)
+    spans = plan.unseen_spans_world
+    assert spans.shape[1:] == (2, 3) and len(spans) >= 1
+    a, b = plan.waypoints_world[0], plan.waypoints_world[1]
+    for p in spans.reshape(-1, 3):   # on the segment start -> approach
+        t = np.dot(p - a, b - a) / np.dot(b - a, b - a)
+        assert -1e-9 <= t <= 1 + 1e-9 and np.linalg.norm(a + t * (b - a) - p) < 1e-9
+    total = float(np.linalg.norm(spans[:, 1] - spans[:, 0], axis=1).sum())
+    assert abs(total - plan.unseen_transit_m) < 0.05
     # without visibility nothing is unseen
     plan0 = plan_top_down(np.array([2.0, 0.0, 0.75]), 0.035, _flat(), PlanConfig(max_altitude_m=2.5))
-    assert plan0.unseen_transit_m == 0.0 and plan0.planner == "direct"
+    assert plan0.unseen_transit_m == 0.0 and plan0.planner == "direct" and plan0.unseen_spans_world.shape == (0, 2, 3)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import zipfile
 
 import cv2
@@ -385,3 +386,23 @@ def test_segment_endpoint_refusals(client):
     assert r.status_code == 404
     r = client.post("/api/v1/scenes/demo-sample/segment", json={"points": [[1e12, 1]]})
     assert r.status_code == 422
+
+
+def test_jobs_read_the_scene_with_its_own_sensor_model(client, scenes_dir):
+    """task.json's scene.sensor picks the depth sensor model in the console as in the CLI (#21)."""
+    doc = json.loads((scenes_dir / "demo-direct-surface" / "task.json").read_text())
+    assert doc["scene"].get("sensor") is None
+
+    def placed(sid):
+        j = client.post("/api/v1/jobs", json={"scene_id": sid, "localizer": {"name": "click", "config": {"pixel": [640, 400]}}}).json()
+        return wait_state(client, j["id"], ("awaiting_confirmation", "failed"))["result"]
+
+    assert placed("demo-direct-surface")["scene_sensor"] == "zed"        # the default
+    shutil.copytree(scenes_dir / "demo-direct-surface", scenes_dir / "kinect-copy")
+    doc["scene"]["sensor"] = "kinect"
+    (scenes_dir / "kinect-copy" / "task.json").write_text(json.dumps(doc))
+    assert placed("kinect-copy")["scene_sensor"] == "kinect"
+    doc["scene"]["sensor"] = "lidar9000"
+    (scenes_dir / "kinect-copy" / "task.json").write_text(json.dumps(doc))
+    r = client.post("/api/v1/jobs", json={"scene_id": "kinect-copy", "localizer": {"name": "click", "config": {"pixel": [640, 400]}}})
+    assert r.status_code == 422 and "lidar9000" in r.json()["detail"] and "kinect" in r.json()["detail"]

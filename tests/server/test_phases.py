@@ -10,7 +10,7 @@ from server.view3d import COLOURS, PHASES
 
 def test_the_view_draws_the_planners_phases_with_the_one_table():
     assert PHASES == PLANNER_PHASES and COLOURS is phases.COLOURS
-    assert set(PHASES) <= set(COLOURS) and set(PHASES) == set(phases.WIDTH_PX)
+    assert set(PHASES) <= set(COLOURS) and set(PHASES) <= set(phases.WIDTH_PX)   # + overlays ("unseen")
 
 
 def test_hex_colours_for_the_page():

@@ -331,3 +331,22 @@ def test_the_vehicle_profiles_fence_is_outlined(view):
     assert view.state()["nodes"]["/fence"]["shown"]
     view.show_fence(None)
     assert "/fence" not in view.state()["nodes"]
+
+
+def test_unseen_transit_is_drawn_and_labelled_then_hidden(view, task, result):
+    """A plan whose transit crosses space the camera did not see free: the stretches are drawn (red
+    band) with their length; the next plan without any hides them (#21)."""
+    view.show_scene("sample", task.scene, result.scene_model)
+    doc = result.to_json()
+    assert doc["plan"]["unseen_spans_world"] == []          # the sample's transit is all seen free
+    a, b = np.array(doc["trajectory"][0]["p_world"]), np.array(doc["trajectory"][10]["p_world"])
+    doc["plan"]["unseen_spans_world"] = [[a.tolist(), b.tolist()]]
+    pv = PlanView.from_json("job-u", 1, doc, result.object.p_world)
+    assert pv.unseen_spans_world.shape == (1, 2, 3)
+    view.show_plan(pv)
+    nodes = view.state()["nodes"]
+    assert nodes["/plan/unseen"]["shown"] and nodes["/plan/unseen_label"]["shown"]
+    assert view._plan_layer.unseen_label.text == f"unseen {np.linalg.norm(b - a):.2f} m"
+    view.show_plan(PlanView.from_result("job-u", 2, result))
+    nodes = view.state()["nodes"]
+    assert not nodes["/plan/unseen"]["shown"] and not nodes["/plan/unseen_label"]["shown"]
