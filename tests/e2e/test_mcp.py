@@ -16,15 +16,13 @@ import time
 from pathlib import Path
 
 import httpx
-import pytest
 from mcp import Client as McpClient
 from mcp.client.stdio import StdioServerParameters
 from playwright.sync_api import expect
 
 from aermani_client import Client
-from tests.e2e.conftest import hold_confirm
 
-from .conftest import TOKEN
+from .conftest import TOKEN, hold_confirm
 
 ROOT = Path(__file__).resolve().parents[2]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -219,7 +217,7 @@ def test_decline_in_the_page_answers_declined(console, page_factory):
 
 
 def test_streamable_http_transport(console):
-    from tests.e2e.conftest import _free_port
+    from .conftest import _free_port
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "cli", "mcp", "--console", console.base, "--token", TOKEN,
                              "--transport", "http", "--port", str(port)], cwd=ROOT, stdin=subprocess.DEVNULL,
@@ -262,7 +260,7 @@ def test_agent_confirm_refused_without_the_simulated_vehicle(demo_data, tmp_path
     """A console that is not the demo, connected over MAVLink/UDP to a vehicle it does not run itself
     (the sim-vehicle as a separate process: to this console a real one): `mcp --allow-agent-confirm`
     refuses to start, and says why."""
-    from tests.e2e.conftest import _free_port
+    from .conftest import _free_port
     from tests.vehicle.conftest import SimProcess, free_udp_port
     shutil.copytree(demo_data / "data" / "scenes", tmp_path / "scenes")
     udp, port = free_udp_port(), _free_port()
