@@ -25,7 +25,7 @@ from urllib.parse import urlsplit
 import httpx
 
 from .errors import ApiProblem, ConsoleUnreachable, WaitTimeout, problem_from_response
-from .models import (TERMINAL, Abort, Capture, CaptureResult, Confirm, ConfirmationRequest, Decline, Info, Job, JobCreate, JobList, JobOptions,
+from .models import (TERMINAL, Abort, Capture, CaptureOut, Confirm, ConfirmationRequest, Decline, Info, Job, JobCreate, JobList, JobOptions,
                      LocalizerInfo, LocalizerList, LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, Task,
                      TaskCreate, TaskList, TaskStepCreate, VehicleStatusOut)
 
@@ -147,10 +147,11 @@ class _Api:
         """PNG bytes of color, depth, edited, object_color, ... (see SceneDetail.images)."""
         return self._send(_Req("GET", f"/scenes/{scene_id}/images/{name}.png", bytes))
 
-    def capture(self, name: str | None = None, start_job: dict | None = None) -> CaptureResult:
-        """A new scene from the vehicle's camera (POST /scenes/capture)."""
-        body = Capture(name=name, start_job=start_job).model_dump(exclude_none=True)
-        return self._send(_Req("POST", "/scenes/capture", CaptureResult, json=body))
+    def capture(self, name: str | None = None, instruction: str | None = None,
+                start_job: dict | None = None) -> CaptureOut:
+        """A new scene from the vehicle's camera (POST /scenes/capture); `.scene_id` names it."""
+        body = Capture(name=name, instruction=instruction, start_job=start_job).model_dump(exclude_none=True)
+        return self._send(_Req("POST", "/scenes/capture", CaptureOut, json=body))
 
     # -- jobs
     def create_job(self, scene_id: str, instruction: str | None = None, localizer: str | LocalizerSpec | dict = "click",

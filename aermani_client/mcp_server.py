@@ -90,7 +90,7 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
     @mcp.tool(annotations=ADD)
     async def capture_scene(name: str | None = None) -> dict[str, Any]:
         """Capture a new scene with the vehicle's camera (colour, depth, pose); returns its scene_id."""
-        return {"scene_id": (await capture(name)).scene}
+        return {"scene_id": (await capture(name)).scene_id}
 
     async def capture(name: str | None):
         try:
@@ -110,7 +110,7 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
         point on the scene image). Waits up to wait_s for the plan and returns the job (read it with get_job).
         Nothing flies: that needs the operator's confirm (request_confirmation)."""
         if scene_id is None:
-            scene_id = (await capture(None)).scene
+            scene_id = (await capture(None)).scene_id
         config = {"pixel": [pixel_u, pixel_v]} if pixel_u is not None and pixel_v is not None else {}
         job = await call(c.create_job(scene_id, instruction, localizer, config))
         if job.state == "localizing":

@@ -14,7 +14,7 @@ from server.schemas import (Abort, Confirm, ConfirmationRequest, Decline, Info, 
                             LocalizerSpec, Pixel, SceneDetail, SceneInfo, SceneList, Task, TaskCreate, TaskList, TaskStep,
                             TaskStepCreate, VehicleStatusOut)
 
-__all__ = ["Abort", "Capture", "CaptureResult", "Confirm", "ConfirmationRequest", "Decline", "Info", "Job", "JobCreate", "JobList", "JobOptions",
+__all__ = ["Abort", "Capture", "CaptureOut", "Confirm", "ConfirmationRequest", "Decline", "Info", "Job", "JobCreate", "JobList", "JobOptions",
            "JobState", "LocalizerInfo", "LocalizerList", "LocalizerSpec", "Pixel", "Problem", "SceneDetail",
            "SceneInfo", "SceneList", "Task", "TaskCreate", "TaskList", "TaskStep", "TaskStepCreate", "VehicleStatusOut", "TERMINAL", "FIELDS_READ"]
 
@@ -22,23 +22,26 @@ TERMINAL = frozenset({"done", "failed", "aborted", "interrupted"})   # a wait fo
 
 
 class Capture(BaseModel):
-    """POST /scenes/capture's body (the camera's route, built on branch h2-cam; replaced by its
-    server schema once that merges)."""
+    """POST /scenes/capture's body. The camera's route (branch h2-cam, its CaptureRequest) is not
+    on this console yet: the fields the client sends are declared here and checked against the live
+    OpenAPI once it is (tests/client/test_contract.py); then import the server's model instead."""
     model_config = ConfigDict(extra="forbid")
-    name: str | None = Field(None, max_length=80)
-    start_job: dict[str, Any] | None = None
+    name: str | None = Field(None, max_length=120, description="the scene's label")
+    instruction: str | None = Field(None, max_length=500)
+    start_job: dict[str, Any] | None = Field(None, description="also create a job on the capture: "
+                                                               "{instruction?, localizer?, options?}")
 
 
-class CaptureResult(BaseModel):
-    """What a capture returns: at least the new scene's id (lenient until the route's schema lands)."""
+class CaptureOut(BaseModel):
+    """What a capture returns (the camera's CaptureOut): the new scene, and the job when one was started."""
     model_config = ConfigDict(extra="allow")
-    scene_id: str | None = None
-    id: str | None = None
+    scene: SceneDetail
     job: Job | None = None
+    timings_ms: dict[str, float] = Field(default_factory=dict)
 
     @property
-    def scene(self) -> str:
-        return self.scene_id or self.id or ""
+    def scene_id(self) -> str:
+        return self.scene.id
 
 
 # The response fields the client (and the MCP server built on it) reads by name, per OpenAPI

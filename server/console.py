@@ -86,14 +86,23 @@ class Console:
             if self.vehicle.profile is not None:   # the fence the console flies with, in the scene's world
                 self.view.show_fence(self.vehicle.profile.geofence.edges_world())
             self.door = View3DDoor(self.view.port, upstream_secret, self.bridge.on_click_ray, s.allowed_origins)
-        # capture and verify come with the camera (its own branch); until then a step needs its scene
-        self.tasks = TaskRunner(self.store, self.engine, self.hub)
+        # a step without a scene captures one with the camera, where this console has it
+        self.tasks = TaskRunner(self.store, self.engine, self.hub,
+                                capture=self._task_capture if getattr(self, "camera", None) is not None else None)
         interrupted = await self.engine.recover() + await self.tasks.recover()
         if interrupted:
             log.warning("interrupted at restart (not resumed): %s", ", ".join(interrupted))
         await self._connect_vehicle()
         if self.announce is not None:
             self.announce()
+
+    async def _task_capture(self, label: str) -> str:
+        """A task step's scene from the camera, stored as POST /scenes/capture stores one (the camera's
+        modules: server/camera.py, server/captures.py); returns the scene's id."""
+        from .captures import store_capture
+        frame, cap = await asyncio.to_thread(self.camera.capture)
+        return await asyncio.to_thread(store_capture, self.scenes, cap, camera_id=self.camera.camera_id, label=label,
+                                       object_scene_id=self.held_object_scene(), purpose="task")
 
     def _start_view(self) -> str | None:
         """The viser view on loopback, answering only the console's relay; returns the relay's secret."""

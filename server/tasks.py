@@ -27,10 +27,11 @@ NO_CAPTURE = ("capture not available: this console cannot capture a scene (the c
 
 
 class TaskRunner:
-    def __init__(self, store: AsyncStore, engine, hub: EventHub, capture=None, verify=None):
-        """capture(name) -> scene_id and verify(job) -> dict: the camera's, when the console has one."""
+    def __init__(self, store: AsyncStore, engine, hub: EventHub, capture=None):
+        """capture(label) -> scene_id (awaitable): the camera's, when the console has one. The
+        verification is the flight's own (execution.verification, where the console checks by looking)."""
         self.store, self.engine, self.hub = store, engine, hub
-        self.capture, self.verify = capture, verify
+        self.capture = capture
         self._runs: dict[str, asyncio.Task] = {}
 
     @staticmethod
@@ -141,9 +142,12 @@ class TaskRunner:
         job = await self._wait_job(task, i, job["id"])
         st = task["steps"][i]
         st.update(job_state=job["state"], finished_at=time.time(), message=job.get("message"))
-        if job["state"] == "done" and self.verify is not None:
-            st["verification"] = await self.verify(job)
         st["state"] = {"done": "done", "aborted": "aborted", "interrupted": "interrupted"}.get(job["state"], "failed")
+        ver = (job.get("execution") or {}).get("verification")
+        st["verification"] = ver
+        if st["state"] == "done" and isinstance(ver, dict) and ver.get("checked") and ver.get("seen") is False:
+            # flown, but looking afterwards did not find the object at P*: the next step would build on it
+            st.update(state="failed", message=f"flown, but the check by looking failed: {ver.get('message')}")
         return await self._save(task)
 
     async def _wait_job(self, task: dict[str, Any], i: int, job_id: str) -> dict[str, Any]:

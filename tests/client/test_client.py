@@ -94,4 +94,4 @@ def test_capture(console):
         pytest.skip("POST /api/v1/scenes/capture is not on this console yet (the camera's branch h2-cam)")
     with Client(console.base, token=TOKEN) as c:
         cap = c.capture(name="client-capture")
-        assert cap.scene and cap.scene in {s.id for s in c.scenes()}
+        assert cap.scene_id in {s.id for s in c.scenes()} and cap.scene.images["color"]
