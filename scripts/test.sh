@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole suite as independent groups run side by side (each its own pytest process and log),
 # then one summary. Groups: the pipeline and model backends, the vehicle layer against the
-# simulated vehicle, the console server, the browser tests, and PX4 SITL flights (skipped with a
+# simulated vehicle, the console server, the Python client (aermani_client), the browser tests (the MCP
+# server's included: it is answered in the page), and PX4 SITL flights (skipped with a
 # reason when ../shared/tools/px4-sitl is absent).
 #   scripts/test.sh            all groups          scripts/test.sh --fast   no flights/browser/PX4
 #   AERMANI_TEST_JOBS=N        groups at once (default 3)
@@ -13,7 +14,7 @@ mkdir -p "$OUT"
 if [ "${1:-}" = "--fast" ]; then
   GROUPS_=("pipeline:tests/pipeline" "server-api:tests/server/test_api.py tests/server/test_fuzz.py")
 else
-  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "vehicle:tests/vehicle" "server:tests/server" "e2e:tests/e2e")
+  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "vehicle:tests/vehicle" "server:tests/server" "client:tests/client" "e2e:tests/e2e")
 fi
 JOBS=${AERMANI_TEST_JOBS:-3}
 t0=$(date +%s)
