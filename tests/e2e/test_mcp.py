@@ -154,6 +154,10 @@ def test_tools_resources_and_the_plan(console):
             if "/api/v1/scenes/capture" not in paths:     # until the camera's capture route is on the console
                 no_scene = await m.call_tool("create_placement", {"instruction": "place the battery in the red bin"})
                 assert no_scene.is_error and "capture not available" in no_scene.content[0].text
+            failed = _data(await m.call_tool("create_placement", {"instruction": "place it", "scene_id": "demo-no-dot",
+                                                                 "localizer": "replay"}))
+            assert failed["state"] == "failed" and failed["why_failed"]["status"] == "no_marker"
+            assert "override_point" in failed["why_failed"]["rescue"]
             bad = await m.call_tool("get_job", {"job_id": "nope"})
             assert bad.is_error and "not_found" in bad.content[0].text
             v = _data(await m.call_tool("vehicle_status", {}))
