@@ -206,3 +206,26 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
         return await image(job_id, "overlay")
 
     return mcp
+
+
+def serve_http(mcp: MCPServer, host: str, port: int, token: str) -> None:
+    """Streamable HTTP at /mcp, every request with `Authorization: Bearer <token>`: this server
+    holds the console's operator token, so an open endpoint would hand it to any local process."""
+    import secrets
+
+    import uvicorn
+    app = mcp.streamable_http_app(host=host)
+    want = f"Bearer {token}".encode()
+
+    async def guarded(scope, receive, send):
+        if scope["type"] == "http":
+            got = dict(scope.get("headers") or []).get(b"authorization", b"")
+            if not secrets.compare_digest(got, want):
+                body = b'{"error": "send Authorization: Bearer <the token aermani-place mcp printed or AERMANI_MCP_TOKEN>"}'
+                await send({"type": "http.response.start", "status": 401,
+                            "headers": [(b"content-type", b"application/json"), (b"www-authenticate", b"Bearer")]})
+                await send({"type": "http.response.body", "body": body})
+                return
+        await app(scope, receive, send)
+
+    uvicorn.run(guarded, host=host, port=port, log_level="warning")

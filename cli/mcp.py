@@ -17,6 +17,9 @@ def register(sub) -> None:
     p.add_argument("--transport", choices=["stdio", "http"], default="stdio")
     p.add_argument("--host", default="127.0.0.1", help="--transport http: interface (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8765, help="--transport http: port (default 8765; path /mcp)")
+    p.add_argument("--http-token", default=os.environ.get("AERMANI_MCP_TOKEN"),
+                   help="--transport http: the bearer token the agent must send (default AERMANI_MCP_TOKEN; "
+                        "generated and printed when unset)")
     p.add_argument("--agent-name", default="MCP agent", help="who asks the operator, as the page shows it")
     p.add_argument("--confirm-timeout", type=float, default=300.0, metavar="S",
                    help="request_confirmation's default wait for the operator (default 300 s)")
@@ -44,7 +47,7 @@ def check_agent_confirm(console: str, token: str | None) -> str | None:
 def _mcp(args) -> int:
     import logging
 
-    from aermani_client.mcp_server import build_server
+    from aermani_client.mcp_server import build_server, serve_http
     logging.getLogger("httpx").setLevel(logging.WARNING)   # a line per request would drown the agent's log
     if args.allow_agent_confirm:
         why = check_agent_confirm(args.console, args.token)
@@ -57,6 +60,10 @@ def _mcp(args) -> int:
     if args.transport == "stdio":
         server.run("stdio")     # stdout is the protocol: everything else goes to stderr
     else:
-        print(f"aermani-place mcp: streamable HTTP on http://{args.host}:{args.port}/mcp", file=sys.stderr)
-        server.run("streamable-http", host=args.host, port=args.port)
+        import secrets
+        token = args.http_token or secrets.token_urlsafe(24)
+        shown = "" if args.http_token else f" (send 'Authorization: Bearer {token}')"
+        print(f"aermani-place mcp: streamable HTTP on http://{args.host}:{args.port}/mcp{shown}", file=sys.stderr,
+              flush=True)
+        serve_http(server, args.host, args.port, token)
     return 0

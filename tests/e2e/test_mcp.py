@@ -220,24 +220,33 @@ def test_decline_in_the_page_answers_declined(console, page_factory):
         assert c.job(job_id).execution is None
 
 
-def test_streamable_http_transport(console):
+def test_streamable_http_transport_needs_its_token(console):
+    import httpx2
+    from mcp.client.streamable_http import streamable_http_client
+
     from .conftest import _free_port
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "cli", "mcp", "--console", console.base, "--token", TOKEN,
                              "--transport", "http", "--port", str(port)], cwd=ROOT, stdin=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
+                            stderr=subprocess.PIPE, text=True, env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)})
     try:
+        line = proc.stderr.readline()          # the endpoint and the generated token
+        assert "/mcp (send 'Authorization: Bearer " in line, line
+        token = line.split("Bearer ")[1].split("'")[0]
+        url = f"http://127.0.0.1:{port}/mcp"
         t_end = time.monotonic() + 30
         while True:
             try:
-                httpx.get(f"http://127.0.0.1:{port}/mcp", timeout=2)
+                r = httpx.post(url, json={}, timeout=2)
                 break
             except httpx.TransportError:
                 assert proc.poll() is None and time.monotonic() < t_end, "the MCP HTTP server did not start"
                 time.sleep(0.2)
+        assert r.status_code == 401                # no token: nothing reaches the tools
 
         async def go():
-            async with McpClient(f"http://127.0.0.1:{port}/mcp") as m:
+            http = httpx2.AsyncClient(headers={"Authorization": f"Bearer {token}"})
+            async with McpClient(streamable_http_client(url, http_client=http)) as m:
                 assert "get_job" in {t.name for t in (await m.list_tools()).tools}
                 assert "demo-sample" in {s["scene_id"] for s in _data(await m.call_tool("list_scenes", {}))}
         in_thread(go)
