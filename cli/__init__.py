@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "cli.bench",
     "cli.models",
     "cli.serve",      # the operator console + REST API
+    "cli.capture",    # capture (a recording or live camera -> a task directory)
 ]
 
 
