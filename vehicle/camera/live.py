@@ -70,6 +70,13 @@ async def _with_pose_stream(cam, url: str, T_world_home, T_body_cam, timeout_s: 
         link = MavLink(system, target_system=await system.get_system_id())
         link.watch("ODOMETRY", buf.on_odometry)
         try:
+            # a frame exposed before the first pose arrived has none before it to interpolate from
+            t_end = asyncio.get_running_loop().time() + timeout_s
+            while not buf.samples():
+                if asyncio.get_running_loop().time() > t_end:
+                    raise CameraError(f"the vehicle on {url} sends no ODOMETRY: its pose places the camera "
+                                      "(is its pose stream enabled?)")
+                await asyncio.sleep(0.02)
             return await asyncio.to_thread(capture_scene, cam, buf, T_body_cam, grab_timeout_s=5.0, pose_wait_s=1.0)
         finally:
             await link.close()
