@@ -129,6 +129,43 @@ async def artefact(job_id: str, name: str, engine: EngineDep, scenes: ScenesDep,
     return FileResponse(path, media_type=media, headers={"Cache-Control": "no-cache"})
 
 
+@router.get("/{job_id}/record.mcap", response_class=Response,
+            responses={**responses(404), 200: {"content": {"application/octet-stream": {}},
+                                                "description": "the job's record (MCAP, foxglove JSON-schema messages)"}},
+            summary="The job's record for Foxglove: scene image, depth and cloud, edit, object clouds, P_init/P*, "
+                    "trajectory and setpoints, flown gripper (MCAP)")
+async def record_mcap(job_id: str, engine: EngineDep, scenes: ScenesDep) -> Any:
+    job = await engine.get(job_id)
+    data = await asyncio.to_thread(_record, job, engine.jobs_dir / job_id, scenes)
+    return Response(data, media_type="application/octet-stream",
+                    headers={"Content-Disposition": f'attachment; filename="job-{job_id}.mcap"'})
+
+
+def _record(job: dict, jd, scenes) -> bytes:
+    """The record's parts from what the job's artefacts hold (server/record.py writes them)."""
+    from .. import record
+    task = scenes.task(job["scene_id"])
+    f = task.scene
+    parts = record.RecordParts(job["id"], float(job["created_at"]), f.color, f.depth_m, f.intrinsics.K,
+                               f.T_world_cam, scene_points=artefacts.scene_cloud(f, max_points=60_000))
+    if (jd / "edited.png").is_file():
+        parts.edited_png = (jd / "edited.png").read_bytes()
+    plan = job.get("result") or {}
+    rev = jd / f"rev-{job.get('revision') or 0}"
+    for attr, name in (("object_points", "object_at_p_star.ply"), ("object_points_init", "object_at_x_init.ply")):
+        if (rev / name).is_file():
+            setattr(parts, attr, record.read_ply((rev / name).read_bytes()))
+    parts.p_init_world, parts.p_star_world = plan.get("p_init_world"), plan.get("p_star_world")
+    parts.trajectory = plan.get("trajectory") or []
+    ex = job.get("execution") or {}
+    if ex.get("confirmed_at") is not None:
+        parts.t_flight_s = float(ex["confirmed_at"])
+        if (jd / "flight.json").is_file():
+            fl = json.loads((jd / "flight.json").read_text())
+            parts.flown, parts.t_release_s = fl.get("flown") or [], fl.get("t_release_s")
+    return record.mcap_bytes(parts)
+
+
 def _scene_ply(scenes, scene_id: str) -> bytes:
     p, col = artefacts.scene_cloud(scenes.task(scene_id).scene)
     return artefacts.ply_bytes(p, col)
