@@ -52,7 +52,7 @@ def test_capture_recovers_each_frame_and_its_camera_pose(fmt, scene, tmp_path):
         out = tmp_path / f"task{i}"
         rc, rep = capture(src, out, "--at", t_colour - scene.colour_t[0], *flags)
         assert rc == 0, rep
-        assert rep["colour_index"] == i and abs(rep["t_s"] - t_colour) < 2e-6
+        assert abs(rep["t_s"] - t_colour) < 2e-6                 # the frame nearest --at
         assert rep["skew_ms"] == pytest.approx((scene.depth_t[i] - t_colour) * 1000, abs=2e-3)
         doc = json.loads((out / "task.json").read_text())
         colour = cv2.cvtColor(cv2.imread(str(out / "scene_color.png")), cv2.COLOR_BGR2RGB)

@@ -33,6 +33,11 @@ class Recording:
     K_depth: CameraIntrinsics | None = None
     T_colour_depth: np.ndarray | None = None   # the depth camera in the colour camera's frame
     close: Callable[[], None] = lambda: None
+    # a reader that indexes only a window of the recording around a frame (bags: reading every image
+    # to list its stamps costs a pass over the whole file): at_s -> the Recording of that window
+    narrow: Callable[[float], "Recording"] | None = None
+    t_first_s: float | None = None             # the whole recording's first / last colour stamps
+    t_last_s: float | None = None              # (None: the lists above are the whole recording)
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,9 +65,11 @@ class CapturedFrame:
 def take_frame(rec: Recording, at_s: float = 0.0, T_body_cam: np.ndarray | None = None,
                max_skew_s: float = DEFAULT_MAX_SKEW_S) -> CapturedFrame:
     """The recording's frame `at_s` seconds after its first colour frame (the nearest one)."""
+    if rec.narrow is not None:
+        rec = rec.narrow(at_s)
     depth_topic = rec.topics.get("depth", "depth")
     pose_topic = rec.topics.get("pose", "pose")
-    m = match_frame(rec.colour_times_s, rec.depth_times_s, at_s, max_skew_s, depth_topic)
+    m = match_frame(rec.colour_times_s, rec.depth_times_s, at_s, max_skew_s, depth_topic, rec.t_first_s, rec.t_last_s)
     T = pose_at(rec.poses, m.t_s, pose_topic)
     if rec.pose_frame == "body":
         if T_body_cam is None:
@@ -88,9 +95,12 @@ def take_frame(rec: Recording, at_s: float = 0.0, T_body_cam: np.ndarray | None 
                                               f"{colour.shape[1]}x{colour.shape[0]}, and the recording has no depth "
                                               "camera info (and depth->colour extrinsics) to register them: record "
                                               "the aligned depth topic or the depth camera_info and tf_static")
+    first = rec.colour_times_s[0] if rec.t_first_s is None else rec.t_first_s
+    ct = rec.colour_times_s
+    next_t = ct[m.colour_index + 1] if m.colour_index + 1 < len(ct) else None
     report = {"source": rec.path, "kind": rec.kind, "topics": dict(rec.topics), "pose_frame": rec.pose_frame,
-              "t_s": m.t_s, "at_s": float(m.t_s - rec.colour_times_s[0]), "skew_ms": round(m.skew_s * 1000, 3),
-              "colour_index": m.colour_index, "depth_index": m.depth_index, "registered": registered}
+              "t_s": m.t_s, "at_s": float(m.t_s - first), "skew_ms": round(m.skew_s * 1000, 3),
+              "next_at_s": None if next_t is None else float(next_t - first), "registered": registered}
     return CapturedFrame(colour, raw, scale, K, T, m.t_s, m.skew_s, registered, report)
 
 

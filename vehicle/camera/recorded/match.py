@@ -36,18 +36,22 @@ def nearest(times_s: np.ndarray, t_s: float) -> int:
 
 
 def match_frame(colour_times_s: Sequence[float], depth_times_s: Sequence[float], at_s: float,
-                max_skew_s: float = DEFAULT_MAX_SKEW_S, depth_topic: str = "depth") -> Match:
-    """The colour frame nearest `at_s` after the first colour frame and the depth image nearest it.
-    Both time lists ascending."""
+                max_skew_s: float = DEFAULT_MAX_SKEW_S, depth_topic: str = "depth",
+                t_first_s: float | None = None, t_last_s: float | None = None) -> Match:
+    """The colour frame nearest `at_s` after the first colour frame (t_first_s; default the first
+    listed) and the depth image nearest it. Both time lists ascending (they may be a window of the
+    recording around the frame: t_first_s / t_last_s then give the whole recording's span)."""
     ct, dt = np.asarray(colour_times_s, float), np.asarray(depth_times_s, float)
     if ct.size == 0:
         raise RecordingError("no_colour", "the recording holds no colour image")
     if dt.size == 0:
         raise RecordingError("no_depth", f"{depth_topic} holds no depth image")
-    if at_s < -0.05 or at_s > ct[-1] - ct[0] + 0.05:   # 50 ms: stamps rounded by a writer still land
+    first = ct[0] if t_first_s is None else t_first_s
+    last = ct[-1] if t_last_s is None else t_last_s
+    if at_s < -0.05 or at_s > last - first + 0.05:   # 50 ms: stamps rounded by a writer still land
         raise RecordingError("no_colour", f"--at {at_s:g} s is outside the recording's colour frames "
-                                          f"(0 to {ct[-1] - ct[0]:.3f} s after the first)")
-    i = nearest(ct, ct[0] + at_s)
+                                          f"(0 to {last - first:.3f} s after the first)")
+    i = nearest(ct, first + at_s)
     j = nearest(dt, ct[i])
     skew = float(dt[j] - ct[i])
     if abs(skew) > max_skew_s:

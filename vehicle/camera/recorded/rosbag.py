@@ -29,6 +29,11 @@ TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage", "tf/tfMessage")
 PX4 = (M.PX4_VEHICLE_ODOMETRY, "px4_msgs/VehicleOdometry")
 POSE_TYPES = ODOM + POSE + TF + PX4
 DEPTH_WORDS = ("16UC1", "32FC1", "mono16", "compressedDepth")
+WINDOW_S = 0.3         # read around the frame (bag time): 9 frames each side at 30 Hz, a pose bracket at >= 4 Hz
+
+
+def _never(_: int):
+    raise AssertionError("a bag's recording is read through its window (Recording.narrow)")
 
 
 def norm_type(t: str) -> str:
@@ -53,7 +58,9 @@ def open_bag(path: Path, topics: dict[str, str], T_world_home: np.ndarray | None
     if M.PX4_VEHICLE_ODOMETRY not in reader.typestore.fielddefs:   # a bag without its definition
         reader.typestore.register(get_types_from_msg(M.PX4_VEHICLE_ODOMETRY_MSG, M.PX4_VEHICLE_ODOMETRY))
     try:
-        return _BagIndex(reader, path, kind, topics, T_world_home, pose_frame, pose_child).recording()
+        idx = _BagIndex(reader, path, kind, topics, T_world_home, pose_frame, pose_child)
+        idx._base = idx.recording()
+        return idx._base
     except RecordingError:
         reader.close()
         raise
@@ -184,18 +191,56 @@ class _BagIndex:
         pt = self._pick("pose", [k for k, v in self.by_topic.items() if v[0].msgtype in POSE_TYPES
                                  and not k.endswith("tf_static")], "pose (Odometry, PoseStamped, TF, VehicleOdometry)",
                         "no_pose")
-        poses, pose_frame = self._poses(pt, c_frame)
-        c_idx, d_idx = self._stamps(ct), self._stamps(dt)
         topics = {"colour": ct, "depth": dt, "colour_info": ci, "pose": pt}
         if di:
             topics["depth_info"] = di
-        return Recording(str(self.path), self.kind, np.array([s for s, *_ in c_idx]), np.array([s for s, *_ in d_idx]),
-                         lambda i: self._load(ct, c_idx[i], colour=True), lambda j: self._load(dt, d_idx[j], colour=False),
-                         K_colour, poses, pose_frame, topics, K_depth, T_cd, self.r.close)
+        self.roles, self.c_frame = topics, c_frame
+        first = self._first_raw(ct)
+        if first is None:
+            raise RecordingError("no_colour", f"{ct} holds no colour image")
+        t_first, t_first_ns = first
+        self.latency_ns = t_first_ns - int(round(t_first * 1e9))     # bag (receive) time - header stamp
+        t_last = (self.r.end_time - self.latency_ns) * 1e-9
+        empty = np.zeros(0)
+        return Recording(str(self.path), self.kind, empty, empty, _never, _never, K_colour, [], "camera", topics,
+                         K_depth, T_cd, self.r.close, narrow=self.window, t_first_s=t_first, t_last_s=t_last)
+
+    def window(self, at_s: float) -> Recording:
+        """The recording around the frame `at_s` after the first colour frame: colour, depth and pose
+        messages within WINDOW_S (bag time) of it, read in one pass (a compressed chunk is opened
+        once); the whole stream of a role whose window does not hold the frame."""
+        base = self._base
+        target = base.t_first_s + at_s
+        centre_ns = int(round(target * 1e9)) + self.latency_ns
+        ct, dt, pt = self.roles["colour"], self.roles["depth"], self.roles["pose"]
+        half = int(WINDOW_S * 1e9)
+        conns = self.by_topic[ct] + self.by_topic[dt] + self.by_topic[pt]
+        got: dict[str, list] = {ct: [], dt: [], pt: []}
+        for conn, t_ns, raw in self.r.messages(connections=conns, start=centre_ns - half, stop=centre_ns + half):
+            got[conn.topic].append((conn, t_ns, raw))
+        c_idx = sorted((raw_stamp_s(raw, self.r.is2), t_ns) for _, t_ns, raw in got[ct])
+        if not c_idx or min(abs(s - target) for s, _ in c_idx) > WINDOW_S / 2:
+            c_idx = self._stamps(ct)                    # a gap in the colour stream, or a latency beyond the window
+        i = min(range(len(c_idx)), key=lambda k: abs(c_idx[k][0] - target)) if c_idx else 0
+        t_frame = c_idx[i][0] if c_idx else target
+        d_idx = sorted((raw_stamp_s(raw, self.r.is2), t_ns) for _, t_ns, raw in got[dt])
+        if not d_idx or min(abs(s - t_frame) for s, _ in d_idx) > WINDOW_S / 2:
+            d_idx = self._stamps(dt)
+        poses, frame = self._poses(pt, self.c_frame, got[pt])
+        if not poses or poses[0].t_s > t_frame or poses[-1].t_s < t_frame:
+            poses, frame = self._poses(pt, self.c_frame)  # the frame is not bracketed here: the whole stream
+        return Recording(base.path, base.kind, np.array([s for s, _ in c_idx]), np.array([s for s, _ in d_idx]),
+                         lambda k: self._load(ct, c_idx[k], colour=True), lambda k: self._load(dt, d_idx[k], colour=False),
+                         base.K_colour, poses, frame, base.topics, base.K_depth, base.T_colour_depth, base.close,
+                         t_first_s=base.t_first_s, t_last_s=base.t_last_s)
+
+    def _first_raw(self, topic: str) -> tuple[float, int] | None:
+        for _, t_ns, raw in self._msgs(topic):
+            return raw_stamp_s(raw, self.r.is2), t_ns
+        return None
 
     def _stamps(self, topic: str) -> list[tuple[float, int]]:
-        out = [(raw_stamp_s(raw, self.r.is2), t_ns) for _, t_ns, raw in self._msgs(topic)]
-        return sorted(out)
+        return sorted((raw_stamp_s(raw, self.r.is2), t_ns) for _, t_ns, raw in self._msgs(topic))
 
     def _load(self, topic: str, entry: tuple[float, int], colour: bool):
         stamp, t_ns = entry
@@ -227,10 +272,11 @@ class _BagIndex:
                 return np.linalg.inv(T_ab) @ edges[(a, child)]
         return None
 
-    def _poses(self, topic: str, camera_frame: str):
+    def _poses(self, topic: str, camera_frame: str, msgs: list | None = None):
+        """The pose samples of `msgs` (conn, t_ns, raw), else of the whole topic, and whose pose they are."""
         mtype = self._type(topic)
         out, children = [], set()
-        for conn, _, raw in self._msgs(topic):
+        for conn, _, raw in (self._msgs(topic) if msgs is None else msgs):
             m = self.r.deserialize(raw, conn.msgtype)
             if mtype in ODOM:
                 children.add(m.child_frame_id)

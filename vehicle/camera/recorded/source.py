@@ -56,10 +56,9 @@ class RecordedCamera:
         return take_frame(self.recording, at_s, self.T_body_cam, self.max_skew_s)
 
     def grab(self, timeout_s: float = 2.0) -> CameraFrame:
-        ct = self.recording.colour_times_s
         cap = self.frame_at(self._next_at_s)
-        i = cap.report["colour_index"]
-        self._next_at_s = float(ct[min(i + 1, len(ct) - 1)] - ct[0])
+        if cap.report["next_at_s"] is not None:      # the last frame repeats
+            self._next_at_s = cap.report["next_at_s"]
         self._seq += 1
         return cap.camera_frame(self._seq, f"recording:{self.recording.path}")
 
