@@ -44,6 +44,7 @@ class Flaws:
     skew_s: float = 0.0                  # added to every depth stamp
     colour_encoding: str = "rgb8"        # "yuv422" = an unknown one
     depth_encoding: str = "16UC1"        # or "32FC1"
+    colour_compressed: str | None = None # "png" / "jpeg": sensor_msgs/CompressedImage colour
 
 
 @dataclass
@@ -166,8 +167,15 @@ def messages(ts, sc: Scene, pose_kind: str, fl: Flaws, ros1: bool):
     out = []
     enc = fl.colour_encoding
     for i, t in enumerate(sc.colour_t):
-        out.append(("/camera/color/image_raw", "sensor_msgs/msg/Image", t,
-                    _image(ts, t, COLOUR_FRAME, sc.colours[i], enc if enc != "yuv422" else "yuv422", ros1)))
+        if fl.colour_compressed:
+            CI = ts.types["sensor_msgs/msg/CompressedImage"]
+            ok, buf = cv2.imencode("." + fl.colour_compressed, cv2.cvtColor(sc.colours[i], cv2.COLOR_RGB2BGR))
+            out.append(("/camera/color/image_raw/compressed", "sensor_msgs/msg/CompressedImage", t,
+                        CI(header=_header(ts, t, COLOUR_FRAME, ros1), format=f"rgb8; {fl.colour_compressed} compressed bgr8",
+                           data=buf.reshape(-1))))
+        else:
+            out.append(("/camera/color/image_raw", "sensor_msgs/msg/Image", t,
+                        _image(ts, t, COLOUR_FRAME, sc.colours[i], enc, ros1)))
         if not fl.no_info:
             out.append(("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo", t,
                         _info(ts, t, COLOUR_FRAME, sc.intrinsics, ros1)))

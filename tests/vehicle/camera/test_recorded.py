@@ -79,6 +79,14 @@ def test_float_depth_keeps_its_values_at_the_chosen_scale(scene, tmp_path):
     assert np.array_equal(depth, scene.depths_raw[0])
 
 
+def test_compressed_colour_is_decoded(scene, tmp_path):
+    src = R.write_ros1(tmp_path / "r.bag", scene, "odom_camera", R.Flaws(colour_compressed="png"))
+    rc, rep = capture(src, tmp_path / "t", "--at", scene.colour_t[2] - scene.colour_t[0])
+    assert rc == 0 and rep["topics"]["colour"] == "/camera/color/image_raw/compressed", rep
+    assert rep["topics"]["colour_info"] == "/camera/color/camera_info"      # found by the image's frame id
+    assert np.array_equal(load_task(tmp_path / "t").scene.color, scene.colours[2])   # png: lossless
+
+
 def test_depth_of_another_camera_is_registered_to_colour(scene, tmp_path):
     """Depth recorded by a half-resolution camera 2 cm to the colour camera's left, with its own
     CameraInfo and the tf_static between them: captured depth lands on the colour pixels."""
@@ -146,6 +154,8 @@ BAD = {
     "truncated MCAP": (lambda d, sc: _truncate(R.write_mcap(d / "r.mcap", sc)), ["--profile", PROFILE], "truncated"),
     "truncated ROS 2 mcap bag": (lambda d, sc: _truncate(R.write_ros2(d / "r", sc, storage="mcap")),
                                  ["--profile", PROFILE], "truncated"),
+    "--at past the recording": (lambda d, sc: R.write_ros1(d / "r.bag", sc), ["--at", "5"], "no_colour"),
+    "no such --depth-topic": (lambda d, sc: R.write_ros1(d / "r.bag", sc), ["--depth-topic", "/nope"], "no_depth"),
     "body pose without T_body_cam": (lambda d, sc: R.write_ros2(d / "r", sc, "pose_body"), [], "no_extrinsics"),
     "TUM without depth.txt": (lambda d, sc: R.write_tum(d / "tum", sc, R.Flaws(no_depth=True)), ["--intrinsics", "INTR"],
                               "no_depth"),

@@ -92,10 +92,11 @@ def colour_from_compressed(fmt: str, data, topic: str = "colour") -> np.ndarray:
     import cv2
     img = cv2.imdecode(np.frombuffer(bytes(data), np.uint8), cv2.IMREAD_COLOR)
     if img is None:
-        raise RecordingError("truncated" if fmt.lower().split(";")[0].strip() in ("jpeg", "jpg", "png", "bgr8", "rgb8")
-                             else "unknown_encoding", f"{topic}: the compressed image (format {fmt!r}) does not decode")
-    rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    return rgb
+        known = any(w in fmt.lower() for w in ("jpeg", "jpg", "png"))
+        raise RecordingError("truncated" if known else "unknown_encoding",
+                             f"{topic}: the compressed image (format {fmt!r}) does not decode"
+                             + (": the message is cut short" if known else ": only jpeg and png are read"))
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 def depth_from_compressed(fmt: str, data, topic: str = "depth") -> tuple[np.ndarray, float | None]:

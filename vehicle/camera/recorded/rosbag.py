@@ -110,10 +110,9 @@ class _BagIndex:
     def _flag_topic(self, role: str) -> str | None:
         t = self.flags.get(role)
         if t is not None and t not in self.by_topic:
-            raise RecordingError(f"no_{'colour' if role.startswith('colour') else 'depth' if role.startswith('depth') else 'pose'}"
-                                 if role in ("colour", "depth", "pose") else "no_camera_info",
-                                 f"--{role.replace('_', '-')}-topic {t}: no such topic in {self.path} "
-                                 f"(it has {', '.join(sorted(self.by_topic))})")
+            reason = {"colour": "no_colour", "depth": "no_depth", "pose": "no_pose"}.get(role, "no_camera_info")
+            raise RecordingError(reason, f"--{role.replace('_', '-')}-topic {t}: no such topic in {self.path} "
+                                         f"(it has {', '.join(sorted(self.by_topic))})")
         return t
 
     # -- topics by type -------------------------------------------------------------------------
