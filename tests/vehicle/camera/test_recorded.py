@@ -206,6 +206,7 @@ def test_the_recording_is_a_camera_source_in_the_registry(scene, tmp_path):
     try:
         assert isinstance(cam, CameraSource)
         frames = [cam.grab() for _ in range(3)]
+        assert [round(p.t_s, 6) for p in cam.poses] == [round(t, 6) for t in scene.pose_t]
     finally:
         cam.close()
     assert [f.seq for f in frames] == [1, 2, 3]

@@ -38,6 +38,10 @@ class Recording:
     narrow: Callable[[float], "Recording"] | None = None
     t_first_s: float | None = None             # the whole recording's first / last colour stamps
     t_last_s: float | None = None              # (None: the lists above are the whole recording)
+    all_poses: Callable[[], list[PoseSample]] | None = None   # a windowed reader's whole pose stream
+
+    def pose_stream(self) -> list[PoseSample]:
+        return self.all_poses() if self.all_poses is not None else self.poses
 
 
 @dataclass(frozen=True, eq=False)

@@ -202,7 +202,8 @@ class _BagIndex:
         t_last = (self.r.end_time - self.latency_ns) * 1e-9
         empty = np.zeros(0)
         return Recording(str(self.path), self.kind, empty, empty, _never, _never, K_colour, [], "camera", topics,
-                         K_depth, T_cd, self.r.close, narrow=self.window, t_first_s=t_first, t_last_s=t_last)
+                         K_depth, T_cd, self.r.close, narrow=self.window, t_first_s=t_first, t_last_s=t_last,
+                         all_poses=lambda: self._poses(pt, c_frame)[0])
 
     def window(self, at_s: float) -> Recording:
         """The recording around the frame `at_s` after the first colour frame: colour, depth and pose

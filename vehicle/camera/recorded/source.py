@@ -50,7 +50,8 @@ class RecordedCamera:
 
     @property
     def poses(self) -> list[PoseSample]:
-        return self.recording.poses
+        """The recording's own pose stream (of the camera or the body: recording.pose_frame)."""
+        return self.recording.pose_stream()
 
     def frame_at(self, at_s: float) -> CapturedFrame:
         return take_frame(self.recording, at_s, self.T_body_cam, self.max_skew_s)
