@@ -50,7 +50,7 @@ class RecordParts:
 
 # --- schemas (JSON Schema of the foxglove messages used; Foxglove keys on the title) -----------
 def _obj(**props) -> dict:
-    return {"type": "object", "properties": props}
+    return {"type": "object", "properties": props, "required": list(props)}
 
 
 _TIME = _obj(sec={"type": "integer"}, nsec={"type": "integer"})
@@ -133,6 +133,7 @@ def point_cloud(t_s: float, p: np.ndarray, rgb: np.ndarray | None) -> dict:
 def _sphere_entity(t_s: float, key: str, p, rgba, label: str) -> dict:
     c = dict(zip("rgba", rgba))
     return {"timestamp": _time(t_s), "frame_id": WORLD, "id": key, "lifetime": _time(0), "frame_locked": False,
+            **{k: [] for k in ("metadata", "arrows", "cubes", "cylinders", "lines", "triangles", "models")},
             "spheres": [{"pose": _pose(p), "size": {"x": 0.03, "y": 0.03, "z": 0.03}, "color": c}],
             "texts": [{"pose": _pose(np.asarray(p, float) + [0, 0, 0.05]), "billboard": True, "font_size": 14.0,
                        "scale_invariant": True, "color": c, "text": label}]}
@@ -142,9 +143,10 @@ def messages(r: RecordParts) -> list[tuple[str, str, float, dict]]:
     """(topic, schema, t_s, message) of everything the job holds."""
     t = r.t_scene_s
     T = np.asarray(r.T_world_cam, float)
+    cam = _pose(T[:3, 3], T[:3, :3])
     out = [("/tf", "foxglove.FrameTransforms", t, {"transforms": [{
         "timestamp": _time(t), "parent_frame_id": WORLD, "child_frame_id": CAMERA,
-        **dict(zip(("translation", "rotation"), _pose(T[:3, 3], T[:3, :3]).values()))}]}),
+        "translation": cam["position"], "rotation": cam["orientation"]}]}),
         ("/scene/image", "foxglove.RawImage", t, raw_image(t, r.color, "rgb8")),
         ("/scene/depth", "foxglove.RawImage", t, raw_image(t, r.depth_m.astype("<f4"), "32FC1"))]
     h, w = r.depth_m.shape

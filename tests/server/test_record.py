@@ -5,6 +5,7 @@ vehicle (its flight channels)."""
 import base64
 import json
 
+import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -29,7 +30,10 @@ def read(data: bytes):
     for schema, channel, message in r.iter_messages():
         assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
         assert json.loads(schema.data)["title"] == schema.name
-        msgs.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
+        doc = json.loads(message.data)
+        if channel.topic not in msgs:                  # each channel's messages fit its schema
+            jsonschema.validate(doc, json.loads(schema.data))
+        msgs.setdefault(channel.topic, []).append((message.log_time, doc))
     return chans, counts, msgs, summ.statistics
 
 
