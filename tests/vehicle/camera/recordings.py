@@ -45,6 +45,7 @@ class Flaws:
     colour_encoding: str = "rgb8"        # "yuv422" = an unknown one
     depth_encoding: str = "16UC1"        # or "32FC1"
     colour_compressed: str | None = None # "png" / "jpeg": sensor_msgs/CompressedImage colour
+    depth_compressed: bool = False       # compressed_depth_image_transport's "16UC1; compressedDepth png"
 
 
 @dataclass
@@ -185,6 +186,13 @@ def messages(ts, sc: Scene, pose_kind: str, fl: Flaws, ros1: bool):
             d = sc.depth_mm(i) if fl.depth_encoding == "16UC1" else sc.depth_m(i)
             if fl.depth_half_size:
                 d = cv2.resize(d, (d.shape[1] // 2, d.shape[0] // 2), interpolation=cv2.INTER_NEAREST)
+            if fl.depth_compressed:   # its 12-byte ConfigHeader (format, depthParam[2]), then the PNG
+                CI = ts.types["sensor_msgs/msg/CompressedImage"]
+                png = cv2.imencode(".png", d)[1].reshape(-1)
+                out.append(("/camera/aligned_depth_to_color/image_raw/compressedDepth", "sensor_msgs/msg/CompressedImage",
+                            t, CI(header=_header(ts, t, COLOUR_FRAME, ros1), format="16UC1; compressedDepth png",
+                                  data=np.concatenate([np.zeros(12, np.uint8), png]))))
+                continue
             out.append(("/camera/aligned_depth_to_color/image_raw", "sensor_msgs/msg/Image", t,
                         _image(ts, t, COLOUR_FRAME, d, fl.depth_encoding, ros1)))
     pose_t = sc.pose_t if not fl.pose_ends_early else [t for t in sc.pose_t if t < sc.colour_t[-2]]

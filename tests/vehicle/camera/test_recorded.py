@@ -87,6 +87,14 @@ def test_compressed_colour_is_decoded(scene, tmp_path):
     assert np.array_equal(load_task(tmp_path / "t").scene.color, scene.colours[2])   # png: lossless
 
 
+def test_compressed_depth_is_decoded(scene, tmp_path):
+    src = R.write_ros2(tmp_path / "r", scene, "tf_camera", R.Flaws(depth_compressed=True), storage="mcap")
+    rc, rep = capture(src, tmp_path / "t", "--at", scene.colour_t[1] - scene.colour_t[0])
+    assert rc == 0 and rep["topics"]["depth"].endswith("/compressedDepth"), rep
+    depth = cv2.imread(str(tmp_path / "t" / "scene_depth.png"), cv2.IMREAD_UNCHANGED)
+    assert np.array_equal(depth, scene.depth_mm(1))
+
+
 def test_depth_of_another_camera_is_registered_to_colour(scene, tmp_path):
     """Depth recorded by a half-resolution camera 2 cm to the colour camera's left, with its own
     CameraInfo and the tf_static between them: captured depth lands on the colour pixels."""
