@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.pose_stream import matrix_to_quat, pose_matrix
+from pipeline.pose_stream import matrix_to_quat
 
 # the lab example's camera: looking down, image top to the nose (vehicle/profiles/lab-mocap.example.toml)
 T_BODY_CAM = np.array([[0.0, -1.0, 0.0, 0.08], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, -0.05], [0, 0, 0, 1.0]])
@@ -294,5 +294,3 @@ def write_intrinsics(path: Path, sc: Scene) -> Path:
     path.write_text(json.dumps({**sc.intrinsics, "depth_scale": sc.depth_scale}))
     return path
 
-
-__all__ = ["pose_matrix"]

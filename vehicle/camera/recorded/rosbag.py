@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
+
 import numpy as np
 
 from pipeline.pose_stream import pose_matrix
