@@ -1,7 +1,9 @@
 """`aermani-place capture` from a recording at 640x480: p50 / p90 / max of one capture (open the
 recording and index its topics, match colour/depth/pose, decode the two images, write the task
 directory), in process, at random --at across the recording; and the whole command as a process
-(Python start and imports included) for a few runs. Recordings are written first from the real
+(Python start and imports included) for a few runs. The first capture in a process compiles
+rosbags' type store for the recording's definitions; later ones reuse it (vehicle/camera/recorded/
+rosbag.py), as the console and a recording camera do. Wall and CPU time: the host is shared. Recordings are written first from the real
 frames of ../shared/data/rgbd-real (tests/vehicle/camera/recordings.py): a ROS 1 bag, a ROS 2 bag
 (sqlite3 and mcap storage), a bare MCAP, of --seconds at 30 Hz colour + depth and 100 Hz pose.
 
@@ -56,15 +58,17 @@ def main() -> int:
           f"{len(sc.pose_t)} poses), {a.runs} runs each, {a.cores} core(s)")
     for j, (name, (path, flags)) in enumerate(recs.items()):
         size_mb = sum(f.stat().st_size for f in ([path] if path.is_file() else path.rglob("*"))) / 1e6
-        ts = []
-        for k in range(a.runs):
+        ts, cpu = [], []
+        for k in range(a.runs + 1):               # run 0: the first in this process (type store compiled)
             out = tmp / f"out-{j}-{k}"
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             with contextlib.redirect_stdout(io.StringIO()):
                 rc = cli_main(["capture", str(path), "--at", f"{rng.uniform(0, span):.4f}", "--out", str(out), *flags,
                            "--json"])
             ts.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             assert rc == 0, f"capture from {path} failed"
+        first, ts, cpu = ts[0], ts[1:], cpu[1:]
         proc = []
         for k in range(a.process_runs):
             t0 = time.perf_counter()
@@ -72,8 +76,9 @@ def main() -> int:
                             str(tmp / f"p-{j}-{k}"), *flags], check=True, cwd=ROOT, capture_output=True,
                            env={**os.environ, "PYTHONPATH": str(ROOT)})
             proc.append(time.perf_counter() - t0)
-        print(f"  {name:34s} {size_mb:7.1f} MB   in process p50 {pct(ts, 50):6.1f} ms  p90 {pct(ts, 90):6.1f}  "
-              f"max {pct(ts, 100):6.1f}   whole command p50 {pct(proc, 50):6.0f} ms")
+        print(f"  {name:34s} {size_mb:6.0f} MB  first {first * 1000:5.0f} ms, then p50 {pct(ts, 50):5.1f} ms "
+              f"(CPU {pct(cpu, 50):5.1f})  p90 {pct(ts, 90):5.1f}  max {pct(ts, 100):5.1f}   "
+              f"whole command p50 {pct(proc, 50):5.0f} ms")
     import shutil
     shutil.rmtree(tmp, ignore_errors=True)
     return 0

@@ -9,6 +9,7 @@ colour_info, depth_info, pose; `pose_child` for TF). Stamps are the messages' he
 timestamp_sample), read straight off the serialized bytes so an image is decoded only when taken."""
 from __future__ import annotations
 
+import functools
 import struct
 from pathlib import Path
 
@@ -27,10 +28,10 @@ INFO = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
 ODOM = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
 POSE = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/PoseStamped")
 TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage", "tf/tfMessage")
-PX4 = (M.PX4_VEHICLE_ODOMETRY, "px4_msgs/VehicleOdometry")
+PX4 = (M.PX4_VEHICLE_ODOMETRY, "px4_msgs/VehicleOdometry")   # (norm_type maps the first to the second)
 POSE_TYPES = ODOM + POSE + TF + PX4
 DEPTH_WORDS = ("16UC1", "32FC1", "mono16", "compressedDepth")
-WINDOW_S = 0.3         # read around the frame (bag time): 9 frames each side at 30 Hz, a pose bracket at >= 4 Hz
+WINDOW_S = 0.2         # read around the frame (bag time): 6 frames each side at 30 Hz, a pose bracket at >= 5 Hz
 
 
 def _never(_: int):
@@ -41,14 +42,32 @@ def norm_type(t: str) -> str:
     return t.replace("/msg/", "/")
 
 
-def open_bag(path: Path, topics: dict[str, str], T_world_home: np.ndarray | None = None,
-             pose_frame: str | None = None, pose_child: str | None = None) -> Recording:
-    from rosbags.highlevel import AnyReader
+@functools.lru_cache(maxsize=1)
+def _default_store():
+    """The types of a bag that carries no definitions (rosbag2 before Iron): Humble's, and PX4's."""
     from rosbags.typesys import Stores, get_typestore
     from rosbags.typesys.msg import get_types_from_msg
     store = get_typestore(Stores.ROS2_HUMBLE)
     store.register(get_types_from_msg(M.PX4_VEHICLE_ODOMETRY_MSG, M.PX4_VEHICLE_ODOMETRY))
+    return store
+
+
+def _cache_msg_parsing() -> None:
+    """AnyReader parses every connection's message definition on open (~40 ms for a camera bag's
+    types, a PEG parser in Python): the same text always gives the same types, so parse it once
+    per process (the console and a recording camera open recordings again and again)."""
+    import rosbags.highlevel.anyreader as ar
+    if not hasattr(ar.get_types_from_msg, "cache_info"):
+        ar.get_types_from_msg = functools.lru_cache(maxsize=512)(ar.get_types_from_msg)
+
+
+def open_bag(path: Path, topics: dict[str, str], T_world_home: np.ndarray | None = None,
+             pose_frame: str | None = None, pose_child: str | None = None) -> Recording:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys.msg import get_types_from_msg
+    store = _default_store()
     kind = "ros1" if path.suffix == ".bag" else "mcap" if path.suffix == ".mcap" else "ros2"
+    _cache_msg_parsing()
     try:
         reader = AnyReader([path], default_typestore=store)
         reader.open()
@@ -56,7 +75,9 @@ def open_bag(path: Path, topics: dict[str, str], T_world_home: np.ndarray | None
         raise RecordingError("truncated", f"cannot read {path} as a {kind} recording ({e}): the file is cut "
                                           "short or damaged (an interrupted recording: `rosbag reindex` / "
                                           "`ros2 bag reindex` / `mcap recover` it)") from None
-    if M.PX4_VEHICLE_ODOMETRY not in reader.typestore.fielddefs:   # a bag without its definition
+    _reuse_typestore(reader)
+    if any(norm_type(c.msgtype) in PX4 for c in reader.connections) and \
+            M.PX4_VEHICLE_ODOMETRY not in reader.typestore.fielddefs:   # a bag without its definition
         reader.typestore.register(get_types_from_msg(M.PX4_VEHICLE_ODOMETRY_MSG, M.PX4_VEHICLE_ODOMETRY))
     try:
         idx = _BagIndex(reader, path, kind, topics, T_world_home, pose_frame, pose_child)
@@ -69,6 +90,21 @@ def open_bag(path: Path, topics: dict[str, str], T_world_home: np.ndarray | None
         reader.close()
         raise RecordingError("truncated", f"reading {path} failed ({type(e).__name__}: {e}): the file is cut "
                                           "short or damaged") from None
+
+
+_TYPESTORES: dict[tuple, object] = {}     # message definitions -> a type store whose (de)serializers are compiled
+
+
+def _reuse_typestore(reader) -> None:
+    """rosbags compiles a deserializer per type and type store on first use (~50-70 ms for a bag's
+    types); a recording with the same definitions as one read before reuses that store."""
+    key = (reader.is2, tuple(sorted({(c.msgtype, c.msgdef.data) for c in reader.connections})))
+    if key in _TYPESTORES:
+        reader.typestore = _TYPESTORES[key]
+        return
+    if len(_TYPESTORES) >= 8:
+        _TYPESTORES.pop(next(iter(_TYPESTORES)))
+    _TYPESTORES[key] = reader.typestore
 
 
 def raw_stamp_s(raw: bytes, is2: bool) -> float:
