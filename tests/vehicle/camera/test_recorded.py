@@ -140,7 +140,7 @@ def _write_two_camera_bag(path, sc, Kd, T_cd):
 
 
 def _truncate(path: Path) -> Path:
-    f = next(path.glob("*.mcap")) if path.is_dir() else path
+    f = next(p for p in path.iterdir() if p.suffix in (".mcap", ".db3")) if path.is_dir() else path
     data = f.read_bytes()
     f.write_bytes(data[: len(data) // 2])
     return path
@@ -164,6 +164,7 @@ BAD = {
                                  ["--profile", PROFILE], "truncated"),
     "--at past the recording": (lambda d, sc: R.write_ros1(d / "r.bag", sc), ["--at", "5"], "no_colour"),
     "no such --depth-topic": (lambda d, sc: R.write_ros1(d / "r.bag", sc), ["--depth-topic", "/nope"], "no_depth"),
+    "truncated ROS 2 sqlite3 bag": (lambda d, sc: _truncate(R.write_ros2(d / "r", sc, "tf_camera")), [], "truncated"),
     "body pose without T_body_cam": (lambda d, sc: R.write_ros2(d / "r", sc, "pose_body"), [], "no_extrinsics"),
     "TUM without depth.txt": (lambda d, sc: R.write_tum(d / "tum", sc, R.Flaws(no_depth=True)), ["--intrinsics", "INTR"],
                               "no_depth"),
