@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "cli.models",
     "cli.serve",      # the operator console + REST API
     "cli.mcp",        # the MCP tool server for agents
+    "cli.capture",    # capture (a recording or live camera -> a task directory)
 ]
 
 
