@@ -16,7 +16,8 @@ from .localize.click import validate_pixel
 from .localize.marker import MarkerConfig, MarkerDetection, detect_marker
 from .objects import ObjectConfig, ObjectGeometry, object_geometry
 from .plan import Plan, PlanConfig, plan_top_down
-from .refine import Refinement, RefineConfig, refine
+from .refine import Refinement, RefineConfig
+from .refine_yaw import refine_with_yaw
 from .scene_model import HeightMap, SceneModelConfig, build_scene_model
 from .task import ObjectObservation, PlacementTask
 
@@ -83,6 +84,9 @@ class PlacementResult:
             rf = self.refinement
             doc["refinement"] = {"offset_m": r(rf.offset_m), "searched": rf.searched,
                                  "support_frac": round(rf.support_frac, 3), "message": rf.message}
+            if rf.yaw_deg is not None:   # yaw on (RefineConfig.yaw): the object's yaw at release and why
+                doc["refinement"].update(yaw_deg=round(rf.yaw_deg, 3), turn_deg=round(rf.turn_deg, 3),
+                                         yaw_reason=rf.yaw_reason)
         if self.plan is not None:
             doc.update(self.plan.trajectory.plan_json())
             doc["plan"] = {"planner": self.plan.planner, "approach_p_world": r(self.plan.approach_p_world),
@@ -118,12 +122,13 @@ class _Clock:
 def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: np.ndarray | None = None,
           config: PlaceConfig = PlaceConfig(), scene_model: HeightMap | None = None,
           start_p_world=None, localization: LocalizationResult | None = None,
-          on_stage=None, object_geom: ObjectGeometry | None = None) -> PlacementResult:
+          on_stage=None, object_geom: ObjectGeometry | None = None, instruction: str | None = None) -> PlacementResult:
     """Stages 2-6. Give exactly one of `pixel` (User-Click path), `edited` (marker path) or
     `localization` (a backend's result). Never raises for a stage failure: the result's status and
     message say what happened; bad input raises InputError. `on_stage(stage, ms)` is called as
     each stage ends (the console's progress), on the calling thread. `object_geom` is `obj`'s
-    geometry when the caller keeps it (the console: once per scene), else it is computed here."""
+    geometry when the caller keeps it (the console: once per scene), else it is computed here.
+    `instruction` can say how to turn the object (refine_yaw.yaw_preference)."""
     given = sum(x is not None for x in (pixel, edited, localization))
     if given != 1:
         raise InputError("pixel/edited", "give exactly one of a pixel, an edited image or a localization result")
@@ -164,7 +169,7 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         hm = scene_model if scene_model is not None else build_scene_model(scene, config.scene)
         res.scene_model = hm
         clock.lap("scene")
-        rf = refine(og, g.p_init_world, hm, config.refine, noise_m=g.noise_m)
+        rf = refine_with_yaw(og, g.p_init_world, hm, config.refine, noise_m=g.noise_m, instruction=instruction)
         res.refinement, res.p_star_world = rf, rf.p_star_world
         clock.lap("refine")
         # 6. plan
@@ -189,8 +194,9 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
 
 def place_with_localization(scene: RGBDFrame, obj: ObjectObservation | None, loc: LocalizationResult,
                             config: PlaceConfig = PlaceConfig(), scene_model: HeightMap | None = None,
-                            start_p_world=None) -> PlacementResult:
-    return place(scene, obj, localization=loc, config=config, scene_model=scene_model, start_p_world=start_p_world)
+                            start_p_world=None, instruction: str | None = None) -> PlacementResult:
+    return place(scene, obj, localization=loc, config=config, scene_model=scene_model, start_p_world=start_p_world,
+                 instruction=instruction)
 
 
 def config_for_task(task: PlacementTask, config: PlaceConfig = PlaceConfig()) -> PlaceConfig:
@@ -204,4 +210,4 @@ def config_for_task(task: PlacementTask, config: PlaceConfig = PlaceConfig()) ->
 def place_task(task: PlacementTask, pixel=None, edited=None, config: PlaceConfig = PlaceConfig(),
                start_p_world=None) -> PlacementResult:
     return place(task.scene, task.object, pixel=pixel, edited=edited, config=config_for_task(task, config),
-                 start_p_world=start_p_world)
+                 start_p_world=start_p_world, instruction=task.instruction)

@@ -59,6 +59,13 @@ class RefineConfig:
     occluded_band: bool = True
     occluder_clear_m: float = 0.02   # the occluding reading lies at least this far sideways of the cell
     band_clear_m: float = 0.005      # the band starts this far above the object's top resting on the marker's surface
+    # yaw (issue #23, pipeline/refine_yaw.py): turn the object when it does not fit at its held yaw;
+    # False = translation only (the behaviour before, and no yaw in the plan)
+    yaw: bool = True
+    held_yaw_deg: float = 90.0       # world (ENU) yaw the object is carried at: the executor's heading, PX4 yaw 0 = north
+    yaw_step_deg: float = 15.0       # coarse candidate turns...
+    yaw_fine_deg: float = 2.5        # ...and finer ones within yaw_fine_span_deg of where the footprint lines up
+    yaw_fine_span_deg: float = 7.5   # with the free space (coarse turns overlapping the obstacles least, the container's axis)
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,7 +77,10 @@ class Refinement:
     searched: bool              # True when the lateral search moved the point
     n_candidates: int
     message: str
-    p_object_world: np.ndarray  # the object cloud placed at P*
+    p_object_world: np.ndarray  # the object cloud placed at P* (turned by turn_deg about the base point)
+    yaw_deg: float | None = None    # world (ENU) yaw of the gripper at release; None = yaw off (not planned)
+    turn_deg: float = 0.0           # yaw_deg - the held yaw, in (-180, 180]
+    yaw_reason: str = "held"        # held | turned_to_fit | aligned_with_container | turned_and_moved | kept (instruction)
 
 
 def footprint_kernel(obj: ObjectGeometry, cell_m: float, margin_m: float) -> tuple[np.ndarray, int, int]:
@@ -300,7 +310,7 @@ def _nearest_supported(cd: _Candidates, support_top_m: np.ndarray, z_init: float
 
 
 def _no_free_point(cd: _Candidates, crop: _Crop, kernel: np.ndarray, ax: int, ay: int, sup0: float, z_init: float,
-                   tol: _Tolerances, has_unseen: bool, cell_m: float, cfg: RefineConfig) -> StageFailure:
+                   tol: _Tolerances, has_unseen: bool, cell_m: float, cfg: RefineConfig, note: str = "") -> StageFailure:
     rest0 = cd.rest_z_m[0]
     why = "lifted" if rest0 > z_init + tol.lift_m else "unsupported"
     hidden = ""
@@ -313,7 +323,7 @@ def _no_free_point(cd: _Candidates, crop: _Crop, kernel: np.ndarray, ax: int, ay
     return StageFailure(Status.NO_COLLISION_FREE_POINT,
                         f"no collision-free, supported spot for the object within {cfg.search_radius_m * 100:.0f} cm "
                         f"of the marker (at the marker it would be {why}: resting "
-                        f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0:.0%} supported){hidden} - "
+                        f"{(rest0 - z_init) * 100:+.1f} cm from P_init, {sup0:.0%} supported){hidden}{note} - "
                         "choose another point")
 
 
@@ -334,14 +344,27 @@ def _hidden_note(cd: _Candidates, rest_seen: np.ndarray, z_init: float, tol: _To
             "not see (hidden behind something nearer), so the space above it is unknown")
 
 
-def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
-           cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0) -> Refinement:
-    """noise_m: depth noise (1 sigma, metres) on the marker's surface, from the grounding stage."""
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """What refinement computes once per P_init, before any footprint is tried: the local crop and
+    its collision / support maps (the expensive visibility work), shared by every yaw tried."""
+    p_init: np.ndarray
+    crop: _Crop
+    tol: _Tolerances
+    collision_top_m: np.ndarray
+    support_top_m: np.ndarray
+    unseen_top_m: np.ndarray | None
+    band_top_m: np.ndarray | None
+    n: int                    # search radius in cells
+    cell_m: float
+
+
+def prepare(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap, cfg: RefineConfig, noise_m: float,
+            kernel: np.ndarray) -> Prepared:
+    """The crop reaches the search radius plus `kernel`'s size on each side."""
     p_init = np.asarray(p_init_world, float)
-    c = hmap.cell_m
     z_init = p_init[2]
-    kernel, ax, ay = footprint_kernel(obj, c, cfg.footprint_margin_m)
-    n = int(np.ceil(cfg.search_radius_m / c))
+    n = int(np.ceil(cfg.search_radius_m / hmap.cell_m))
     crop = _crop(hmap, p_init, n, kernel)
     tol = _tolerances(cfg, noise_m)
     if cfg.visibility and getattr(hmap, "has_visibility", False):
@@ -359,20 +382,42 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
         collision_top_m = np.where(np.isnan(unseen_top_m), collision_top_m,
                                    np.maximum(collision_top_m, unseen_top_m.astype(np.float32))).astype(np.float32)
     support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg)
-    cd = _candidates(crop, collision_top_m, support_top_m, kernel, ax, ay, n)
+    return Prepared(p_init, crop, tol, collision_top_m, support_top_m, unseen_top_m, band_top_m, n, hmap.cell_m)
 
-    sup0 = _support(cd, support_top_m, np.array([0]), tol, cfg)[0]
-    _check_at_p_init(cd, crop, z_init, cfg)
-    searched = not (cd.rest_z_m[0] <= z_init + tol.lift_m and sup0 >= cfg.min_support_frac)
-    if not searched:
-        best, frac = 0, sup0
-    else:
-        found = _nearest_supported(cd, support_top_m, z_init, tol, cfg)
-        if found is None:
-            raise _no_free_point(cd, crop, kernel, ax, ay, sup0, z_init, tol, unseen_top_m is not None, c, cfg)
-        best, frac = found
-    return _result(obj, p_init, cd, crop, best, frac, searched, tol, unseen_top_m is not None, c, band_top_m,
-                   cfg.band_clear_m)
+
+def fits_at_marker(cd: _Candidates, pr: Prepared, cfg: RefineConfig) -> tuple[bool, float]:
+    """(rests at P_init - not lifted, supported -, support share there)."""
+    sup0 = _support(cd, pr.support_top_m, np.array([0]), pr.tol, cfg)[0]
+    return bool(cd.rest_z_m[0] <= pr.p_init[2] + pr.tol.lift_m and sup0 >= cfg.min_support_frac), float(sup0)
+
+
+def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
+           cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0) -> Refinement:
+    """noise_m: depth noise (1 sigma, metres) on the marker's surface, from the grounding stage.
+    The object keeps its held yaw (refine_yaw.refine_with_yaw also turns it)."""
+    kernel, ax, ay = footprint_kernel(obj, hmap.cell_m, cfg.footprint_margin_m)
+    pr = prepare(obj, p_init_world, hmap, cfg, noise_m, kernel)
+    cd = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
+    fits, sup0 = fits_at_marker(cd, pr, cfg)
+    _check_at_p_init(cd, pr.crop, pr.p_init[2], cfg)
+    if fits:
+        return result(obj, pr, cd, 0, sup0, False, cfg)
+    found = _nearest_supported(cd, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
+    if found is None:
+        raise no_free_point(pr, cd, kernel, ax, ay, sup0, cfg)
+    return result(obj, pr, cd, found[0], found[1], True, cfg)
+
+
+def no_free_point(pr: Prepared, cd: _Candidates, kernel: np.ndarray, ax: int, ay: int, sup0: float, cfg: RefineConfig,
+                  note: str = "") -> StageFailure:
+    return _no_free_point(cd, pr.crop, kernel, ax, ay, sup0, pr.p_init[2], pr.tol, pr.unseen_top_m is not None,
+                          pr.cell_m, cfg, note)
+
+
+def result(obj: ObjectGeometry, pr: Prepared, cd: _Candidates, best: int, frac: float, searched: bool,
+           cfg: RefineConfig) -> Refinement:
+    return _result(obj, pr.p_init, cd, pr.crop, best, frac, searched, pr.tol, pr.unseen_top_m is not None, pr.cell_m,
+                   pr.band_top_m, cfg.band_clear_m)
 
 
 def _band_note(cd: _Candidates, band_top_m: np.ndarray | None, i: int, z_star: float, z_band_lo: float) -> str:

@@ -55,7 +55,8 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
     sm = scenes.scene_model(scene_id, cfg.scene)
     og = scenes.object_geometry(scene_id, cfg.object)
     result = place(task.scene, task.object, pixel=req.pixel, localization=req.localization, config=cfg,
-                   scene_model=sm, start_p_world=start_p_world, on_stage=on_stage, object_geom=og)
+                   scene_model=sm, start_p_world=start_p_world, on_stage=on_stage, object_geom=og,
+                   instruction=task.instruction)
     doc = result.to_json()   # here too: the plan's JSON is CPU work
     if req.localize_ms is not None:
         doc["timings_ms"]["localize"] = round(req.localize_ms, 1)

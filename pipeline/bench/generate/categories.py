@@ -9,6 +9,7 @@ from ..shapes import half_extents_xy
 from ..textures import TEXTURE_KINDS
 from .goals import Goal, Resolver, _container_goal, _rect_region, _surface_goal
 from .layout import TARGET_COLOURS, Item, Layout
+from .orientation import ORIENTATION, build_orientation
 
 def build_direct(L: Layout, held, rng, intr: CameraIntrinsics) -> Resolver | None:
     shape, size = held[1], held[2]
@@ -242,4 +243,5 @@ def build_texture(L: Layout, held, rng, intr: CameraIntrinsics) -> Resolver | No
 
 # category -> builder(layout, held object, rng, scene intrinsics) -> Resolver | None
 BUILDERS = {"direct_surface": build_direct, "relative_positioning": build_relative,
-            "semantic_disambiguation": build_semantic, "variable_texture": build_texture}
+            "semantic_disambiguation": build_semantic, "variable_texture": build_texture,
+            ORIENTATION: build_orientation}

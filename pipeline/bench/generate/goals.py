@@ -16,6 +16,7 @@ class Goal:
     target: dict
     look_at: np.ndarray                # where the camera aims (roughly)
     must_see: list = field(default_factory=list)   # world points that must project in-image (context)
+    yaw_deg: float | None = None       # the object's long axis there (orientation tasks); None = as held
 
 
 Resolver = Callable[[np.ndarray], Goal | None]   # T_world_cam -> goal (or None: camera unsuitable)

@@ -16,14 +16,18 @@ from ..shapes import footprint_radius
 from .categories import BUILDERS
 from .config import CATEGORIES, GENERATOR_VERSION, HELD_OBJECTS, GenConfig
 from .layout import Layout
+from .orientation import GOAL_CLEARANCE_M, ORIENT_OBJECTS, ORIENTATION
 from .views import _in_image, check_goal, held_object_view, noisy_frame, sample_camera
 from .wording import instruction_text
 
-def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = None) -> PlacementTask:
+def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = None,
+                  parts_out: list | None = None) -> PlacementTask:
+    """parts_out, when given, receives the scene's true parts (the python-fcl judge's meshes)."""
     cfg = cfg or GenConfig()
     rng = np.random.default_rng([seed, index])
     intr = cfg.intrinsics()
-    held = HELD_OBJECTS[int(rng.integers(len(HELD_OBJECTS)))]
+    objects = ORIENT_OBJECTS if category == ORIENTATION else HELD_OBJECTS
+    held = objects[int(rng.integers(len(objects)))]
     name, shape, size, _ = held
     reasons: dict[str, int] = {}
     for attempt in range(cfg.layout_tries):
@@ -50,7 +54,9 @@ def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = 
                 if not _in_image(uv2, z2, cfg, 10):
                     reasons["context_out_of_image"] = reasons.get("context_out_of_image", 0) + 1
                     continue
-            why = check_goal(renderer, goal.p_gt, shape, size, T[:3, 3], cfg.clearance_m)
+            turned = goal.yaw_deg is not None
+            why = check_goal(renderer, goal.p_gt, shape, size, T[:3, 3], GOAL_CLEARANCE_M if turned else cfg.clearance_m,
+                             goal.yaw_deg)
             if why is not None:
                 reasons[why] = reasons.get(why, 0) + 1
                 continue
@@ -59,6 +65,8 @@ def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = 
             u, v = float(uv[0, 0]), float(uv[0, 1])
             d = scene.depth_m[int(round(v)), int(round(u))]
             obj = held_object_view(held, rng, cfg, intr)
+            if parts_out is not None:
+                parts_out.extend(L.parts)
             gt = {"p_world": [round(float(x), 5) for x in goal.p_gt], "pixel": [round(u, 2), round(v, 2)],
                   "region": goal.region, "target": goal.target, "object_name": name, "object_shape": shape,
                   "object_size_m": list(size), "footprint_radius_m": round(footprint_radius(shape, size), 4),
@@ -71,6 +79,9 @@ def generate_task(index: int, seed: int, category: str, cfg: GenConfig | None = 
 
 
 def _category_of(index: int, n: int) -> str:
+    """Today's 100 (n/4 per category in blocks) first; beyond 100 tasks, the rest are `orientation`."""
+    if n > 100:
+        return _category_of(index, 100) if index < 100 else ORIENTATION
     per = max(1, n // len(CATEGORIES))
     return CATEGORIES[min(index // per, len(CATEGORIES) - 1)] if n >= len(CATEGORIES) else CATEGORIES[index % len(CATEGORIES)]
 
@@ -100,7 +111,8 @@ def generate_tasks(out_dir: str | Path, n: int = 100, seed: int = 0, cfg: GenCon
     else:
         rows = [r for r in _maybe_tqdm(map(_build_and_save, jobs), progress, n, "generate")]
     index = {"generator_version": GENERATOR_VERSION, "seed": seed, "n": n,
-             "categories": {c: sum(1 for r in rows if r["category"] == c) for c in CATEGORIES},
+             "categories": {c: sum(1 for r in rows if r["category"] == c) for c in CATEGORIES}
+             | ({ORIENTATION: n_orient} if (n_orient := sum(r["category"] == ORIENTATION for r in rows)) else {}),
              "config": _cfg_dict(cfg), "tasks": [{k: r[k] for k in ("task_id", "category", "instruction")} for r in rows],
              "build_s": round(time.perf_counter() - t0, 2)}
     (out / "index.json").write_text(json.dumps(index, indent=1))

@@ -17,15 +17,19 @@ def _cast(scene: o3d.t.geometry.RaycastingScene, origins: np.ndarray, dirs: np.n
     return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
 
 
-def footprint_probe(p: np.ndarray, shape: str, size, scale: float) -> np.ndarray:
+def footprint_probe(p: np.ndarray, shape: str, size, scale: float, yaw_deg: float | None = None) -> np.ndarray:
     hx, hy = half_extents_xy(shape, size)
     offs = [(0, 0)] + [(sx * hx * scale, sy * hy * scale) for sx in (-1, 1) for sy in (-1, 1)]
+    if yaw_deg is not None:   # the footprint turned about its centre (orientation tasks)
+        c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+        offs = [(c * a - s * b, s * a + c * b) for a, b in offs]
     return np.array([[p[0] + a, p[1] + b, p[2]] for a, b in offs])
 
 
 def check_goal(renderer: SceneRenderer, p: np.ndarray, shape: str, size, eye: np.ndarray,
-               clearance_m: float) -> str | None:
-    """None if P_GT is usable from this camera, else the reason."""
+               clearance_m: float, yaw_deg: float | None = None) -> str | None:
+    """None if P_GT is usable from this camera, else the reason. yaw_deg: the object's long axis
+    there (orientation tasks; None = as held, axis-aligned)."""
     sc = renderer.scene
     height = size[2] if shape == "box" else size[1]
     # 1. collision-free with clearance: object volume samples lifted 4 mm
@@ -33,17 +37,23 @@ def check_goal(renderer: SceneRenderer, p: np.ndarray, shape: str, size, eye: np
     xs = np.linspace(-hx - clearance_m, hx + clearance_m, 6)
     ys = np.linspace(-hy - clearance_m, hy + clearance_m, 6)
     zs = np.linspace(0.006, height, 4)
-    g = np.array([[p[0] + a, p[1] + b, p[2] + c] for a in xs for b in ys for c in zs], np.float32)
+    if yaw_deg is not None:
+        cy_, sy_ = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+        g = np.array([[p[0] + cy_ * a - sy_ * b, p[1] + sy_ * a + cy_ * b, p[2] + c] for a in xs for b in ys for c in zs],
+                     np.float32)
+    else:
+        g = np.array([[p[0] + a, p[1] + b, p[2] + c] for a in xs for b in ys for c in zs], np.float32)
     dist = sc.compute_distance(o3d.core.Tensor(g)).numpy()
     if dist.min() < 0.004:
         return "collision"
     # 2. reachable from above: nothing over the footprint (+1 cm)
-    top = footprint_probe(p + [0, 0, 0.005], shape, (hx * 2 + 0.02, hy * 2 + 0.02, height) if shape == "box" else (hx + 0.01, height), 1.0)
+    top = footprint_probe(p + [0, 0, 0.005], shape, (hx * 2 + 0.02, hy * 2 + 0.02, height) if shape == "box" else (hx + 0.01, height), 1.0,
+                          yaw_deg)
     up = np.tile([0.0, 0.0, 1.0], (len(top), 1))
     if np.isfinite(_cast(sc, top, up)).any():
         return "covered"
     # 3. visible: the surface at P_GT and around it is what the camera sees
-    probes = footprint_probe(p + [0, 0, 0.002], shape, size, 0.6)
+    probes = footprint_probe(p + [0, 0, 0.002], shape, size, 0.6, yaw_deg)
     d = probes - eye
     dn = np.linalg.norm(d, axis=1)
     t = _cast(sc, np.tile(eye, (len(probes), 1)), d / dn[:, None])
