@@ -40,6 +40,8 @@ def register(sub) -> None:
     r.add_argument("--concurrency", type=int, default=8, help="model calls in flight (I/O-bound backends)")
     r.add_argument("--limit", type=int, default=None)
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--yaw", choices=("on", "off"), default="on",
+                   help="refinement may turn the object (default on); off: translation only, methods named '<localizer> (yaw off)'")
     r.set_defaults(func=_run)
 
     rp = bs.add_parser("report", help="combine report directories into one report")
@@ -111,7 +113,7 @@ def _run(args) -> int:
                 raise SystemExit("replay needs --replay-dir DIR (a folder of <task_id>.png)")
             cfg.setdefault("folder", args.replay_dir)
         spec = RunSpec(localizer=name, label=labels[i] if labels else None, config=cfg,
-                       sigma_px=args.sigma_px, seed=args.seed)
+                       sigma_px=args.sigma_px, seed=args.seed, yaw=args.yaw == "on")
         rows, meta = run_benchmark(args.tasks_dir, spec, out_dir=args.out, workers=args.workers,
                                    concurrency=args.concurrency, progress=not args.no_progress, limit=args.limit)
         save_run(args.out, rows, meta)

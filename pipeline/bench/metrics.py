@@ -5,7 +5,10 @@ Definitions (per method, over its N tasks):
 * MPS  = % of tasks whose localization returned status `ok` (for edit models: a detectable marker
          and an unaltered scene; for gt/click it is trivially 100).
 * PE   = |P* - P_GT| in cm, over the tasks that produced a P* (n_placed); mean, median, p90.
-* PS   = % of *all* N tasks with a P* and PE <= 5 cm (a failed task is a failed placement).
+* PS   = % of *all* N tasks with a P* and PE <= 5 cm (a failed task is a failed placement); for a
+         task whose region names allowed yaws (orientation) the object's long axis must be one of them too.
+* yaw error = how far (deg) the placed object's long axis is from the allowed ones (0 inside), over
+         the tasks with allowed yaws that produced a P*.
 * latency = per-task wall time of localization + the pipeline stages (ms), p50/p90/mean.
 * failures by stage from pipeline.errors.STAGE_OF_STATUS (localization/grounding/refinement/planning).
 """
@@ -72,7 +75,8 @@ def summarize(rows: Iterable[dict[str, Any]], ps_threshold_cm: float = PS_THRESH
     n = len(rows)
     loc_ok = sum(1 for r in rows if r.get("loc_status") == "ok")
     pes = [r["pe_cm"] for r in rows if r.get("pe_cm") is not None]
-    ps = sum(1 for r in rows if r.get("pe_cm") is not None and r["pe_cm"] <= ps_threshold_cm)
+    ps = sum(1 for r in rows if r.get("pe_cm") is not None and r["pe_cm"] <= ps_threshold_cm and r.get("yaw_ok", True))
+    yaw_errs = [r["yaw_err_deg"] for r in rows if r.get("yaw_err_deg") is not None]
     regs = [r.get("in_region") for r in rows if r.get("in_region") is not None]
     status_counts = Counter(r["status"] for r in rows)
     failures = Counter(stage_of(r["status"]) for r in rows if r["status"] != "ok")
@@ -90,6 +94,9 @@ def summarize(rows: Iterable[dict[str, Any]], ps_threshold_cm: float = PS_THRESH
         "ps": _pct(ps, n), "ps_threshold_cm": ps_threshold_cm,
         "in_region_pct": _pct(sum(bool(x) for x in regs), len(regs)) if regs else None,
         "latency_ms": lat, "latency_ms_p50": lat.get("total", {}).get("p50"),
+        **({"yaw_err_mean_deg": round(float(np.mean(yaw_errs)), 3), "yaw_err_max_deg": round(float(np.max(yaw_errs)), 3),
+            "yaw_ok_pct": _pct(sum(bool(r.get("yaw_ok")) for r in rows if "yaw_ok" in r), sum("yaw_ok" in r for r in rows))}
+           if yaw_errs else {}),
         "status_counts": dict(sorted(status_counts.items())),
         "failures_by_stage": {s: failures.get(s, 0) for s in FAILURE_STAGES if failures.get(s, 0)} | (
             {"unknown": failures["unknown"]} if failures.get("unknown") else {}),

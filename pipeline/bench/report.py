@@ -18,7 +18,8 @@ from .metrics import FAILURE_STAGES, LATENCY_STAGES, PS_THRESHOLD_CM, by_categor
 from .svg import cdf_chart, grouped_bars
 
 CATEGORY_SHORT = {"direct_surface": "Direct Surface", "relative_positioning": "Relative Positioning",
-                  "semantic_disambiguation": "Semantic Disambiguation", "variable_texture": "Variable Texture"}
+                  "semantic_disambiguation": "Semantic Disambiguation", "variable_texture": "Variable Texture",
+                  "orientation": "Orientation"}
 
 # The paper's table, for reference only (not measured here).
 PAPER_TABLE = [
@@ -121,6 +122,7 @@ def render_markdown(runs: dict[str, dict], full: dict, title: str) -> str:
         for c in cats:
             s = v["by_category"].get(c)
             cells.append("-" if s is None else f"{_f(s['pe_mean_cm'])} / {_f(s['ps'], 0)}" + (
+                "" if s.get("yaw_err_mean_deg") is None else f" (yaw err {_f(s['yaw_err_mean_deg'], 1)} deg)") + (
                 "" if v["meta"].get("localizer") in BENCH_LOCALIZERS else f" (MPS {_f(s['mps'], 0)})"))
         L.append(f"| {name} | " + " | ".join(cells) + " |")
     L += ["", "## Stage-wise failure breakdown", "",
@@ -145,7 +147,8 @@ def render_markdown(runs: dict[str, dict], full: dict, title: str) -> str:
     L += [f"| {a} | {b} | {c} | {d} | {e} |" for a, b, c, d, e in PAPER_TABLE]
     L += ["", "Definitions: MPS = % of tasks whose localization returned `ok` (a detectable marker and an "
           "unaltered scene); PE = |P* - P_GT| (cm), P* the refined object base point, P_GT where its base should "
-          f"rest; PS = % of all tasks with PE <= {PS_THRESHOLD_CM:g} cm. Failures are attributed to a stage with "
+          f"rest; PS = % of all tasks with PE <= {PS_THRESHOLD_CM:g} cm (orientation tasks: and the object's long axis "
+          "in the allowed directions; yaw err = degrees from them, mean over placed tasks). Failures are attributed to a stage with "
           "pipeline.errors.STAGE_OF_STATUS.", ""]
     return "\n".join(L)
 

@@ -25,6 +25,7 @@ from ..errors import InputError, Status
 from ..localize.base import LocalizationResult
 from ..task import TASK_FILE, PlacementTask, load_task
 from .localizers import GTLocalizer, SimClickLocalizer
+from .generate.orientation import axis_error_deg
 from .metrics import in_region, pe_cm
 
 LOCAL_LOCALIZERS = ("gt", "click", "replay")
@@ -37,10 +38,11 @@ class RunSpec:
     config: dict[str, Any] = field(default_factory=dict)   # backend kwargs (replay: folder=...)
     sigma_px: float = 3.0                            # click
     seed: int = 0                                    # click
+    yaw: bool = True                                 # refinement may turn the object (RefineConfig.yaw)
 
     @property
     def name(self) -> str:
-        return self.label or self.localizer
+        return self.label or (self.localizer if self.yaw else f"{self.localizer} (yaw off)")
 
 
 def list_tasks(tasks_dir: str | Path) -> list[Path]:
@@ -110,12 +112,30 @@ def score(task: PlacementTask, loc: LocalizationResult, res, method: str) -> dic
         "in_region": in_region(p_star, gt.get("region")),
         "timings_ms": {k: round(float(v), 3) for k, v in timings.items()},
         "camera": gt.get("camera"),
-    }
+    } | yaw_fields(res, gt.get("region"))
 
 
-def _place(task: PlacementTask, loc: LocalizationResult):
-    from ..place import config_for_task, place_with_localization
-    return place_with_localization(task.scene, task.object, loc, config=config_for_task(task))
+def yaw_fields(res, region: dict | None) -> dict[str, Any]:
+    """The row's yaw columns, for a task whose region names allowed yaws (the orientation category)."""
+    if not region or "allowed_axis_deg" not in region:
+        return {}
+    rf = None if res is None else res.refinement
+    if rf is None:
+        return {"yaw_deg": None, "turn_deg": None, "object_axis_deg": None, "yaw_err_deg": None, "yaw_ok": False}
+    turn = float(rf.turn_deg)
+    axis = (float(region.get("object_axis_held_deg", 0.0)) + turn) % 180.0
+    return {"yaw_deg": None if rf.yaw_deg is None else round(float(rf.yaw_deg), 3), "turn_deg": round(turn, 3),
+            "object_axis_deg": round(axis, 3), "yaw_err_deg": round(axis_error_deg(axis, region["allowed_axis_deg"]), 3),
+            "axis_dev_deg": round(abs((axis - float(region["axis_deg"]) + 90.0) % 180.0 - 90.0), 3),
+            "yaw_ok": axis_error_deg(axis, region["allowed_axis_deg"]) == 0.0}
+
+
+def _place(task: PlacementTask, loc: LocalizationResult, yaw: bool = True):
+    from dataclasses import replace
+    from ..place import PlaceConfig, config_for_task, place_with_localization
+    cfg = PlaceConfig() if yaw else replace(PlaceConfig(), refine=replace(PlaceConfig().refine, yaw=False))
+    return place_with_localization(task.scene, task.object, loc, config=config_for_task(task, cfg),
+                                  instruction=task.instruction)
 
 
 def _work_local(args) -> dict:
@@ -125,15 +145,15 @@ def _work_local(args) -> dict:
         loc = localize_local(task, spec)
     except InputError as e:
         loc = LocalizationResult(None, Status.INVALID_INPUT, spec.localizer, message=str(e))
-    res = _place(task, loc)
+    res = _place(task, loc, spec.yaw)
     return score(task, loc, res, spec.name)
 
 
 def _work_place(args) -> dict:
-    task_dir, loc_doc, method = args
+    task_dir, loc_doc, method, yaw = args
     task = load_task(task_dir)
     loc = _loc_from_json(loc_doc)
-    return score(task, loc, _place(task, loc), method)
+    return score(task, loc, _place(task, loc, yaw), method)
 
 
 def _pool(workers: int) -> ProcessPoolExecutor | None:
@@ -156,7 +176,7 @@ def run_benchmark(tasks_dir: str | Path, spec: RunSpec, out_dir: str | Path | No
     meta = {"localizer": spec.localizer, "name": spec.name, "tasks_dir": str(tasks_dir), "n": len(rows),
             "wall_s": round(wall, 3), "workers": workers, "concurrency": concurrency,
             "config": {k: str(v) for k, v in spec.config.items()},
-            "sigma_px": spec.sigma_px if spec.localizer == "click" else None, "seed": spec.seed,
+            "sigma_px": spec.sigma_px if spec.localizer == "click" else None, "seed": spec.seed, "yaw": spec.yaw,
             "cpu_count": os.cpu_count(), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
     return rows, meta
 
@@ -212,7 +232,7 @@ async def _run_remote(dirs: list[Path], spec: RunSpec, out_dir, workers: int, co
             except (ImportError, InputError, OSError):
                 pass
         doc = loc.to_json()
-        args = (str(d), doc, spec.name)
+        args = (str(d), doc, spec.name, spec.yaw)
         r = await loop.run_in_executor(pool, _work_place, args) if pool else _work_place(args)
         bar.update(1)
         return r

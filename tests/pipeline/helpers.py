@@ -51,13 +51,3 @@ def fcl_objects(parts):
         objs.append(fcl.CollisionObject(m, fcl.Transform()))
     return objs
 
-
-def fcl_box_hits(objs, p_base, size, yaw_deg=0.0, shrink=0.002):
-    """Does a box object of size (sx, sy, sz) resting at p_base, its x axis at yaw_deg (world, about
-    +z), shrunk by `shrink` on every side, collide with any of objs (python-fcl)?"""
-    import fcl
-    sx, sy, sz = (float(s) - 2 * shrink for s in size)
-    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    b = fcl.CollisionObject(fcl.Box(sx, sy, sz), fcl.Transform(R, np.asarray(p_base, float) + [0, 0, size[2] / 2 + shrink]))
-    return any(fcl.collide(b, o, fcl.CollisionRequest(), fcl.CollisionResult()) for o in objs)

@@ -14,7 +14,9 @@ from pipeline.refine import RefineConfig, refine
 from pipeline.refine_yaw import _hull_rel, _period_deg, refine_with_yaw, yaw_preference
 from pipeline.scene_model import build_scene_model
 
-from .helpers import fcl_box_hits, fcl_objects, gt_pixel
+from pipeline.bench.fcl_judge import object_collides, scene_objects
+
+from .helpers import gt_pixel
 
 YAW_OFF = replace(RefineConfig(), yaw=False)
 
@@ -24,7 +26,7 @@ def corridor(request):
     parts = []
     task = generate_task(request.param, 0, "orientation", parts_out=parts)
     g = ground_pixel(task.scene, gt_pixel(task))
-    return task, g, object_geometry(task.object), build_scene_model(task.scene), fcl_objects(parts)
+    return task, g, object_geometry(task.object), build_scene_model(task.scene), scene_objects(parts)
 
 
 def _size(task):
@@ -39,9 +41,9 @@ def test_long_object_is_turned_to_fit_at_the_marker(corridor):
     assert r.yaw_reason in ("turned_to_fit", "aligned_with_container") and abs(r.turn_deg) > 30   # ...turned
     assert r.yaw_deg == pytest.approx((90.0 + r.turn_deg + 180) % 360 - 180)
     assert axis_allowed(r.turn_deg, region["allowed_axis_deg"])         # the held long axis is world x
-    assert not fcl_box_hits(objs, r.p_star_world, _size(task), r.turn_deg)
+    assert not object_collides(objs, "box", _size(task), r.p_star_world, r.turn_deg)
     # the task needs the turn: the object at its held yaw collides there
-    assert fcl_box_hits(objs, r.p_star_world, _size(task), 0.0)
+    assert object_collides(objs, "box", _size(task), r.p_star_world, 0.0)
     # the object's cloud comes turned with it
     d = r.p_object_world[:, :2] - r.p_star_world[:2]
     axis = np.degrees(np.arctan2(*np.linalg.svd(d - d.mean(0))[2][0][::-1])) % 180
@@ -84,7 +86,7 @@ def test_marker_near_the_corridor_end_turns_and_moves(corridor):
     g2 = ground_pixel(task.scene, gt_pixel(task, p_end))
     r = refine_with_yaw(og, g2.p_init_world, hm, noise_m=g2.noise_m)
     assert r.searched and r.yaw_reason == "turned_and_moved"
-    assert not fcl_box_hits(objs, r.p_star_world, _size(task), r.turn_deg)
+    assert not object_collides(objs, "box", _size(task), r.p_star_world, r.turn_deg)
 
 
 def test_held_yaw_is_kept_where_the_object_fits(sample_task):
