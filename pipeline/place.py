@@ -173,7 +173,8 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         res.refinement, res.p_star_world = rf, rf.p_star_world
         clock.lap("refine")
         # 6. plan
-        res.plan = plan_top_down(rf.p_star_world, og.height_m, hm, config.plan, start_p_world)
+        res.plan = plan_top_down(rf.p_star_world, og.height_m, hm, config.plan, start_p_world, yaw_deg=rf.yaw_deg,
+                                 start_yaw_deg=None if rf.yaw_deg is None else config.refine.held_yaw_deg)
         clock.lap("plan")
         res.message = rf.message + f"; {res.plan.planner} path, {res.plan.trajectory.duration_s:.1f} s"
         if res.plan.unseen_transit_m > 0:

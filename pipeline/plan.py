@@ -17,10 +17,14 @@ fall back to the height-map path, and then it says how much of it crosses unseen
 (`Plan.unseen_transit_m`): the vehicle must fly that stretch slowly or look first. Timing: ruckig, jerk-limited
 and time-optimal, rest to rest per straight segment with phase synchronisation (so each segment
 stays a straight line, which is what makes the descent vertical).
+
+Yaw (issue #23): when the refinement turned the object, the turn is a fourth ruckig axis of the
+transit segments (each segment takes its share of the turn by length), so it is rate-, acceleration-
+and jerk-limited and synchronised with the motion; the descent, release and climb keep the final yaw.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Synchronization
@@ -51,6 +55,10 @@ class PlanConfig:
     planner_time_s: float = 0.5
     check_step_m: float = 0.02
     max_altitude_m: float = 10.0
+    # yaw (issue #23): the gripper turns during the transit only, phase-synchronised with it
+    yaw_rate_max_dps: float = 45.0
+    yaw_acc_max_dps2: float = 90.0
+    yaw_jerk_max_dps3: float = 270.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +128,10 @@ class _SeenChecker(_Checker):
 
 
 def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: HeightMap,
-                  cfg: PlanConfig = PlanConfig(), start_p_world=None) -> Plan:
+                  cfg: PlanConfig = PlanConfig(), start_p_world=None, yaw_deg: float | None = None,
+                  start_yaw_deg: float | None = None) -> Plan:
+    """yaw_deg: the gripper's world yaw at release (refinement); start_yaw_deg: at the start (the
+    held yaw). Both None: no yaw in the trajectory."""
     p_star = np.asarray(p_star_world, float)
     start = np.asarray(cfg.start_p_world if start_p_world is None else start_p_world, float)
     if start.shape != (3,) or not np.all(np.isfinite(start)):
@@ -147,7 +158,16 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
                                                f"{cfg.clearance_m:.2f} m of the scene; move the vehicle up first")
     via, planner, unseen_m = _transit(start, approach, chk, hmap, cfg, grasp)
     transit = [start, *via, approach]
-    traj = _time_parametrize(transit, approach, release, cfg)
+    if yaw_deg is None:
+        traj = _time_parametrize(transit, approach, release, cfg)
+    else:
+        y0 = float(yaw_deg if start_yaw_deg is None else start_yaw_deg)
+        turn = (float(yaw_deg) - y0 + 180.0) % 360.0 - 180.0   # the shorter way round
+        if abs(turn) < 1e-9:   # no turn: today's timing, the yaw held throughout
+            traj = _time_parametrize(transit, approach, release, cfg)
+            traj = replace(traj, yaw_deg=np.full(len(traj.t_s), y0))
+        else:
+            traj = _time_parametrize_yaw(transit, approach, release, cfg, y0, turn)
     return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
                 release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m)
 
@@ -264,3 +284,72 @@ def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: 
                       t_release_s=float(t_release), release_p_world=release.copy(),
                       limits={"v_max": cfg.v_max, "a_max": cfg.a_max, "j_max": cfg.j_max,
                               "v_descent": cfg.v_descent, "a_descent": cfg.a_descent})
+
+
+def _segment4(otg: Ruckig, a: np.ndarray, b: np.ndarray, v: float, acc: float, jerk: float,
+              cfg: PlanConfig) -> RuckigTrajectory:
+    """A straight segment with a yaw change (fourth axis, degrees), phase-synchronised."""
+    inp = InputParameter(4)
+    inp.current_position, inp.target_position = a.tolist(), b.tolist()
+    inp.current_velocity = inp.current_acceleration = [0.0] * 4
+    inp.target_velocity = inp.target_acceleration = [0.0] * 4
+    inp.max_velocity = [v] * 3 + [cfg.yaw_rate_max_dps]
+    inp.max_acceleration = [acc] * 3 + [cfg.yaw_acc_max_dps2]
+    inp.max_jerk = [jerk] * 3 + [cfg.yaw_jerk_max_dps3]
+    inp.synchronization = Synchronization.Phase
+    tr = RuckigTrajectory(4)
+    res = otg.calculate(inp, tr)
+    if res not in (Result.Working, Result.Finished):
+        raise StageFailure(Status.PLAN_FAILED, f"time parametrisation with yaw failed ({res})")
+    return tr
+
+
+def _time_parametrize_yaw(transit: list[np.ndarray], approach: np.ndarray, release: np.ndarray, cfg: PlanConfig,
+                          yaw0_deg: float, turn_deg: float) -> Trajectory:
+    """_time_parametrize with the gripper's yaw: the turn spread over the transit segments by length
+    (an in-place turn when there is no transit), then constant through descent, release and climb."""
+    otg = Ruckig(4)
+    segs = [(a, b) for a, b in zip(transit[:-1], transit[1:]) if np.linalg.norm(b - a) > 1e-4] or [(approach, approach)]
+    lengths = np.array([np.linalg.norm(b - a) for a, b in segs])
+    shares = lengths / lengths.sum() if lengths.sum() > 0 else np.ones(len(segs)) / len(segs)
+    y_end = yaw0_deg + turn_deg
+    pieces, y = [], yaw0_deg
+    for (a, b), share in zip(segs, shares):
+        y1 = y + turn_deg * share
+        pieces.append(("transit", _segment4(otg, np.append(a, y), np.append(b, y1), cfg.v_max, cfg.a_max, cfg.j_max, cfg)))
+        y = y1
+    a3 = Ruckig(3)
+    pieces.append(("descent", _segment(a3, approach, release, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+    pieces.append(("release", cfg.release_dwell_s))
+    pieces.append(("retract", _segment(a3, release, approach, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+    ts, ps, vs, ys, phs = [], [], [], [], []
+    t0, t_release, dt = 0.0, 0.0, cfg.sample_dt_s
+    for phase, seg in pieces:
+        dur = seg if isinstance(seg, float) else seg.duration
+        if phase == "release":
+            t_release = t0
+        for k in range(max(1, int(np.ceil(dur / dt)))):
+            t = min(k * dt, dur)
+            if isinstance(seg, float):
+                p, v, yaw = release, np.zeros(3), y_end
+            else:
+                q, qd, _ = seg.at_time(t)
+                p, v = np.asarray(q[:3], float), np.asarray(qd[:3], float)
+                yaw = float(q[3]) if len(q) == 4 else y_end
+            ts.append(t0 + t)
+            ps.append(np.asarray(p, float))
+            vs.append(np.asarray(v, float))
+            ys.append(yaw)
+            phs.append(phase)
+        t0 += dur
+    ts.append(t0)
+    ps.append(approach.copy())
+    vs.append(np.zeros(3))
+    ys.append(y_end)
+    phs.append("retract")
+    return Trajectory(t_s=np.array(ts), p_world=np.array(ps), v_world=np.array(vs), phase=tuple(phs),
+                      t_release_s=float(t_release), release_p_world=release.copy(),
+                      limits={"v_max": cfg.v_max, "a_max": cfg.a_max, "j_max": cfg.j_max, "v_descent": cfg.v_descent,
+                              "a_descent": cfg.a_descent, "yaw_rate_max_dps": cfg.yaw_rate_max_dps,
+                              "yaw_acc_max_dps2": cfg.yaw_acc_max_dps2, "yaw_jerk_max_dps3": cfg.yaw_jerk_max_dps3},
+                      yaw_deg=np.array(ys))

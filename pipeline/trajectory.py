@@ -6,6 +6,10 @@ them to body setpoints (body->gripper offset) and to PX4 local NED; nothing here
 Phases, in order: transit (current position -> approach pose h_offset above the release point),
 descent (vertical), release (dwell at the release point; the gripper opens at t_release_s),
 retract (vertical climb).
+
+Yaw (issue #23): `yaw_deg`, when the plan turns the object, is the gripper's world (ENU, about +z,
+0 = world x) yaw per sample in degrees, continuous (not wrapped, so samples interpolate); it changes
+during the transit only. None: the plan says nothing about yaw (the vehicle keeps PX4 yaw 0).
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ class Trajectory:
     t_release_s: float       # the instant the gripper opens
     release_p_world: np.ndarray  # (3,) gripper position at release
     limits: dict[str, float] = field(default_factory=dict)  # v/a/j limits used (m/s, m/s^2, m/s^3)
+    yaw_deg: np.ndarray | None = None  # (N,) gripper world yaw, deg, continuous; None = not planned
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t_s, float)
@@ -52,6 +57,11 @@ class Trajectory:
             raise InputError("t_release_s", f"{self.t_release_s} lies outside the trajectory [{t[0]}, {t[-1]}]")
         for name, arr in (("t_s", t), ("p_world", p), ("v_world", v), ("release_p_world", rp)):
             object.__setattr__(self, name, arr)
+        if self.yaw_deg is not None:
+            y = np.asarray(self.yaw_deg, float)
+            if y.shape != (n,) or not np.all(np.isfinite(y)):
+                raise InputError("trajectory.yaw_deg", "must be one finite number per sample (or absent on every sample)")
+            object.__setattr__(self, "yaw_deg", y)
         object.__setattr__(self, "phase", tuple(self.phase))
 
     @property
@@ -69,16 +79,33 @@ class Trajectory:
         v = (1 - a) * self.v_world[i] + a * self.v_world[i + 1]
         return p, v, self.phase[i if a < 1.0 else i + 1]
 
+    def yaw_at(self, t: float) -> float | None:
+        """Gripper world yaw (deg) at time t (linear between samples, clamped); None when not planned."""
+        if self.yaw_deg is None:
+            return None
+        return float(np.interp(float(t), self.t_s, self.yaw_deg))
+
+    @property
+    def release_yaw_deg(self) -> float | None:
+        return self.yaw_at(self.t_release_s)
+
     def to_json(self) -> list[dict[str, Any]]:
-        return [{"t_s": round(float(t), 4), "p_world": [round(float(x), 5) for x in p],
-                 "v_world": [round(float(x), 5) for x in v], "phase": ph}
-                for t, p, v, ph in zip(self.t_s, self.p_world, self.v_world, self.phase)]
+        out = [{"t_s": round(float(t), 4), "p_world": [round(float(x), 5) for x in p],
+                "v_world": [round(float(x), 5) for x in v], "phase": ph}
+               for t, p, v, ph in zip(self.t_s, self.p_world, self.v_world, self.phase)]
+        if self.yaw_deg is not None:
+            for d, y in zip(out, self.yaw_deg):
+                d["yaw_deg"] = round(float(y), 4)
+        return out
 
     def plan_json(self) -> dict[str, Any]:
         """The trajectory fields of a PLAN.json (what `place --json` prints)."""
-        return {"trajectory": self.to_json(), "t_release_s": round(float(self.t_release_s), 4),
-                "release_p_world": [round(float(x), 5) for x in self.release_p_world],
-                "limits": dict(self.limits)}
+        doc = {"trajectory": self.to_json(), "t_release_s": round(float(self.t_release_s), 4),
+               "release_p_world": [round(float(x), 5) for x in self.release_p_world],
+               "limits": dict(self.limits)}
+        if self.yaw_deg is not None:
+            doc["release_yaw_deg"] = round(float(self.release_yaw_deg), 4)
+        return doc
 
     @classmethod
     def from_plan_json(cls, doc: dict[str, Any]) -> "Trajectory":
@@ -93,10 +120,14 @@ class Trajectory:
             pw = [[float(x) for x in p["p_world"]] for p in pts]
             vw = [[float(x) for x in p.get("v_world", [0.0, 0.0, 0.0])] for p in pts]
             ph = [str(p["phase"]) for p in pts]
+            has_yaw = [("yaw_deg" in p) for p in pts]
+            yaw = [float(p["yaw_deg"]) for p in pts] if all(has_yaw) else None
         except (KeyError, TypeError, ValueError) as e:
             raise InputError("trajectory", f"a point is malformed ({e!r}); each needs t_s, p_world [x,y,z], phase") from None
         if any(len(x) != 3 for x in pw + vw):
             raise InputError("trajectory", "p_world and v_world must have three components")
+        if yaw is None and any(has_yaw):
+            raise InputError("trajectory.yaw_deg", "is on some samples only: give it on every sample or on none")
         if "release_p_world" in doc:
             rp = doc["release_p_world"]
         else:
@@ -116,4 +147,5 @@ class Trajectory:
         except (TypeError, ValueError):
             raise InputError("release_p_world", "must be [x, y, z] and t_release_s a number") from None
         return cls(t_s=np.array(t), p_world=np.array(pw), v_world=np.array(vw), phase=tuple(ph),
-                   t_release_s=t_rel, release_p_world=np.array(rp), limits=dict(doc.get("limits") or {}))
+                   t_release_s=t_rel, release_p_world=np.array(rp), limits=dict(doc.get("limits") or {}),
+                   yaw_deg=None if yaw is None else np.array(yaw))
