@@ -32,6 +32,7 @@ class Flight:
     gripper_info: dict | None = None     # sent / in-progress / accepted times of the release command
     release_p_world: np.ndarray | None = None  # measured gripper point when the vehicle accepted the release
     release_t_s: float | None = None
+    release_yaw_world_deg: float | None = None  # measured heading (world ENU yaw) when the release was accepted
     echo: SetpointEcho = field(init=False)
 
     def __post_init__(self) -> None:

@@ -6,9 +6,11 @@ Frames:
          in the world (identity by default: home = world origin).
   ned    PX4 local NED at home: x north = home y, y east = home x, z down = -home z.
 
-Yaw is held at 0 deg (facing north) for the whole placement, so the body axes stay parallel to
-home's and the gripper offset can be applied as a fixed world vector. This module is the only place
-the ENU/NED swap and the gripper offset are applied.
+Yaw: the plan may turn the gripper (issue #23); its yaw is world ENU (about +z, 0 = world x),
+PX4's is NED (about down, 0 = north): yaw_ned = 90 deg - yaw_home_enu, with home's own yaw taken
+off first. Without a planned yaw the vehicle holds PX4 yaw 0 (facing north). The gripper sits on
+the body's vertical axis, so the gripper offset is a fixed world vector at any yaw. This module is
+the only place the ENU/NED swap and the gripper offset are applied.
 """
 from __future__ import annotations
 
@@ -59,6 +61,27 @@ def vel_ned_to_world(v_ned, T_world_home: np.ndarray | None = None) -> np.ndarra
     if T_world_home is not None:
         v = v @ T_world_home[:3, :3].T
     return v[0] if single else v
+
+
+def _home_yaw_deg(T_world_home: np.ndarray | None) -> float:
+    if T_world_home is None:
+        return 0.0
+    return float(np.degrees(np.arctan2(T_world_home[1, 0], T_world_home[0, 0])))
+
+
+def wrap_deg(a: float) -> float:
+    """Angle in [-180, 180)."""
+    return float((float(a) + 180.0) % 360.0 - 180.0)
+
+
+def yaw_world_to_ned_deg(yaw_world_deg: float, T_world_home: np.ndarray | None = None) -> float:
+    """World ENU yaw (deg) -> PX4 local NED yaw (deg, [-180, 180))."""
+    return wrap_deg(90.0 - (float(yaw_world_deg) - _home_yaw_deg(T_world_home)))
+
+
+def yaw_ned_to_world_deg(yaw_ned_deg: float, T_world_home: np.ndarray | None = None) -> float:
+    """PX4 local NED yaw (deg) -> world ENU yaw (deg, [-180, 180))."""
+    return wrap_deg(90.0 - float(yaw_ned_deg) + _home_yaw_deg(T_world_home))
 
 
 def gripper_to_body(p_gripper_world, p_body_gripper=DEFAULT_P_BODY_GRIPPER) -> np.ndarray:

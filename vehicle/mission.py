@@ -28,6 +28,14 @@ class Mission:
     release_p_world: np.ndarray  # planned gripper point at release
     p_body_gripper: np.ndarray
     t_descent_s: float | None = None  # mission time the vertical descent starts (the approach pose)
+    yaw_world_deg: np.ndarray | None = None  # (N,) the plan's gripper yaw (world ENU, deg, continuous); None = PX4 yaw 0
+    release_yaw_world_deg: float | None = None
+
+    def yaw_at(self, t: float) -> float | None:
+        """The planned world yaw (deg) at mission time t, None when the plan has no yaw."""
+        if self.yaw_world_deg is None:
+            return None
+        return float(np.interp(float(t), self.t_s, self.yaw_world_deg))
 
     @property
     def duration_s(self) -> float:
@@ -103,11 +111,12 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
     planned."""
     off = np.asarray(p_body_gripper, float)
     p_plan = gripper_to_body(plan.p_world, off)
-    ts, ps, vs, phs = [], [], [], []
+    ts, ps, vs, phs, ys = [], [], [], [], []
     t_end = 0.0
     cur = np.asarray(p_body_now_world, float)
+    y_plan = None if plan.yaw_deg is None else np.asarray(plan.yaw_deg, float)
 
-    def add(t, p, v, phase):
+    def add(t, p, v, phase, yaw=None):
         nonlocal t_end, cur
         skip = 1 if ts else 0  # a later segment's first sample repeats the previous end
         labels = [phase] * len(t) if isinstance(phase, str) else list(phase)
@@ -115,6 +124,8 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
         ps.append(p[skip:])
         vs.append(v[skip:])
         phs.extend(labels[skip:])
+        if y_plan is not None:   # before the plan: its first yaw (the held one)
+            ys.append((np.full(len(t), y_plan[0]) if yaw is None else yaw)[skip:])
         t_end = float(ts[-1][-1])
         cur = p[-1]
 
@@ -125,7 +136,7 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
         add(*straight_move(cur, p_plan[0], move_speed_m_s, move_accel_m_s2, dt_s), "approach")
     t_plan0 = t_end
     t_rel, v_plan = _stretch_transit(plan.t_s - plan.t_s[0], plan.v_world, plan.phase, transit_speed_max_m_s)
-    add(t_rel, p_plan, v_plan, plan.phase)
+    add(t_rel, p_plan, v_plan, plan.phase, y_plan)
     i_desc = [i for i, ph in enumerate(plan.phase) if ph == "descent"]
     t_descent = t_plan0 + float(t_rel[max(i_desc[0] - 1, 0)]) if i_desc else None
     t = np.concatenate(ts)
@@ -135,7 +146,8 @@ def build_mission(plan: Trajectory, p_body_now_world, landed: bool, *,
                    phase=tuple(np.array(phs, dtype=object)[keep]),
                    t_release_s=t_plan0 + float(np.interp(plan.t_release_s - plan.t_s[0], plan.t_s - plan.t_s[0], t_rel)),
                    release_p_world=np.asarray(plan.release_p_world, float), p_body_gripper=off,
-                   t_descent_s=t_descent)
+                   t_descent_s=t_descent, yaw_world_deg=None if y_plan is None else np.concatenate(ys)[keep],
+                   release_yaw_world_deg=plan.release_yaw_deg)
 
 
 def _stretch_transit(t_s: np.ndarray, v_world: np.ndarray, phase, v_max_m_s: float | None):

@@ -42,16 +42,18 @@ class MissionRun:
 
     # ------------------------------------------------------------------ what to stream
     def profile(self, t: float):
-        """(position, velocity, acceleration or None) to stream at stream time t."""
+        """(position, velocity, acceleration or None[, world yaw deg when the plan has one]) to stream
+        at stream time t."""
         tm = self.clock.mission_time(t)
         p, v, ph = self.m.sample(tm)
         self.p_plan = p
         ff = self.cfg.acceleration_feedforward
+        yaw = () if self.m.yaw_world_deg is None else (self.m.yaw_at(tm),)
         if self.clock.stopped(t):
             self.phase = self.clock.current.phase
-            return p + self.trim.trim_world, np.zeros(3), np.zeros(3) if ff else None
+            return p + self.trim.trim_world, np.zeros(3), np.zeros(3) if ff else None, *yaw
         self.phase = ph
-        return p + self.trim.trim_world, v, self.m.acceleration(tm) if ff else None
+        return p + self.trim.trim_world, v, self.m.acceleration(tm) if ff else None, *yaw
 
     def finished(self, t: float) -> bool:
         return self.clock.done and self.clock.mission_time(t) >= self.m.duration_s
@@ -108,6 +110,9 @@ class MissionRun:
             return
         fl = self.flight
         fl.release_p_world, fl.release_t_s = p_gripper, out.t_accepted_s
+        yaw_ned = getattr(self.tel, "yaw_ned_deg", None)   # the heading then (a telemetry without attitude: none)
+        if yaw_ned is not None:
+            fl.release_yaw_world_deg = frames.yaw_ned_to_world_deg(yaw_ned, self.cfg.T_world_home)
         fl.gripper_info.update({"in_progress_after_s": None if out.t_in_progress_s is None else
                                 round(out.t_in_progress_s - out.t_sent_s, 3),
                                 "accepted_after_s": round(out.t_accepted_s - out.t_sent_s, 3),

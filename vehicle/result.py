@@ -16,6 +16,8 @@ class ExecutionResult:
     message: str = ""
     release_p_world: list[float] | None = None   # measured gripper point when the gripper opened
     release_error_m: float | None = None          # vs the plan's release point
+    release_yaw_deg: float | None = None          # measured heading (world ENU yaw) when the gripper opened
+    release_yaw_error_deg: float | None = None    # vs the plan's release yaw (a plan with yaw only)
     setpoint_rate_hz: float = 0.0
     setpoint_interval_p99_ms: float = 0.0
     max_gap_ms: float = 0.0
@@ -53,7 +55,9 @@ class ExecutionResult:
                 "sent_max_gap_ms": round(self.sent_max_gap_ms, 2), "setpoints_seen_at_vehicle": self.setpoints_seen_at_vehicle,
                 "release_t_s": self.release_t_s, "gripper": self.gripper, "gates": self.gates,
                 "position_quality": self.position_quality, "pose_source": self.pose_source,
-                "vehicle_worst_gaps": self.vehicle_worst_gaps, "reboot_required": self.reboot_required}
+                "vehicle_worst_gaps": self.vehicle_worst_gaps, "reboot_required": self.reboot_required} | (
+            {} if self.release_yaw_deg is None else {"release_yaw_deg": self.release_yaw_deg,
+                                                     "release_yaw_error_deg": self.release_yaw_error_deg})
 
 
 def interval_stats(t_s: list[float]) -> tuple[float, float, float]:
@@ -105,4 +109,8 @@ def flight_result(status: VehicleStatus, message: str, flight, plan, duration_s:
     if flight.release_p_world is not None and plan is not None:
         res.release_p_world = [round(float(x), 4) for x in flight.release_p_world]
         res.release_error_m = round(float(np.linalg.norm(flight.release_p_world - plan.release_p_world)), 4)
+    y_plan = getattr(plan, "release_yaw_deg", None)
+    if flight.release_yaw_world_deg is not None and y_plan is not None:
+        res.release_yaw_deg = round(float(flight.release_yaw_world_deg), 3)
+        res.release_yaw_error_deg = round(abs((flight.release_yaw_world_deg - y_plan + 180.0) % 360.0 - 180.0), 3)
     return res

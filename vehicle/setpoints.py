@@ -17,7 +17,7 @@ from . import frames
 from .mavsdk_sync import sync_plugin
 from .px4 import MAV_FRAME_LOCAL_NED
 from .result import interval_stats, segmented_interval_stats
-from .streamer import YAW_CODE_STEP_DEG, YAW_CODES
+from .streamer import YAW_CODE_OFFSET_STEPS, YAW_CODE_STEP_DEG, YAW_CODES
 
 # send(p_body_world, v_world, seq, a_world or None): what the streamer thread calls per setpoint
 SendFn = Callable[[np.ndarray, np.ndarray, int, "np.ndarray | None"], None]
@@ -36,8 +36,9 @@ class OffboardSetpoints:
         self._sync = sync_plugin(self.plugin)  # same instance that start() checks for a setpoint
 
     def send(self, p_body_world: np.ndarray, v_world: np.ndarray, seq: int = 0,
-             a_world: np.ndarray | None = None) -> None:
-        """Runs on the streamer thread. The yaw carries the sequence code the echo is checked against."""
+             a_world: np.ndarray | None = None, yaw_world_deg: float | None = None) -> None:
+        """Runs on the streamer thread. The yaw (the plan's, in NED, or 0) carries the sequence code
+        the echo is checked against."""
         from mavsdk.asyncio.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
         sync = self._sync
         if sync is None:
@@ -45,7 +46,8 @@ class OffboardSetpoints:
         T = self.cfg.T_world_home
         n, e, d = (float(x) for x in frames.world_to_ned(p_body_world, T))
         vn, ve, vd = (float(x) for x in frames.vel_world_to_ned(v_world, T))
-        yaw_deg = (seq % YAW_CODES) * YAW_CODE_STEP_DEG
+        yaw_ned = 0.0 if yaw_world_deg is None else frames.yaw_world_to_ned_deg(yaw_world_deg, T)
+        yaw_deg = encode_yaw_deg(yaw_ned, seq)
         if a_world is None:
             sync.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, 0.0))
             return
@@ -59,15 +61,33 @@ class OffboardSetpoints:
         self.plugin.destroy()
 
 
+_QUANTUM_DEG = YAW_CODES * YAW_CODE_STEP_DEG
+
+
+def encode_yaw_deg(yaw_ned_deg: float, seq: int) -> float:
+    """The yaw (deg, NED) a setpoint is sent with: yaw_ned_deg to within 0.08 deg, carrying seq's code.
+    Yaw 0 (no planned yaw) is sent as before: the code alone (0 ... 0.07 deg)."""
+    base = round(((float(yaw_ned_deg) + 180.0) % 360.0 - 180.0) / _QUANTUM_DEG) * _QUANTUM_DEG
+    code = seq % YAW_CODES
+    if base == 0.0:
+        return code * YAW_CODE_STEP_DEG
+    if base >= 180.0:
+        base -= 360.0
+    return base + (code + YAW_CODE_OFFSET_STEPS) * YAW_CODE_STEP_DEG
+
+
 def yaw_code(yaw_rad: float | None) -> int | None:
     """The sequence code a setpoint's yaw carries, or None when the yaw is not one of ours."""
     if yaw_rad is None or not math.isfinite(yaw_rad):
         return None
-    yaw_deg = math.degrees(yaw_rad)
-    code = int(round(yaw_deg / YAW_CODE_STEP_DEG))
-    if not 0 <= code < YAW_CODES or abs(yaw_deg - code * YAW_CODE_STEP_DEG) > YAW_CODE_STEP_DEG / 4:
-        return None
-    return code
+    steps = math.degrees(yaw_rad) / YAW_CODE_STEP_DEG
+    code = int(round(steps))
+    if 0 <= code < YAW_CODES and abs(steps - code) <= 0.25:
+        return code   # no planned yaw: the code alone
+    k = int(round(steps - YAW_CODE_OFFSET_STEPS))
+    if abs(steps - YAW_CODE_OFFSET_STEPS - k) <= 0.02:   # float32 radians: ~0.0015 steps near 180 deg
+        return k % YAW_CODES
+    return None
 
 
 class SetpointEcho:

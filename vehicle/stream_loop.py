@@ -77,12 +77,14 @@ async def stream(fl: Flight, watch: FlightWatch, profile, until, period_s: float
         t = now - t0
         if until(t):
             return
-        p, v, *a = profile(t)  # a profile may add an acceleration feed-forward
+        p, v, *more = profile(t)  # a profile may add an acceleration feed-forward, then a world yaw (deg)
+        a = more[0] if more else None
+        yaw = more[1] if len(more) > 1 else None
         fl.last_setpoint = (p, v)
         if on_tick is not None:
             on_tick(t, p)
         if fl.streamer is not None:
-            fl.streamer.set_target(p, v, a[0] if a else None)
+            fl.streamer.set_target(p, v, a, yaw)
         if now - last_rate_pub >= 1.0 and len(fl.sends) > 2:
             last_rate_pub = now
             watch.publish_rate(fl, now)

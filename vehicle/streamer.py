@@ -26,6 +26,10 @@ import numpy as np
 # every setpoint is the same position (hover, gates).
 YAW_CODES = 8
 YAW_CODE_STEP_DEG = 0.01
+# A planned yaw (issue #23) is quantised to multiples of YAW_CODES steps (0.08 deg) and carries the
+# code on top, shifted by a quarter step so that no round PX4 yaw of its own (0.5 deg) reads as ours;
+# the code is the residue mod YAW_CODES (a turn of 360 deg is 36000 steps: the residue survives wrapping).
+YAW_CODE_OFFSET_STEPS = 0.25
 
 
 def next_deadline(t0_s: float, period_s: float, k: int, now_s: float) -> tuple[int, float]:
@@ -60,9 +64,9 @@ class SetpointStreamer:
         self._send = send            # send(p_body_world, v_world, seq, a_world): converts to NED and calls MAVSDK
         self.period_s = 1.0 / rate_hz
         self._lock = threading.Lock()
-        # (position, velocity, when set, acceleration feed-forward or None = not sent): one tuple under
-        # the lock, so the thread never sends one target's position with another's acceleration
-        self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic(), None)
+        # (position, velocity, when set, acceleration feed-forward or None = not sent, world yaw deg or
+        # None = PX4 yaw 0): one tuple under the lock, so the thread never mixes two targets
+        self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic(), None, None)
         self._stop = threading.Event()
         self._realtime = realtime
         self._max_extrap_s = max_extrapolation_s
@@ -79,17 +83,23 @@ class SetpointStreamer:
         self._thread.start()
         return self
 
-    def set_target(self, p_world, v_world, a_world=None) -> None:
+    def set_target(self, p_world, v_world, a_world=None, yaw_world_deg: float | None = None) -> None:
         with self._lock:
             self._target = (np.asarray(p_world, float), np.asarray(v_world, float), time.monotonic(),
-                            None if a_world is None else np.asarray(a_world, float))
+                            None if a_world is None else np.asarray(a_world, float),
+                            None if yaw_world_deg is None else float(yaw_world_deg))
 
     def target_now(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """(position extrapolated along the velocity to now, velocity, acceleration or None)."""
         with self._lock:
-            p, v, t, a = self._target
+            p, v, t, a, _ = self._target
         dt = min(max(time.monotonic() - t, 0.0), self._max_extrap_s)
         return p + v * dt, v, a
+
+    @property
+    def yaw_target_deg(self) -> float | None:
+        with self._lock:
+            return self._target[4]
 
     def stop(self) -> None:
         self._stop.set()
@@ -98,9 +108,13 @@ class SetpointStreamer:
 
     def _send_now(self) -> None:
         p, v, a = self.target_now()
+        yaw = self.yaw_target_deg
         t = time.monotonic()
         try:
-            self._send(p, v, len(self.send_times), a)
+            if yaw is None:
+                self._send(p, v, len(self.send_times), a)
+            else:
+                self._send(p, v, len(self.send_times), a, yaw)
         except Exception as e:  # noqa: BLE001 - keep the schedule; the control loop sees the errors
             self.errors.append(repr(e))
             return

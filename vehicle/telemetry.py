@@ -23,6 +23,7 @@ class Telemetry:
         self.p_body_world: np.ndarray | None = None
         self.v_world = np.zeros(3)
         self.t_position_s = -math.inf
+        self.yaw_ned_deg: float | None = None   # PX4's heading (ATTITUDE), deg
         self.armed: bool | None = None
         self.flight_mode: str | None = None
         self.landed_state: str | None = None
@@ -35,7 +36,8 @@ class Telemetry:
     def watchers(self, telemetry) -> list:
         """The coroutines that follow a MAVSDK TelemetryAsync; run each as a task."""
         return [self._watch_position(telemetry), self._watch_armed(telemetry), self._watch_mode(telemetry),
-                self._watch_landed(telemetry), self._watch_battery(telemetry), self._watch_health(telemetry)]
+                self._watch_landed(telemetry), self._watch_battery(telemetry), self._watch_health(telemetry),
+                self._watch_attitude(telemetry)]
 
     def position_fresh(self) -> bool:
         return time.monotonic() - self.t_position_s <= self.cfg.stale_telemetry_s
@@ -82,6 +84,10 @@ class Telemetry:
                 pg = frames.body_to_gripper(self.p_body_world, self.cfg.p_body_gripper)
                 self.bus.publish(PositionEvent(p_body_world=tup(self.p_body_world), p_gripper_world=tup(pg)))
                 self.bus.publish(VelocityEvent(v_world=tup(self.v_world)))
+
+    async def _watch_attitude(self, telemetry) -> None:
+        async for e in telemetry.subscribe_attitude_euler():
+            self.yaw_ned_deg = float(e.yaw_deg)
 
     async def _watch_armed(self, telemetry) -> None:
         async for armed in telemetry.subscribe_armed():

@@ -63,11 +63,14 @@ class SimWorld:
         with self._lock:
             return list(self._parts)
 
-    def add_object(self, name: str, p_base_world, size_m, color=HELD_OBJECT_COLOR) -> Part:
-        """An axis-aligned box standing on p_base_world (its bottom centre)."""
+    def add_object(self, name: str, p_base_world, size_m, color=HELD_OBJECT_COLOR, yaw_deg: float = 0.0) -> Part:
+        """A box standing on p_base_world (its bottom centre), turned yaw_deg about +z from how it was held."""
         x, y, z = (float(v) for v in p_base_world)
         sx, sy, sz = (float(v) for v in size_m)
         part = box(name, (x - sx / 2, y - sy / 2, z), (x + sx / 2, y + sy / 2, z + sz), color, role="placed")
+        if yaw_deg:
+            c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+            part.mesh.rotate(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), center=(x, y, z))
         with self._lock:
             self._parts.append(part)
             self._renderer = None   # rebuilt on the next frame (a few boxes: ~ms)
@@ -244,8 +247,8 @@ class CameraProcess:
             self._pose[0] = t_s
             self._pose[1:] = np.asarray(T_world_body, float).ravel().tolist()
 
-    def add_object(self, name: str, p_base_world, size_m) -> None:
-        self._objects.put((name, [float(v) for v in p_base_world], [float(v) for v in size_m]))
+    def add_object(self, name: str, p_base_world, size_m, yaw_deg: float = 0.0) -> None:
+        self._objects.put((name, [float(v) for v in p_base_world], [float(v) for v in size_m], float(yaw_deg)))
         with self._n_objects.get_lock():
             self._n_objects.value += 1
 
@@ -267,8 +270,8 @@ def _camera_main(conn, pose, n_objects, objects, world_name, T_body_cam, intr, n
         def true_pose():
             nonlocal added
             while added < n_objects.value:   # released before this frame: it must be in it
-                name, p, size = objects.get(timeout=2.0)
-                world.add_object(name, p, size)
+                name, p, size, yaw = objects.get(timeout=2.0)
+                world.add_object(name, p, size, yaw_deg=yaw)
                 added += 1
             with pose.get_lock():
                 v = list(pose)

@@ -31,6 +31,9 @@ class MultirotorParams:
     ki_vel_z: float = 2.0
     max_vel_xy_m_s: float = 3.0
     max_vel_z_m_s: float = 1.5
+    # heading: P on the yaw error, rate-limited (PX4 MC_YAW_P / MPC_YAWRAUTO_MAX like)
+    kp_yaw_per_s: float = 2.8
+    max_yaw_rate_dps: float = 60.0
 
 
 @dataclass
@@ -40,6 +43,7 @@ class MultirotorState:
     f_ned: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -G_M_S2]))  # specific thrust
     i_vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
     on_ground: bool = True
+    yaw_rad: float = 0.0     # NED heading
 
 
 class Multirotor:
@@ -48,8 +52,18 @@ class Multirotor:
         self.s = MultirotorState()
         self.ground_down_m = ground_down_m  # NED z of the ground under home (0 = home level)
 
-    def place(self, p_ned, on_ground: bool) -> None:
-        self.s = MultirotorState(p_ned=np.asarray(p_ned, float).copy(), on_ground=on_ground)
+    def place(self, p_ned, on_ground: bool, yaw_rad: float = 0.0) -> None:
+        self.s = MultirotorState(p_ned=np.asarray(p_ned, float).copy(), on_ground=on_ground, yaw_rad=float(yaw_rad))
+
+    def _step_yaw(self, dt_s: float, yaw_sp_rad: float | None) -> None:
+        """Turn towards the yaw setpoint the short way, at most max_yaw_rate_dps (None: hold the heading)."""
+        if yaw_sp_rad is None or not math.isfinite(yaw_sp_rad) or self.s.on_ground:
+            return
+        e = (yaw_sp_rad - self.s.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+        r_max = math.radians(self.P.max_yaw_rate_dps)
+        rate = min(max(self.P.kp_yaw_per_s * e, -r_max), r_max)
+        y = self.s.yaw_rad + rate * dt_s
+        self.s.yaw_rad = (y + math.pi) % (2 * math.pi) - math.pi
 
     def _thrust_command(self, p_sp, v_ff, a_ff=(0.0, 0.0, 0.0)) -> np.ndarray:
         P, s = self.P, self.s
@@ -78,8 +92,10 @@ class Multirotor:
         return f, e_v, saturated
 
     def step(self, dt_s: float, p_sp_ned, v_ff_ned, armed: bool, wind_ned=(0.0, 0.0, 0.0),
-             a_ff_ned=(0.0, 0.0, 0.0)) -> None:
+             a_ff_ned=(0.0, 0.0, 0.0), yaw_sp_rad: float | None = None) -> None:
         s, P = self.s, self.P
+        if armed:
+            self._step_yaw(dt_s, yaw_sp_rad)
         if not armed:
             s.v_ned[:] = 0.0
             s.i_vel[:] = 0.0
@@ -104,10 +120,12 @@ class Multirotor:
             s.on_ground = False
 
     def euler_rad(self) -> tuple[float, float, float]:
-        """Roll, pitch, yaw of the body whose z axis carries the thrust (yaw held at 0)."""
-        f = self.s.f_ned
+        """Roll, pitch, yaw of the body whose z axis carries the thrust, at its heading."""
+        f, yaw = self.s.f_ned, self.s.yaw_rad
         if f[2] > -1e-6:
-            return 0.0, 0.0, 0.0
-        pitch = math.atan2(-f[0], -f[2])
-        roll = math.atan2(f[1], math.hypot(f[0], f[2]))
-        return roll, pitch, 0.0
+            return 0.0, 0.0, yaw
+        c, s = math.cos(yaw), math.sin(yaw)
+        fx, fy = c * f[0] + s * f[1], -s * f[0] + c * f[1]   # the thrust in the heading's frame
+        pitch = math.atan2(-fx, -f[2])
+        roll = math.atan2(fy, math.hypot(fx, f[2]))
+        return roll, pitch, yaw

@@ -292,18 +292,21 @@ class SimVehicle(SimTelemetry):
         if action == mavlink.GRIPPER_ACTION_RELEASE:
             p = self.p_gripper_world()
             rest = drop(self.ground, p)
+            # the drop keeps the heading it was released at: world ENU yaw; held at PX4 yaw 0 (= 90 world)
+            yaw_world = (90.0 - math.degrees(self.body.s.yaw_rad) + 180.0) % 360.0 - 180.0
+            turn = (yaw_world - 90.0 + 180.0) % 360.0 - 180.0
             if not self.released:
                 self.released = True
                 self.n_placed += 1
                 if self.world is not None:  # the drop stays in the world: seen by the next frame, landed on by the next drop
                     name = f"placed{self.n_placed}"
-                    self.world.add_object(name, rest, self.cfg.held_object_size_m)
+                    self.world.add_object(name, rest, self.cfg.held_object_size_m, yaw_deg=turn)
                     self.ground = self.world.ground_model()
                     if self.camera is not None:
-                        self.camera.add_object(name, rest, self.cfg.held_object_size_m)
+                        self.camera.add_object(name, rest, self.cfg.held_object_size_m, yaw_deg=turn)
                 self.emit("released", instance=instance, p_gripper_world=[round(float(x), 5) for x in p],
                           v_world=[round(float(x), 4) for x in self.ned_to_world(self.body.s.v_ned) - self.ned_to_world(np.zeros(3))],
-                          rest_p_world=[round(float(x), 5) for x in rest])
+                          rest_p_world=[round(float(x), 5) for x in rest], rest_yaw_world_deg=round(yaw_world, 3))
             self.send_statustext(f"Gripper {instance} released at {p[0]:.3f} {p[1]:.3f} {p[2]:.3f}")
         elif action == px4.GRIPPER_ACTION_GRAB and self.released:
             self.released = False   # the next object is in the gripper (loaded by hand): a second placement can follow
@@ -378,9 +381,11 @@ class SimVehicle(SimTelemetry):
                 while t_phys + dt <= now and steps < 50:  # fixed-step physics, catching up on wall time
                     p_sp, v_sp = self.target()
                     a_ff = self.sp_a_ned if self.mode[0] == MAIN_OFFBOARD else np.zeros(3)
-                    if self.ramping(p_sp):
+                    ramp = self.ramping(p_sp)
+                    if ramp:
                         p_sp, v_sp, a_ff = self.body.s.p_ned.copy(), np.zeros(3), np.zeros(3)
-                    self.body.step(dt, p_sp, v_sp, self.armed, self.wind_ned(), a_ff_ned=a_ff)
+                    yaw_sp = self.sp_yaw if self.mode[0] == MAIN_OFFBOARD and not ramp else None
+                    self.body.step(dt, p_sp, v_sp, self.armed, self.wind_ned(), a_ff_ned=a_ff, yaw_sp_rad=yaw_sp)
                     self.step_estimate(dt)
                     t_phys += dt
                     steps += 1
