@@ -72,18 +72,27 @@ def _hull_rel(obj: ObjectGeometry) -> np.ndarray:
     return cv2.convexHull(rel.astype(np.float32)).reshape(-1, 2).astype(np.float64)
 
 
-def _turned_kernel(hull: np.ndarray, turn_deg: float, cell_m: float, margin_m: float) -> _Turned:
-    """The footprint kernel of the hull turned about the base point (as refine.footprint_kernel)."""
+_DISK = np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 16, endpoint=False)]) / np.cos(np.pi / 16)
+
+
+def _grown(hull: np.ndarray, margin_m: float) -> np.ndarray:
+    """The hull grown by margin_m (Minkowski sum with a circumscribed 16-gon: contains the disk at any turn)."""
+    if margin_m <= 0:
+        return hull
+    pts = (hull[:, None, :] + margin_m * _DISK[None]).reshape(-1, 2).astype(np.float32)
+    return cv2.convexHull(pts).reshape(-1, 2).astype(np.float64)
+
+
+def _turned_kernel(grown: np.ndarray, turn_deg: float, cell_m: float) -> _Turned:
+    """The footprint kernel of the grown hull turned about the base point: any cell it touches
+    (rasterised at 4x, as refine.footprint_kernel)."""
     c, s = np.cos(np.radians(turn_deg)), np.sin(np.radians(turn_deg))
-    h = hull @ np.array([[c, s], [-s, c]])
-    half = np.ceil((np.abs(h).max(axis=0) + margin_m + cell_m) / cell_m).astype(int)
+    h = grown @ np.array([[c, s], [-s, c]])
+    half = np.ceil((np.abs(h).max(axis=0) + cell_m) / cell_m).astype(int)
     kw, kh, ss = 2 * half[0] + 1, 2 * half[1] + 1, 4
     big = np.zeros((kh * ss, kw * ss), np.uint8)
-    cv2.fillConvexPoly(big, np.round((h / cell_m + half + 0.5) * ss).astype(np.int32), 1)
-    grow = int(np.ceil(margin_m / cell_m * ss))
-    if grow > 0:
-        big = cv2.dilate(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
-    k = big.reshape(kh, ss, kw, ss).max(axis=(1, 3)).astype(bool)
+    cv2.fillConvexPoly(big, np.round((h / cell_m + half + 0.5) * ss).astype(np.int32), 255)
+    k = cv2.resize(big, (kw, kh), interpolation=cv2.INTER_AREA) > 0
     if not k.any():
         k[half[1], half[0]] = True
     fy, fx = np.nonzero(k)
@@ -109,10 +118,11 @@ def _long_axis_deg(fy: np.ndarray, fx: np.ndarray) -> tuple[float, float]:
 
 def _period_deg(hull: np.ndarray, cell_m: float, cfg: RefineConfig) -> float:
     """The turn after which the footprint repeats: 360, 180, 90, or 0 (round: turning never helps)."""
-    k0 = _turned_kernel(hull, 0.0, cell_m, cfg.footprint_margin_m)
-    if _same(k0, _turned_kernel(hull, 90.0, cell_m, cfg.footprint_margin_m)):
-        return 0.0 if _same(k0, _turned_kernel(hull, 45.0, cell_m, cfg.footprint_margin_m)) else 90.0
-    return 180.0 if _same(k0, _turned_kernel(hull, 180.0, cell_m, cfg.footprint_margin_m)) else 360.0
+    g = _grown(hull, cfg.footprint_margin_m)
+    k0 = _turned_kernel(g, 0.0, cell_m)
+    if _same(k0, _turned_kernel(g, 90.0, cell_m)):
+        return 0.0 if _same(k0, _turned_kernel(g, 45.0, cell_m)) else 90.0
+    return 180.0 if _same(k0, _turned_kernel(g, 180.0, cell_m)) else 360.0
 
 
 def _in_period(t: float, period: float) -> float:
@@ -214,13 +224,22 @@ class _Trials:
     """Turned footprints and their verdict at the marker, made when first asked for."""
 
     def __init__(self, pr: Prepared, hull: np.ndarray, cfg: RefineConfig):
-        self.pr, self.hull, self.cfg = pr, hull, cfg
+        self.pr, self.cfg = pr, cfg
+        self.grown = _grown(hull, cfg.footprint_margin_m)
         self._k: dict[float, _Turned] = {}
         self._m: dict[float, tuple[_Candidates, int, bool, float]] = {}
 
+    @property
+    def long_axis_deg(self) -> float:
+        """The held footprint's long axis (deg, world x-y)."""
+        if "axis" not in self.__dict__:
+            k = self.kernel(0.0)
+            self.__dict__["axis"] = _long_axis_deg(k.fy, k.fx)[0]
+        return self.__dict__["axis"]
+
     def kernel(self, t: float) -> _Turned:
         if t not in self._k:
-            self._k[t] = _turned_kernel(self.hull, t, self.pr.cell_m, self.cfg.footprint_margin_m)
+            self._k[t] = _turned_kernel(self.grown, t, self.pr.cell_m)
         return self._k[t]
 
     def at_marker(self, t: float) -> tuple[_Candidates, int, bool, float]:
@@ -240,7 +259,7 @@ def _candidate_turns(tr: _Trials, period: float, cfg: RefineConfig, want_axis: f
     over = {t: tr.at_marker(t)[1] for t in ring}
     centres = [t for i, t in enumerate(ring) if over[t] <= over[ring[i - 1]] and over[t] <= over[ring[(i + 1) % len(ring)]]]
     if want_axis is not None:
-        obj_axis, _ = _long_axis_deg(tr.kernel(0.0).fy, tr.kernel(0.0).fx)
+        obj_axis = tr.long_axis_deg
         centres += [_in_period(want_axis - obj_axis + k * 180.0, period) for k in (0, 1)]
     out = set(coarse)
     n_fine = int(round(cfg.yaw_fine_span_deg / cfg.yaw_fine_deg))
@@ -253,9 +272,10 @@ def _candidate_turns(tr: _Trials, period: float, cfg: RefineConfig, want_axis: f
 def _fit_at_marker(tr: _Trials, turns: list[float], cfg: RefineConfig, want_axis: float | None):
     """(turn, its one-candidate set, support, reason) of the chosen turn that fits at the marker, or None."""
     if want_axis is not None:
-        def misalign(t: float) -> float:
-            a, _ = _long_axis_deg(tr.kernel(t).fy, tr.kernel(t).fx)
-            return abs(_in_period(a - want_axis, 180.0))
+        obj_axis = tr.long_axis_deg
+
+        def misalign(t: float) -> float:   # the footprint's long axis turns with it
+            return abs(_in_period(obj_axis + t - want_axis, 180.0))
         # footprint axes come from cells: alignments within a fine step are equal, the smaller turn wins
         near = sorted((t for t in turns if misalign(t) <= cfg.yaw_step_deg / 2),
                       key=lambda t: (round(misalign(t) / cfg.yaw_fine_deg), abs(t)))
