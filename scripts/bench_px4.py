@@ -17,7 +17,9 @@ Nothing of the executor's own estimate enters the release error.
     python scripts/bench_px4.py --runs 10                       # the sample task's plan
     python scripts/bench_px4.py --via console --runs 10         # the same through the console's REST API
     python scripts/bench_px4.py --runs 3 -- --placement-tolerance 0.3 --release-tolerance 0.15
-Prints one line per run and a summary; writes build/bench_px4/summary.json.
+    python scripts/bench_px4.py --runs 2 --plan YAWED_PLAN.json  # a plan that turns (issue #23): also judged by yaw
+Prints one line per run and a summary; writes build/bench_px4/summary.json. A plan with a yaw
+(release_yaw_deg) is also judged by the true heading at the release (vehicle_attitude_groundtruth).
 """
 from __future__ import annotations
 
@@ -77,8 +79,16 @@ def stop_px4(pid: int) -> None:
             time.sleep(0.1)
 
 
-def judge(ulog_path: Path, release_p_world, p_body_gripper_m: float = 0.35) -> dict:
-    """Release error by PX4's ground truth at PX4's own ACCEPTED ack of DO_GRIPPER."""
+def true_yaw_world_deg(q) -> float:
+    """World ENU yaw (deg) of a body whose FRD -> NED attitude is the quaternion q = (w, x, y, z)."""
+    w, x, y, z = q
+    yaw_ned = math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    return (90.0 - yaw_ned + 180.0) % 360.0 - 180.0
+
+
+def judge(ulog_path: Path, release_p_world, p_body_gripper_m: float = 0.35, release_yaw_deg: float | None = None) -> dict:
+    """Release error by PX4's ground truth at PX4's own ACCEPTED ack of DO_GRIPPER (and the heading's,
+    when the plan has a release yaw)."""
     from pyulog import ULog
 
     from vehicle.pose.base import geodetic_to_ned
@@ -128,9 +138,14 @@ def judge(ulog_path: Path, release_p_world, p_body_gripper_m: float = 0.35) -> d
             tt = sp["timestamp"][m]
             dxy = np.hypot(np.interp(tt, lp["timestamp"], lp["x"]) - sp["x"][m], np.interp(tt, lp["timestamp"], lp["y"]) - sp["y"][m])
             wander = round(float(np.max(dxy)), 4)
-    return {"judged": True, "release_error_m": round(float(np.linalg.norm(err)), 4),
-            "release_error_xyz_m": [round(float(v), 4) for v in err], "gripper_in_progress_acks": int(prog.size),
-            "truth_vs_setpoint_xy_max_3s_before_m": wander}
+    out = {"judged": True, "release_error_m": round(float(np.linalg.norm(err)), 4),
+           "release_error_xyz_m": [round(float(v), 4) for v in err], "gripper_in_progress_acks": int(prog.size),
+           "truth_vs_setpoint_xy_max_3s_before_m": wander}
+    if release_yaw_deg is not None:
+        yaw = true_yaw_world_deg(q)
+        out.update(release_yaw_deg=round(yaw, 3),
+                   release_yaw_error_deg=round(abs((yaw - float(release_yaw_deg) + 180.0) % 360.0 - 180.0), 3))
+    return out
 
 
 def fly_cli(args, plan: Path, wd: Path, pid: int, port: int) -> tuple[dict, dict | None, object, int, list]:
@@ -332,6 +347,8 @@ def main() -> int:
     errs = [r["truth"]["release_error_m"] for r in done if r["truth"].get("judged")]
     summary = {"runs": len(rows), "via": args.via, "done": len(done), "crashes": sum(r["crashed"] for r in rows),
                "within_3cm_by_truth": sum(e <= 0.03 for e in errs),
+               "within_3deg_by_truth": sum(r["truth"].get("release_yaw_error_deg", 99.0) <= 3.0 for r in done),
+               "truth_release_yaw_error_deg_max": max((r["truth"].get("release_yaw_error_deg") or 0.0) for r in done) if done else None,
                "truth_release_error_m": {"max": max(errs) if errs else None, "median": float(np.median(errs)) if errs else None},
                "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
                "vehicle_rate_hz_min": min((r["setpoints_at_vehicle"]["rate_hz"] or 0) for r in rows),
@@ -378,7 +395,9 @@ def one_run(args, k: int, out: Path, plan: Path, port: int, console) -> dict:
     wall = time.monotonic() - t0
     stop_px4(pid)
     logs = sorted(wd.glob("log/*/*.ulg"))
-    truth = judge(logs[-1], release_p) if logs and release_p is not None else {"judged": False, "why": "no ulog or no plan"}
+    release_yaw = json.loads(plan.read_text()).get("release_yaw_deg") if console is None else None
+    truth = (judge(logs[-1], release_p, release_yaw_deg=release_yaw) if logs and release_p is not None
+             else {"judged": False, "why": "no ulog or no plan"})
     crashed = isinstance(rc, int) and rc < 0 or rc == 139 or res.get("status") == "no_json"
     row = {"run": k, "status": res.get("status"), "rc": rc, "crashed": bool(crashed), "wall_s": round(wall, 1),
            "load_1min": round(load0, 2), "message": res.get("message"), **extra,
@@ -391,7 +410,9 @@ def one_run(args, k: int, out: Path, plan: Path, port: int, console) -> dict:
            "release_error_executor_m": res.get("release_error_m"), "gates": res.get("gates"),
            "gripper": res.get("gripper"), "vehicle_worst_gaps": res.get("vehicle_worst_gaps"), "truth": truth}
     te = truth.get("release_error_m")
+    ye = truth.get("release_yaw_error_deg")
     print(f"run {k}: {row['status']!s:<16} truth err {'-' if te is None else f'{te * 100:.1f} cm':>8}  "
+          + ("" if ye is None else f"yaw err {ye:.2f} deg  ") +
           f"vehicle {row['setpoints_at_vehicle']['rate_hz']} Hz p99 {row['setpoints_at_vehicle']['p99_ms']} ms "
           f"gap {row['setpoints_at_vehicle']['max_gap_ms']} ms | sent gap {row['setpoints_sent']['max_gap_ms']} ms | "
           f"worst {(res.get('vehicle_worst_gaps') or [{}])[0]} | "
