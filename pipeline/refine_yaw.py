@@ -175,8 +175,9 @@ def _container_axis_deg(pr: Prepared, cfg: RefineConfig) -> float | None:
 
 def refine_with_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
                     cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0,
-                    instruction: str | None = None) -> Refinement:
-    """refine.refine, turning the object when it does not fit at its held yaw (module docstring)."""
+                    instruction: str | None = None, yaw_deg: float | None = None) -> Refinement:
+    """refine.refine, turning the object when it does not fit at its held yaw (module docstring).
+    yaw_deg: the operator's world yaw (an override): that yaw only, at the marker or the nearest spot."""
     if not cfg.yaw:
         return refine(obj, p_init_world, hmap, cfg, noise_m)
     held = _held(cfg)
@@ -191,6 +192,8 @@ def refine_with_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightM
     cd0 = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
     fits0, sup0 = fits_at_marker(cd0, pr, cfg)
     _check_at_p_init(cd0, pr.crop, pr.p_init[2], cfg)
+    if yaw_deg is not None:
+        return _operator_yaw(obj, pr, cd0, (kernel, ax, ay, sup0, fits0), hull, wrap_deg(yaw_deg - cfg.held_yaw_deg), cfg)
     if fits0:
         return held(result(obj, pr, cd0, 0, sup0, False, cfg), "held")
     pref = yaw_preference(instruction)
@@ -212,6 +215,30 @@ def refine_with_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightM
     if t == 0.0:
         return held(result(obj, pr, cd0, i, frac, True, cfg), "held")
     return _turned_result(obj, pr, cd, i, frac, True, t, "turned_and_moved", cfg)
+
+
+def _operator_yaw(obj: ObjectGeometry, pr: Prepared, cd0: _Candidates, held0, hull: np.ndarray, turn: float,
+                  cfg: RefineConfig) -> Refinement:
+    """The operator's yaw: the object turned by `turn`, at the marker when it fits, else the nearest
+    supported spot at that yaw (reason "operator"); none -> no_collision_free_point."""
+    kernel, ax, ay, sup0, fits0 = held0
+    if abs(turn) < 1e-6:
+        if fits0:
+            return replace(result(obj, pr, cd0, 0, sup0, False, cfg), yaw_deg=wrap_deg(cfg.held_yaw_deg), yaw_reason="operator")
+        f = _nearest_supported(cd0, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
+        if f is None:
+            raise no_free_point(pr, cd0, kernel, ax, ay, sup0, cfg, note=" at the yaw asked for")
+        return replace(result(obj, pr, cd0, f[0], f[1], True, cfg), yaw_deg=wrap_deg(cfg.held_yaw_deg), yaw_reason="operator")
+    tr = _Trials(pr, hull, cfg)
+    cd, _, ok, sup = tr.at_marker(turn)
+    if ok:
+        return _turned_result(obj, pr, cd, 0, sup, False, turn, "operator", cfg)
+    tk = tr.kernel(turn)
+    cd = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, tk.kernel, tk.ax, tk.ay, pr.n)
+    f = _nearest_supported(cd, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
+    if f is None:
+        raise no_free_point(pr, cd0, kernel, ax, ay, sup0, cfg, note=f" turned {turn:+.0f} deg as asked")
+    return _turned_result(obj, pr, cd, f[0], f[1], True, turn, "operator", cfg)
 
 
 def _held(cfg: RefineConfig):
@@ -319,6 +346,6 @@ def _turned_result(obj: ObjectGeometry, pr: Prepared, cd: _Candidates, i: int, f
     yaw = wrap_deg(cfg.held_yaw_deg + turn_deg)
     why = {"turned_to_fit": "the smallest turn that fits there",
            "aligned_with_container": "along the container's long axis",
-           "turned_and_moved": "it fits at no yaw at the marker"}[reason]
+           "turned_and_moved": "it fits at no yaw at the marker", "operator": "the operator's yaw"}[reason]
     msg = f"turned {turn_deg:+.1f} deg (yaw {yaw:.1f} deg world, {why}); " + r.message
     return replace(r, message=msg, yaw_deg=yaw, turn_deg=wrap_deg(turn_deg), yaw_reason=reason)

@@ -118,3 +118,19 @@ def test_candidate_turns_follow_the_footprints_symmetry(xy, period):
                                         (None, None)])
 def test_instruction_words_about_turning(text, pref):
     assert yaw_preference(text) == pref
+
+
+def test_operator_yaw_is_taken_as_given(corridor):
+    task, g, og, hm, objs = corridor
+    r = refine_with_yaw(og, g.p_init_world, hm, noise_m=g.noise_m, instruction=task.instruction)
+    # the operator asks for the chosen yaw turned another 180 deg: a box fits that way too
+    want = r.yaw_deg + 180.0
+    r2 = refine_with_yaw(og, g.p_init_world, hm, noise_m=g.noise_m, yaw_deg=want)
+    assert r2.yaw_reason == "operator" and abs((r2.yaw_deg - want + 180) % 360 - 180) < 1e-6
+    assert not object_collides(objs, "box", _size(task), r2.p_star_world, r2.turn_deg)
+    try:   # across the corridor: not at the marker (outside the corridor, or nowhere)
+        r3 = refine_with_yaw(og, g.p_init_world, hm, noise_m=g.noise_m, yaw_deg=r.yaw_deg + 90.0)
+    except StageFailure:
+        return
+    assert r3.searched and np.hypot(*r3.offset_m[:2]) > 0.05
+    assert not object_collides(objs, "box", _size(task), r3.p_star_world, r3.turn_deg)
