@@ -275,9 +275,11 @@ class JobEngine:
         await asyncio.gather(t, return_exceptions=True)
         return True
 
-    async def override(self, job_id: str, pixel, via: str = "api", session: str | None = None) -> Job:
-        """Plan again from `pixel`; `via` (page, 3d, api) and the 3D view's `session` are recorded
-        with the new revision."""
+    async def override(self, job_id: str, pixel, via: str = "api", session: str | None = None,
+                       yaw_deg: float | None = None) -> Job:
+        """Plan again from `pixel` (None: the current revision's) and, when given, at the operator's
+        world yaw `yaw_deg`; `via` (page, 3d, api) and the 3D view's `session` are recorded with the
+        new revision."""
         async with self._lock(job_id):
             job = await self.get(job_id)
             if allowed(job["state"], "override") is None:
@@ -286,6 +288,10 @@ class JobEngine:
                 raise Conflict(f"cannot override a job that is {job['state']}: {hint}", state=job["state"])
             task = await self._cpu_call(self.scenes.task, job["scene_id"])
             from pipeline.localize.click import validate_pixel
+            if pixel is None:
+                pixel = job.get("pixel")
+                if pixel is None:
+                    raise InvalidInput("this job has no point yet: give a pixel with the yaw", field="pixel")
             try:
                 px = validate_pixel(pixel, task.scene.width, task.scene.height)
             except InputError as e:
@@ -294,7 +300,8 @@ class JobEngine:
                 job = await self.get(job_id)
             await self.emit(job_id, "stage", {"stage": "localize", "state": "done", "ms": 0.0, "status": "ok",
                                               "backend": "click"})
-            req = RevisionRequest("click", pixel=px, made_by={"via": via, "session": session})
+            req = RevisionRequest("click" if yaw_deg is None else "click and yaw", pixel=px,
+                                  made_by={"via": via, "session": session}, yaw_deg=yaw_deg)
             return await self._plan_locked(job, req, "override")
 
     def _flyable(self, job: Job, plan_revision: int):

@@ -39,6 +39,7 @@ class RevisionRequest:
     localization: LocalizationResult | None = None
     localize_ms: float | None = None
     made_by: dict[str, Any] = field(default_factory=lambda: dict(BY_LOCALIZER))
+    yaw_deg: float | None = None                  # the operator's world yaw (an override), None = refinement chooses
 
     @property
     def who(self) -> str:
@@ -56,7 +57,7 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
     og = scenes.object_geometry(scene_id, cfg.object)
     result = place(task.scene, task.object, pixel=req.pixel, localization=req.localization, config=cfg,
                    scene_model=sm, start_p_world=start_p_world, on_stage=on_stage, object_geom=og,
-                   instruction=task.instruction)
+                   instruction=task.instruction, yaw_deg=req.yaw_deg)
     doc = result.to_json()   # here too: the plan's JSON is CPU work
     if req.localize_ms is not None:
         doc["timings_ms"]["localize"] = round(req.localize_ms, 1)

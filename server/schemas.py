@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .lifecycle import JobState
 
@@ -90,6 +90,26 @@ class Pixel(StrictModel):
     via: Literal["page", "api"] = Field("api", description="what made this override, recorded with the revision: the "
                                                            "operator page says `page`; a planner leaves the default "
                                                            "(`3d` is set by the console for clicks in its 3D view)")
+
+
+class Override(StrictModel):
+    """A new revision from the operator: a pixel, a yaw, or both."""
+    pixel: tuple[PixelCoord, PixelCoord] | None = Field(
+        None, description="(u, v) on the scene image, pixels (u right, v down); omitted: the current revision's pixel")
+    yaw_deg: float | None = Field(
+        None, ge=-360.0, le=360.0,
+        description="the object's (the gripper's) world yaw at release, degrees ENU about +z (0 = world x; the held "
+                    "yaw is 90, the vehicle facing north): refinement keeps this yaw - at the point when the object "
+                    "fits there, else the nearest free supported spot at it; omitted: refinement chooses the yaw")
+    via: Literal["page", "api"] = Field("api", description="what made this override, recorded with the revision: the "
+                                                           "operator page says `page`; a planner leaves the default "
+                                                           "(`3d` is set by the console for clicks in its 3D view)")
+
+    @model_validator(mode="after")
+    def _something(self) -> "Override":
+        if self.pixel is None and self.yaw_deg is None:
+            raise ValueError("give a pixel, a yaw_deg, or both")
+        return self
 
 
 class MadeBy(BaseModel):

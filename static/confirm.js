@@ -34,7 +34,10 @@ export function renderConfirm(job) {
   const p = v.profile;
   const prof = p ? ` with profile "${p.name}" (fence ${fenceText(p.fence)}, pose source ${p.pose_source}, `
     + `tolerance ${(p.placement_tolerance_m * 100).toFixed(1)} cm)` : "";
-  what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
+  // a plan that turns the object says so first (the gripper turns on the way there)
+  const turn = r.refinement && r.refinement.turn_deg ? Math.round(r.refinement.turn_deg) : 0;
+  const turnText = turn ? `turn ${turn} deg, ` : "";
+  what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: ${turnText}go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
     + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`;
   btn.disabled = false;
   btn.dataset.revision = String(job.revision);
