@@ -58,6 +58,8 @@ async def test_yawed_placement_on_the_simulated_vehicle_releases_within_3cm_and_
     assert res.release_error_m is not None and res.release_error_m <= 0.03
     assert res.release_yaw_error_deg is not None and res.release_yaw_error_deg <= 3.0, res.to_json()
     rel = sim.event("released")
+    print(f"released {res.release_error_m * 100:.2f} cm and {res.release_yaw_error_deg:.2f} deg from the plan; "
+          f"rest yaw {rel['rest_yaw_world_deg']:.2f} deg (planned {frames.wrap_deg(yaw_goal):.2f})")
     assert abs(frames.wrap_deg(rel["rest_yaw_world_deg"] - yaw_goal)) <= 3.0     # the drop keeps the yaw
     err = np.asarray(rel["p_gripper_world"]) - plan.release_p_world
     assert np.linalg.norm(err) <= 0.03, err
