@@ -203,8 +203,11 @@ def refine_with_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightM
     tr = _Trials(pr, hull, cfg)
     axis = _container_axis_deg(pr, cfg)
     want = None if axis is None else axis + (90.0 if pref == "across" else 0.0)
-    turns = _candidate_turns(tr, period, cfg, want)
-    chosen = _fit_at_marker(tr, turns, cfg, want)
+    # in a container the turns along its axis come first and usually fit: then no coarse pass
+    chosen = None if want is None else _fit_at_marker(tr, _aligned_turns(tr, period, cfg, want), cfg, want)
+    if chosen is None:
+        turns = _candidate_turns(tr, period, cfg, want)
+        chosen = _fit_at_marker(tr, turns, cfg, want)
     if chosen is not None:
         t, cd, sup, reason = chosen
         return _turned_result(obj, pr, cd, 0, sup, False, t, reason, cfg)
@@ -292,6 +295,15 @@ def _candidate_turns(tr: _Trials, period: float, cfg: RefineConfig, want_axis: f
     n_fine = int(round(cfg.yaw_fine_span_deg / cfg.yaw_fine_deg))
     for ctr in centres:
         out |= {round(_in_period(ctr + k * cfg.yaw_fine_deg, period), 3) for k in range(-n_fine, n_fine + 1)}
+    out.discard(0.0)
+    return sorted(out, key=lambda t: (abs(t), -t))
+
+
+def _aligned_turns(tr: _Trials, period: float, cfg: RefineConfig, want_axis: float) -> list[float]:
+    """The fine turns around the two that put the footprint's long axis along want_axis."""
+    n_fine = int(round(cfg.yaw_fine_span_deg / cfg.yaw_fine_deg))
+    out = {round(_in_period(want_axis - tr.long_axis_deg + k * 180.0 + j * cfg.yaw_fine_deg, period), 3)
+           for k in (0, 1) for j in range(-n_fine, n_fine + 1)}
     out.discard(0.0)
     return sorted(out, key=lambda t: (abs(t), -t))
 
