@@ -40,3 +40,24 @@ def test_override_needs_a_pixel_or_a_yaw(client):
     j = client.post("/api/v1/jobs", json={"scene_id": "demo-sample"}).json()   # no point yet
     r = client.post(f"/api/v1/jobs/{j['id']}/override", json={"yaw_deg": 30.0})
     assert r.status_code == 422 and r.json()["field"] == "pixel" and "pixel" in r.json()["detail"]
+
+
+@pytest.mark.timeout(180)
+def test_a_yaw_override_flies_on_the_simulated_vehicle_at_that_yaw(serve_factory, scenes_dir):
+    """The console's real process with its simulated vehicle (MAVLink over UDP): the operator turns
+    the object 35 deg; that revision is what flies, released at the planned yaw."""
+    from .conftest import wait_state
+    sp = serve_factory("--demo", "--no-view3d")
+    c = sp.client()
+    gt = gt_pixel(scenes_dir / "demo-sample")
+    j = c.post("/api/v1/jobs", json={"scene_id": "demo-sample", "localizer": {"name": "click"}}).json()
+    j = c.post(f"/api/v1/jobs/{j['id']}/override", json={"pixel": gt}).json()
+    j = c.post(f"/api/v1/jobs/{j['id']}/override", json={"yaw_deg": 125.0}).json()
+    assert j["state"] == "awaiting_confirmation" and j["revision"] == 2, j["message"]
+    assert j["result"]["refinement"]["turn_deg"] == pytest.approx(35.0)
+    assert c.post(f"/api/v1/jobs/{j['id']}/confirm", json={"plan_revision": 2}).status_code == 202
+    done = wait_state(c, j["id"], {"done", "failed", "aborted"}, timeout_s=120)
+    assert done["state"] == "done", done["message"]
+    res = done["execution"]["result"]
+    assert res["release_error_m"] <= 0.03 and res["release_yaw_error_deg"] <= 3.0, res
+    assert res["release_yaw_deg"] == pytest.approx(125.0, abs=3.0)
