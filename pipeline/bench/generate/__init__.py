@@ -9,6 +9,8 @@ parallel. Categories (n/4 each by default, in blocks):
 * relative_positioning    "to the left of the red mug", "between the mug and the bottle"
 * semantic_disambiguation "the left blue tray", "the larger red bin", "the middle tray"
 * variable_texture        "on the striped mat" among checkered / polka-dot / wooden / marble ...
+* orientation (issue #23, after the first 100 when n > 100) "in the narrow tray", "in the slot
+                          between the rails": a long object that fits only turned (orientation.py)
 
 For every task the generator checks that P_GT (the held object's base point where it should rest)
 is usable by a geometric pipeline: the object's footprint there is collision-free with clearance,
