@@ -19,7 +19,9 @@ Choice, in order:
      ("across" in the instruction: perpendicular to it);
   3. else the nearest supported collision-free spot over all candidate turns (distance first, then
      the smaller turn); none -> no_collision_free_point.
-"No turning" words in the instruction keep the held yaw (refine.refine's result).
+"No turning" words in the instruction keep the held yaw (refine.refine's result); an operator's
+yaw (yaw_deg=, the console's override) is taken as given: at the marker when it fits there, else the
+nearest spot at that yaw. Yaws are world ENU degrees about +z; the held yaw is RefineConfig.held_yaw_deg.
 """
 from __future__ import annotations
 
