@@ -50,4 +50,3 @@ def fcl_objects(parts):
         m.endModel()
         objs.append(fcl.CollisionObject(m, fcl.Transform()))
     return objs
-
