@@ -3,7 +3,7 @@ refine, plan) and return every intermediate with per-stage wall time and one fin
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -17,7 +17,7 @@ from .localize.marker import MarkerConfig, MarkerDetection, detect_marker
 from .objects import ObjectConfig, ObjectGeometry, object_geometry
 from .plan import Plan, PlanConfig, plan_top_down
 from .refine import Refinement, RefineConfig
-from .refine_yaw import refine_with_yaw
+from .refine_yaw import refine_at_yaw, refine_with_yaw
 from .scene_model import HeightMap, SceneModelConfig, build_scene_model
 from .task import ObjectObservation, PlacementTask
 
@@ -122,13 +122,15 @@ class _Clock:
 def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: np.ndarray | None = None,
           config: PlaceConfig = PlaceConfig(), scene_model: HeightMap | None = None,
           start_p_world=None, localization: LocalizationResult | None = None,
-          on_stage=None, object_geom: ObjectGeometry | None = None, instruction: str | None = None) -> PlacementResult:
+          on_stage=None, object_geom: ObjectGeometry | None = None, instruction: str | None = None,
+          yaw_deg: float | None = None) -> PlacementResult:
     """Stages 2-6. Give exactly one of `pixel` (User-Click path), `edited` (marker path) or
     `localization` (a backend's result). Never raises for a stage failure: the result's status and
     message say what happened; bad input raises InputError. `on_stage(stage, ms)` is called as
     each stage ends (the console's progress), on the calling thread. `object_geom` is `obj`'s
     geometry when the caller keeps it (the console: once per scene), else it is computed here.
-    `instruction` can say how to turn the object (refine_yaw.yaw_preference)."""
+    `instruction` can say how to turn the object (refine_yaw.yaw_preference); `yaw_deg` (world) is
+    the operator's yaw: refinement then tries that one only (refine_yaw.refine_at_yaw)."""
     given = sum(x is not None for x in (pixel, edited, localization))
     if given != 1:
         raise InputError("pixel/edited", "give exactly one of a pixel, an edited image or a localization result")
@@ -169,7 +171,10 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         hm = scene_model if scene_model is not None else build_scene_model(scene, config.scene)
         res.scene_model = hm
         clock.lap("scene")
-        rf = refine_with_yaw(og, g.p_init_world, hm, config.refine, noise_m=g.noise_m, instruction=instruction)
+        if yaw_deg is None:
+            rf = refine_with_yaw(og, g.p_init_world, hm, config.refine, noise_m=g.noise_m, instruction=instruction)
+        else:
+            rf = refine_at_yaw(og, g.p_init_world, hm, float(yaw_deg), replace(config.refine, yaw=True), noise_m=g.noise_m)
         res.refinement, res.p_star_world = rf, rf.p_star_world
         clock.lap("refine")
         # 6. plan

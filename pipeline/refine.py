@@ -80,7 +80,7 @@ class Refinement:
     p_object_world: np.ndarray  # the object cloud placed at P* (turned by turn_deg about the base point)
     yaw_deg: float | None = None    # world (ENU) yaw of the gripper at release; None = yaw off (not planned)
     turn_deg: float = 0.0           # yaw_deg - the held yaw, in (-180, 180]
-    yaw_reason: str = "held"        # held | turned_to_fit | aligned_with_container | turned_and_moved | kept (instruction)
+    yaw_reason: str = "held"        # held | turned_to_fit | aligned_with_container | turned_and_moved | kept (instruction) | operator (override)
 
 
 def footprint_kernel(obj: ObjectGeometry, cell_m: float, margin_m: float) -> tuple[np.ndarray, int, int]:

@@ -299,6 +299,42 @@ def _turned_result(obj: ObjectGeometry, pr: Prepared, cd: _Candidates, i: int, f
     yaw = wrap_deg(cfg.held_yaw_deg + turn_deg)
     why = {"turned_to_fit": "the smallest turn that fits there",
            "aligned_with_container": "along the container's long axis",
-           "turned_and_moved": "it fits at no yaw at the marker"}[reason]
+           "turned_and_moved": "it fits at no yaw at the marker",
+           "operator": "the yaw you set"}[reason]
     msg = f"turned {turn_deg:+.1f} deg (yaw {yaw:.1f} deg world, {why}); " + r.message
     return replace(r, message=msg, yaw_deg=yaw, turn_deg=wrap_deg(turn_deg), yaw_reason=reason)
+
+
+def refine_at_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap, yaw_deg: float,
+                  cfg: RefineConfig = RefineConfig(), noise_m: float = 0.0) -> Refinement:
+    """The operator's yaw (an override): refinement at that one yaw (world, degrees) - at the marker
+    when the object fits there turned so, else the nearest supported collision-free spot at it;
+    no_collision_free_point names the yaw otherwise. Never another yaw: the operator chose it."""
+    if not np.isfinite(yaw_deg):
+        raise ValueError(f"yaw_deg must be a finite angle, got {yaw_deg!r}")
+    t = wrap_deg(yaw_deg - cfg.held_yaw_deg)
+    c, m = hmap.cell_m, cfg.footprint_margin_m
+    kernel, ax, ay = footprint_kernel(obj, c, m)
+    hull = _hull_rel(obj)
+    reach = int(np.ceil((np.hypot(*np.abs(hull).max(axis=0)) + m) / c)) + 2
+    pr = prepare(obj, p_init_world, hmap, cfg, noise_m,
+                 kernel if reach <= min(kernel.shape) else np.ones((reach, reach), bool))
+    cd0 = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
+    _check_at_p_init(cd0, pr.crop, pr.p_init[2], cfg)
+    if t == 0.0:
+        cd, k_t = cd0, (kernel, ax, ay)
+    else:
+        tk = _turned_kernel(hull, t, c, m)
+        cd, k_t = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, tk.kernel, tk.ax, tk.ay, pr.n), (tk.kernel, tk.ax, tk.ay)
+    f = _nearest_supported(cd, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
+    if f is None:   # what it says of "at the marker" is of the footprint turned to that yaw
+        raise no_free_point(pr, cd, *k_t, fits_at_marker(cd, pr, cfg)[1], cfg,
+                            note=f" at the yaw you set ({wrap_deg(yaw_deg):.1f} deg)")
+    i, frac = f
+    moved = bool(cd.off_x[i] or cd.off_y[i])
+    if t == 0.0:
+        r = result(obj, pr, cd, i, frac, moved, cfg)
+        return replace(r, message=f"at the yaw you set ({wrap_deg(yaw_deg):.1f} deg world, the held yaw); " + r.message,
+                       yaw_deg=wrap_deg(cfg.held_yaw_deg), turn_deg=0.0, yaw_reason="operator")
+    r = _turned_result(obj, pr, cd, i, frac, moved, t, "operator", cfg)
+    return r
