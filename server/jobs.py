@@ -249,6 +249,7 @@ class JobEngine:
                     "stage": stage, "state": "done", "ms": round(ms, 2)}})
 
         revision = int(job["revision"]) + 1
+        req.instruction = job.get("instruction")   # it may say how to turn the object
         try:
             result, doc = await self._cpu_call(
                 revisions.make_revision, self.scenes, job["scene_id"], job.get("options") or {}, req,
@@ -275,9 +276,10 @@ class JobEngine:
         await asyncio.gather(t, return_exceptions=True)
         return True
 
-    async def override(self, job_id: str, pixel, via: str = "api", session: str | None = None) -> Job:
-        """Plan again from `pixel`; `via` (page, 3d, api) and the 3D view's `session` are recorded
-        with the new revision."""
+    async def override(self, job_id: str, pixel, via: str = "api", session: str | None = None,
+                       yaw_deg: float | None = None) -> Job:
+        """Plan again from `pixel` (None: the current revision's) at `yaw_deg` (None: refinement
+        chooses); `via` (page, 3d, api) and the 3D view's `session` are recorded with the new revision."""
         async with self._lock(job_id):
             job = await self.get(job_id)
             if allowed(job["state"], "override") is None:
@@ -286,6 +288,10 @@ class JobEngine:
                 raise Conflict(f"cannot override a job that is {job['state']}: {hint}", state=job["state"])
             task = await self._cpu_call(self.scenes.task, job["scene_id"])
             from pipeline.localize.click import validate_pixel
+            if pixel is None:   # a yaw alone: the point the shown revision planned from
+                if not job.get("pixel"):
+                    raise InvalidInput("no point to turn the object at yet: give a pixel with the yaw", field="pixel")
+                pixel = job["pixel"]
             try:
                 px = validate_pixel(pixel, task.scene.width, task.scene.height)
             except InputError as e:
@@ -294,7 +300,7 @@ class JobEngine:
                 job = await self.get(job_id)
             await self.emit(job_id, "stage", {"stage": "localize", "state": "done", "ms": 0.0, "status": "ok",
                                               "backend": "click"})
-            req = RevisionRequest("click", pixel=px, made_by={"via": via, "session": session})
+            req = RevisionRequest("click", pixel=px, made_by={"via": via, "session": session}, yaw_deg=yaw_deg)
             return await self._plan_locked(job, req, "override")
 
     def _flyable(self, job: Job, plan_revision: int):
@@ -441,9 +447,11 @@ class JobEngine:
                 loc = await self._replayed_localization(job, new["id"])
                 new = await self._plan_locked(new, RevisionRequest(f"replay of {job_id}", localization=loc, made_by=by),
                                               "override")
-            elif job.get("pixel") is not None:
-                new = await self._plan_locked(new, RevisionRequest(f"replay of {job_id}", pixel=job["pixel"], made_by=by),
-                                              "override")
+            elif job.get("pixel") is not None:   # with the operator's yaw when one was set
+                rf = (job["result"] or {}).get("refinement") or {}
+                yaw = rf.get("yaw_deg") if rf.get("yaw_reason") == "operator" else None
+                new = await self._plan_locked(new, RevisionRequest(f"replay of {job_id}", pixel=job["pixel"], made_by=by,
+                                                                   yaw_deg=yaw), "override")
         return new, True
 
     async def shutdown(self) -> None:

@@ -56,8 +56,10 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
     og = scenes.object_geometry(scene_id, cfg.object)
     result = place(task.scene, task.object, pixel=req.pixel, localization=req.localization, config=cfg,
                    scene_model=sm, start_p_world=start_p_world, on_stage=on_stage, object_geom=og,
-                   instruction=task.instruction)
+                   instruction=task.instruction if req.instruction is None else req.instruction, yaw_deg=req.yaw_deg)
     doc = result.to_json()   # here too: the plan's JSON is CPU work
+    if result.refinement is not None:
+        doc["footprint_world"] = footprint_outline(result.refinement.p_object_world, float(result.p_star_world[2]))
     if req.localize_ms is not None:
         doc["timings_ms"]["localize"] = round(req.localize_ms, 1)
     if req.localization is not None and req.localization.evidence.get("detection") is not None:
@@ -70,6 +72,17 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
     return result, doc
 
 
+def footprint_outline(p_object_world: np.ndarray, z_m: float, max_points: int = 24) -> list[list[float]]:
+    """The object's outline seen from above where it rests (the convex hull of its cloud in x-y,
+    at the height it rests on): what the page and the 3D view draw at P* with its yaw."""
+    import cv2
+    xy = np.asarray(p_object_world, np.float32)[:, :2]
+    hull = cv2.convexHull(xy).reshape(-1, 2)
+    if len(hull) > max_points:
+        hull = hull[np.linspace(0, len(hull) - 1, max_points).astype(int)]
+    return [[round(float(x), 4), round(float(y), 4), round(z_m, 4)] for x, y in hull]
+
+
 def write_files(rev_dir: Path, result, doc: dict[str, Any]) -> None:
     import json
     rev_dir.mkdir(parents=True, exist_ok=True)
@@ -77,8 +90,9 @@ def write_files(rev_dir: Path, result, doc: dict[str, Any]) -> None:
     if doc.get("trajectory"):
         (rev_dir / "trajectory.csv").write_text(artefacts.trajectory_csv(doc["trajectory"]))
     og = result.object
-    if og is not None and result.p_star_world is not None:
-        p = og.p_world + og.translation_to(result.p_star_world)
+    if og is not None and result.p_star_world is not None:   # at P*, turned to the yaw refinement chose
+        rf = result.refinement
+        p = rf.p_object_world if rf is not None else og.p_world + og.translation_to(result.p_star_world)
         (rev_dir / "object_at_p_star.ply").write_bytes(artefacts.ply_bytes(p))
     if og is not None and result.p_init_world is not None:
         p = og.p_world + og.translation_to(result.p_init_world)
@@ -97,4 +111,4 @@ def job_fields(result, doc: dict[str, Any]) -> dict[str, Any]:
 
 def revision_event(revision: int, req: RevisionRequest, doc: dict[str, Any]) -> dict[str, Any]:
     return {"revision": revision, "source": req.source, "made_by": req.made_by, "status": doc["status"],
-            "message": doc["message"], "pixel": doc["pixel"]}
+            "message": doc["message"], "pixel": doc["pixel"], "yaw_deg": (doc.get("refinement") or {}).get("yaw_deg")}

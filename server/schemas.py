@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .lifecycle import JobState
 
@@ -85,11 +85,27 @@ class JobCreate(StrictModel):
     options: JobOptions = Field(default_factory=JobOptions)
 
 
-class Pixel(StrictModel):
-    pixel: tuple[PixelCoord, PixelCoord] = Field(description="(u, v) on the scene image, pixels (u right, v down)")
+class Override(StrictModel):
+    """A new plan revision from the operator or a planner: a point, a yaw, or both."""
+    pixel: tuple[PixelCoord, PixelCoord] | None = Field(
+        None, description="(u, v) on the scene image, pixels (u right, v down); absent: the current revision's point")
+    yaw_deg: float | None = Field(
+        None, ge=-360.0, le=360.0, allow_inf_nan=False,
+        description="the object's (gripper's) yaw at release, degrees, world frame (about +z, 0 = world x, "
+                    "counter-clockwise; the held yaw is refinement's `held_yaw_deg`): refinement then tries "
+                    "this yaw only. Absent: refinement chooses (the held yaw when the object fits)")
     via: Literal["page", "api"] = Field("api", description="what made this override, recorded with the revision: the "
                                                            "operator page says `page`; a planner leaves the default "
                                                            "(`3d` is set by the console for clicks in its 3D view)")
+
+    @model_validator(mode="after")
+    def _point_or_yaw(self) -> "Override":
+        if self.pixel is None and self.yaw_deg is None:
+            raise ValueError("give a pixel, a yaw_deg, or both")
+        return self
+
+
+Pixel = Override   # the name before yaw_deg (#23)
 
 
 class MadeBy(BaseModel):
@@ -124,6 +140,8 @@ class RevisionInfo(BaseModel):
     message: str | None = None
     made_by: MadeBy | None = Field(None, description="who/what made this revision (absent on revisions stored "
                                                      "before the console recorded it)")
+    yaw_deg: float | None = Field(None, description="the object's yaw at release (world, degrees) in this revision's "
+                                                   "plan; absent when the plan carries no yaw")
 
 
 class Job(BaseModel):

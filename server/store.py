@@ -219,11 +219,12 @@ class SQLiteStore:
         # the summary fields only: SQLite reads them out of the stored plan, which is not parsed here
         rows = self.db.execute("SELECT revision, created_at, source, json_extract(doc, '$.pixel') AS pixel, "
                                "json_extract(doc, '$.status') AS status, json_extract(doc, '$.message') AS message, "
-                               "json_extract(doc, '$.made_by') AS made_by "
+                               "json_extract(doc, '$.made_by') AS made_by, json_extract(doc, '$.refinement.yaw_deg') AS yaw_deg "
                                "FROM revisions WHERE job_id = ? ORDER BY revision", (job_id,)).fetchall()
         return [{"revision": r["revision"], "created_at": r["created_at"], "source": r["source"],
                  "pixel": None if r["pixel"] is None else json.loads(r["pixel"]), "status": r["status"],
-                 "message": r["message"], "made_by": None if r["made_by"] is None else json.loads(r["made_by"])}
+                 "message": r["message"], "made_by": None if r["made_by"] is None else json.loads(r["made_by"]),
+                 "yaw_deg": r["yaw_deg"]}
                 for r in rows]
 
     def job_view(self, job_id):

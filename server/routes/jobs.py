@@ -14,7 +14,7 @@ from ..domain_errors import NotFound
 from ..errors import responses
 from ..jobs import JobEngine
 from ..lifecycle import JobState
-from ..schemas import Abort, Confirm, Job, JobCreate, JobList, Pixel
+from ..schemas import Abort, Confirm, Job, JobCreate, JobList, Override
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -61,9 +61,10 @@ async def get_job(job_id: str, engine: EngineDep) -> Any:
 
 
 @router.post("/{job_id}/override", response_model=Job, dependencies=Auth, responses=responses(401, 404, 409, 422),
-             summary="Plan again from this pixel (a new plan revision); Click mode's localization")
-async def override(job_id: str, body: Pixel, engine: EngineDep) -> Any:
-    return await _full(engine, await engine.override(job_id, list(body.pixel), via=body.via))
+             summary="Plan again from this pixel and/or at this yaw (a new plan revision); Click mode's localization")
+async def override(job_id: str, body: Override, engine: EngineDep) -> Any:
+    return await _full(engine, await engine.override(job_id, None if body.pixel is None else list(body.pixel),
+                                                     via=body.via, yaw_deg=body.yaw_deg))
 
 
 @router.post("/{job_id}/confirm", response_model=Job, status_code=202, dependencies=Auth,
