@@ -102,3 +102,13 @@ def footprint_centroid(p_xy: np.ndarray) -> np.ndarray:
     if abs(area) < 1e-10:
         return p_xy.mean(axis=0)
     return np.array([((x + xn) * cross).sum() / (6 * area), ((y + yn) * cross).sum() / (6 * area)])
+
+
+def footprint_outline(p_object_world: np.ndarray, z_m: float, max_points: int = 24) -> list[list[float]]:
+    """The object's outline seen from above where it rests (the convex hull of its cloud in x-y,
+    at the height it rests on): what the page and the 3D view draw at P* with its yaw."""
+    xy = np.ascontiguousarray(np.asarray(p_object_world, np.float32)[:, :2])
+    hull = cv2.convexHull(xy).reshape(-1, 2)
+    if len(hull) > max_points:
+        hull = hull[np.linspace(0, len(hull) - 1, max_points).astype(int)]
+    return [[round(float(x), 4), round(float(y), 4), round(z_m, 4)] for x, y in hull]

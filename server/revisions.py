@@ -12,6 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pipeline.localize.base import LocalizationResult
+from pipeline.objects import footprint_outline
 from pipeline.place import STAGES, PlaceConfig, config_for_task, place
 from pipeline.plan import PlanConfig
 
@@ -39,6 +40,8 @@ class RevisionRequest:
     localization: LocalizationResult | None = None
     localize_ms: float | None = None
     made_by: dict[str, Any] = field(default_factory=lambda: dict(BY_LOCALIZER))
+    yaw_deg: float | None = None                  # the operator's yaw (world deg); None: refinement chooses
+    instruction: str | None = None                # the job's, which may say how to turn the object
 
     @property
     def who(self) -> str:
@@ -71,17 +74,6 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
         doc["pe_cm"] = round(float(np.linalg.norm(result.p_star_world - task.p_gt_world) * 100), 3)
     write_files(rev_dir, result, doc)
     return result, doc
-
-
-def footprint_outline(p_object_world: np.ndarray, z_m: float, max_points: int = 24) -> list[list[float]]:
-    """The object's outline seen from above where it rests (the convex hull of its cloud in x-y,
-    at the height it rests on): what the page and the 3D view draw at P* with its yaw."""
-    import cv2
-    xy = np.asarray(p_object_world, np.float32)[:, :2]
-    hull = cv2.convexHull(xy).reshape(-1, 2)
-    if len(hull) > max_points:
-        hull = hull[np.linspace(0, len(hull) - 1, max_points).astype(int)]
-    return [[round(float(x), 4), round(float(y), 4), round(z_m, 4)] for x, y in hull]
 
 
 def write_files(rev_dir: Path, result, doc: dict[str, Any]) -> None:

@@ -4,6 +4,7 @@
 import { post, showAlert } from "./api.js";
 import { $, fmt } from "./dom.js";
 import * as store from "./state.js";
+import { turnText } from "./texts.js";
 import { fenceText } from "./vehicle.js";
 
 const HOLD_MS = 1500;
@@ -40,7 +41,7 @@ export function renderConfirm(job) {
   const p = v.profile;
   const prof = p ? ` with profile "${p.name}" (fence ${fenceText(p.fence)}, pose source ${p.pose_source}, `
     + `tolerance ${(p.placement_tolerance_m * 100).toFixed(1)} cm)` : "";
-  what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
+  what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: ${turnText(r)}go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
     + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`
     + unseenText(r.plan);
   btn.disabled = false;

@@ -5,7 +5,7 @@ import { get, post, showAlert } from "./api.js";
 import { $, esc, fmt } from "./dom.js";
 import { onFlightEvent, resetFlight } from "./flight.js";
 import * as store from "./state.js";
-import { explain, madeBy, STAGES, withoutCode } from "./texts.js";
+import { explain, madeBy, STAGES, withoutCode, yawOf, yawReason } from "./texts.js";
 
 let stages = {};       // stage -> its last event or stored record
 let jobES = null;      // the open job's event stream
@@ -153,6 +153,8 @@ function renderPlan(job) {
     ["P*", fmt(r.p_star_world)],
   ];
   if (r.scene_sensor) rows.push(["Depth sensor", `${esc(r.scene_sensor)} model`]);
+  const y = yawOf(r);
+  if (y) rows.push(["Yaw", `<span data-testid="plan-yaw">${y.yaw.toFixed(1)}°</span> world (turn ${y.turn > 0 ? "+" : ""}${y.turn.toFixed(1)}°, ${esc(yawReason(y.reason))})`]);
   if (moved !== null) rows.push(["Refinement", `${(moved * 100).toFixed(1)} cm: ${esc(rf.message || "")}`]);
   if (r.plan) {
     rows.push(["Duration", `${r.plan.duration_s.toFixed(1)} s (${esc(r.plan.planner)} path)`]);

@@ -15,9 +15,10 @@ import { bindSegment } from "./segment.js";
 import * as store from "./state.js";
 import { openVehicleStream } from "./vehicle.js";
 import { setup3D, show3D } from "./view.js";
+import { bindYaw, renderYaw } from "./yaw.js";
 
 // One job drawn everywhere, in this order (the job's own panels first, the 3D view last: it posts).
-for (const fn of [renderJob, showJobScene, renderConfirm, renderFlight, updateAbort, show3D]) store.on("job", fn);
+for (const fn of [renderJob, renderYaw, showJobScene, renderConfirm, renderFlight, updateAbort, show3D]) store.on("job", fn);
 store.on("vehicle", () => { const job = store.get("job"); if (job) renderConfirm(job); });
 // Abort looks live whenever a job flies the vehicle, even with no job open on this page
 store.on("vehicle", updateAbort);
@@ -37,7 +38,7 @@ async function boot() {
   store.set("token", sessionStorage.getItem("aermani-token"));
   if (hs.read) sessionStorage.setItem("aermani-read", hs.read);
   store.writeHash(hs.job);
-  bindForm(); bindScene(); bindAbort(); bindConfirm(); bindSegment();
+  bindForm(); bindScene(); bindAbort(); bindConfirm(); bindSegment(); bindYaw();
   try {
     await startSession();
     store.set("info", await get("/api/v1/info"));

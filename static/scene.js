@@ -116,6 +116,12 @@ function drawSceneOverlay(job) {
   }
   const un = legend.querySelector('[data-key="unseen"]');
   if (un) un.hidden = !unseen.length;
+  // the object's outline where it will rest, at its yaw (what a turn changes)
+  const fp = (r.footprint_world || []).map(proj);
+  if (fp.length >= 3 && fp.every(Boolean)) {
+    const pts = fp.map((q) => `${q[0].toFixed(1)},${q[1].toFixed(1)}`).join(" ");
+    parts.push(`<polygon points="${pts}" fill="none" stroke="#000" stroke-width="${R / 3}" stroke-linejoin="round"/><polygon class="footprint" points="${pts}" fill="none" stroke="${markerColour("p_star")}" stroke-width="${R / 6}" stroke-linejoin="round"/>`);
+  }
   const pi = r.p_init_world && proj(r.p_init_world), ps = r.p_star_world && proj(r.p_star_world);
   if (r.pixel) parts.push(`<circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="#000" stroke-width="${R / 3}"/><circle cx="${r.pixel[0]}" cy="${r.pixel[1]}" r="${R}" fill="none" stroke="${markerColour("p_init")}" stroke-width="${R / 5}"/>`);
   if (ps && pi && Math.hypot(ps[0] - pi[0], ps[1] - pi[1]) > 2) parts.push(`<circle cx="${ps[0]}" cy="${ps[1]}" r="${R / 2}" fill="${markerColour("p_star")}" stroke="#000" stroke-width="2"/>`);

@@ -46,3 +46,22 @@ export function madeBy(m) {
   if (!m) return "origin not recorded";
   return (MADE_BY[m.via] || m.via) + (m.session ? ` · view session ${m.session}` : "");
 }
+
+// The object's yaw in a plan (refinement's), and what it says about it.
+const REASONS = { held: "as held", turned_to_fit: "turned to fit", aligned_with_container: "along the container",
+  turned_and_moved: "turned and moved", kept: "kept (instruction)", operator: "set by you" };
+
+export function yawOf(r) {
+  const rf = r && r.refinement;
+  return rf && typeof rf.yaw_deg === "number" ? { yaw: rf.yaw_deg, turn: rf.turn_deg || 0, reason: rf.yaw_reason } : null;
+}
+
+export function yawReason(reason) { return REASONS[reason] || reason || ""; }
+
+// "turn +35° (to yaw 125° world) in the transit, " for Confirm's text; "" when the plan does not turn
+export function turnText(r) {
+  const y = yawOf(r);
+  if (!y || Math.abs(y.turn) < 0.5) return "";
+  return `turn ${y.turn > 0 ? "+" : ""}${y.turn.toFixed(0)}° (to yaw ${y.yaw.toFixed(0)}° world) in the transit, `;
+}
+

@@ -53,6 +53,7 @@ class PlanLayer:
     refine_offset: "viser.LineSegmentsHandle | None" = None
     trajectory: dict[str, "viser.LineSegmentsHandle"] = field(default_factory=dict)
     start: "viser.IcosphereHandle | None" = None
+    footprint: "viser.LineSegmentsHandle | None" = None
     unseen: "viser.LineSegmentsHandle | None" = None
     unseen_label: "viser.LabelHandle | None" = None
     status: "viser.LabelHandle | None" = None
@@ -65,7 +66,7 @@ class PlanLayer:
                 out[f"/plan/{name}"] = m.sphere
                 if m.label is not None:
                     out[f"/plan/{name}/label"] = m.label
-        for name in ("object_at_init", "object_at_star", "refine_offset", "start", "unseen", "unseen_label", "status"):
+        for name in ("object_at_init", "object_at_star", "refine_offset", "start", "footprint", "unseen", "unseen_label", "status"):
             if getattr(self, name) is not None:
                 out[f"/plan/{name}"] = getattr(self, name)
         out.update({f"/plan/trajectory/{ph}": h for ph, h in self.trajectory.items()})
@@ -89,11 +90,13 @@ class PlanPainter:
             L.p_init = self._marker("p_init", L.p_init, view.p_init_world, COLOURS["p_init"], 0.016,
                                     None if same else "P_init" + rev, "bottom-right")
         if view.p_star_world is not None:
+            turn = f" · turn {view.turn_deg:+.0f}°" if abs(view.turn_deg) >= 0.5 else ""
             L.p_star = self._marker("p_star", L.p_star, view.p_star_world, COLOURS["p_star"], 0.018,
-                                    ("P* = P_init" if same else "P*") + rev, "top-left")
+                                    ("P* = P_init" if same else "P*") + rev + turn, "top-left")
         self._refine_offset(view)
         self._trajectory(view, beside_m)
         self._unseen(view)
+        self._footprint(view)
         if view.release_p_world is not None:
             L.release = self._marker("release", L.release, view.release_p_world, COLOURS["release"], 0.014, "release",
                                      "bottom-left", label_dz=0.05)
@@ -143,6 +146,17 @@ class PlanPainter:
         self.layer.start = _upsert(self.layer.start, lambda: self.s.add_icosphere(
             "/plan/start", radius=0.012, color=COLOURS["transit"], position=start, subdivisions=2, material="toon3"),
             position=start)
+
+    def _footprint(self, view: PlanView) -> None:
+        """The object's outline where it will rest, at its yaw: a closed loop just above the surface."""
+        fp = view.footprint_world
+        if fp is None or len(fp) < 3:
+            return
+        loop = (fp + [0.0, 0.0, 0.003]).astype(np.float32)
+        seg = np.stack([loop, np.roll(loop, -1, axis=0)], axis=1)
+        self.used.add("/plan/footprint")
+        self.layer.footprint = _upsert(self.layer.footprint, lambda: self.s.add_line_segments(
+            "/plan/footprint", seg, COLOURS["p_star"], thickness=3.0, thickness_units="screen"), points=seg)
 
     def _unseen(self, view: PlanView) -> None:
         """The transit's stretches through space the camera did not see free: a wide red band under
