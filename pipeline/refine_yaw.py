@@ -195,6 +195,8 @@ def refine_with_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightM
     fits0, sup0 = fits_at_marker(cd0, pr, cfg)
     _check_at_p_init(cd0, pr.crop, pr.p_init[2], cfg)
     if yaw_deg is not None:
+        if not np.isfinite(yaw_deg):
+            raise ValueError(f"yaw_deg must be a finite angle, got {yaw_deg!r}")
         return _operator_yaw(obj, pr, cd0, (kernel, ax, ay, sup0, fits0), hull, wrap_deg(yaw_deg - cfg.held_yaw_deg), cfg)
     if fits0:
         return held(result(obj, pr, cd0, 0, sup0, False, cfg), "held")
@@ -232,7 +234,8 @@ def _operator_yaw(obj: ObjectGeometry, pr: Prepared, cd0: _Candidates, held0, hu
             return replace(result(obj, pr, cd0, 0, sup0, False, cfg), yaw_deg=wrap_deg(cfg.held_yaw_deg), yaw_reason="operator")
         f = _nearest_supported(cd0, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
         if f is None:
-            raise no_free_point(pr, cd0, kernel, ax, ay, sup0, cfg, note=" at the yaw asked for")
+            raise no_free_point(pr, cd0, kernel, ax, ay, sup0, cfg,
+                                note=f" at the yaw asked for ({wrap_deg(cfg.held_yaw_deg):.1f} deg world, the held yaw)")
         return replace(result(obj, pr, cd0, f[0], f[1], True, cfg), yaw_deg=wrap_deg(cfg.held_yaw_deg), yaw_reason="operator")
     tr = _Trials(pr, hull, cfg)
     cd, _, ok, sup = tr.at_marker(turn)
@@ -241,8 +244,9 @@ def _operator_yaw(obj: ObjectGeometry, pr: Prepared, cd0: _Candidates, held0, hu
     tk = tr.kernel(turn)
     cd = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, tk.kernel, tk.ax, tk.ay, pr.n)
     f = _nearest_supported(cd, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
-    if f is None:
-        raise no_free_point(pr, cd0, kernel, ax, ay, sup0, cfg, note=f" turned {turn:+.0f} deg as asked")
+    if f is None:   # what it says of "at the marker" is of the footprint turned so, not the held one
+        raise no_free_point(pr, cd, tk.kernel, tk.ax, tk.ay, sup, cfg,
+                            note=f" at the yaw asked for ({wrap_deg(cfg.held_yaw_deg + turn):.1f} deg world, turned {turn:+.0f} deg)")
     return _turned_result(obj, pr, cd, f[0], f[1], True, turn, "operator", cfg)
 
 

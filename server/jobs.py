@@ -249,6 +249,7 @@ class JobEngine:
                     "stage": stage, "state": "done", "ms": round(ms, 2)}})
 
         revision = int(job["revision"]) + 1
+        req.instruction = job.get("instruction")   # it may say how to turn the object
         try:
             result, doc = await self._cpu_call(
                 revisions.make_revision, self.scenes, job["scene_id"], job.get("options") or {}, req,
@@ -277,9 +278,8 @@ class JobEngine:
 
     async def override(self, job_id: str, pixel, via: str = "api", session: str | None = None,
                        yaw_deg: float | None = None) -> Job:
-        """Plan again from `pixel` (None: the current revision's) and, when given, at the operator's
-        world yaw `yaw_deg`; `via` (page, 3d, api) and the 3D view's `session` are recorded with the
-        new revision."""
+        """Plan again from `pixel` (None: the current revision's) at `yaw_deg` (None: refinement
+        chooses); `via` (page, 3d, api) and the 3D view's `session` are recorded with the new revision."""
         async with self._lock(job_id):
             job = await self.get(job_id)
             if allowed(job["state"], "override") is None:
@@ -288,10 +288,10 @@ class JobEngine:
                 raise Conflict(f"cannot override a job that is {job['state']}: {hint}", state=job["state"])
             task = await self._cpu_call(self.scenes.task, job["scene_id"])
             from pipeline.localize.click import validate_pixel
-            if pixel is None:
-                pixel = job.get("pixel")
-                if pixel is None:
-                    raise InvalidInput("this job has no point yet: give a pixel with the yaw", field="pixel")
+            if pixel is None:   # a yaw alone: the point the shown revision planned from
+                if not job.get("pixel"):
+                    raise InvalidInput("no point to turn the object at yet: give a pixel with the yaw", field="pixel")
+                pixel = job["pixel"]
             try:
                 px = validate_pixel(pixel, task.scene.width, task.scene.height)
             except InputError as e:
@@ -448,9 +448,11 @@ class JobEngine:
                 loc = await self._replayed_localization(job, new["id"])
                 new = await self._plan_locked(new, RevisionRequest(f"replay of {job_id}", localization=loc, made_by=by),
                                               "override")
-            elif job.get("pixel") is not None:
-                new = await self._plan_locked(new, RevisionRequest(f"replay of {job_id}", pixel=job["pixel"], made_by=by),
-                                              "override")
+            elif job.get("pixel") is not None:   # with the operator's yaw when one was set
+                rf = (job["result"] or {}).get("refinement") or {}
+                yaw = rf.get("yaw_deg") if rf.get("yaw_reason") == "operator" else None
+                new = await self._plan_locked(new, RevisionRequest(f"replay of {job_id}", pixel=job["pixel"], made_by=by,
+                                                                   yaw_deg=yaw), "override")
         return new, True
 
     async def shutdown(self) -> None:

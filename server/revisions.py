@@ -12,6 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pipeline.localize.base import LocalizationResult
+from pipeline.objects import footprint_outline
 from pipeline.place import STAGES, PlaceConfig, config_for_task, place
 from pipeline.plan import PlanConfig
 
@@ -39,7 +40,8 @@ class RevisionRequest:
     localization: LocalizationResult | None = None
     localize_ms: float | None = None
     made_by: dict[str, Any] = field(default_factory=lambda: dict(BY_LOCALIZER))
-    yaw_deg: float | None = None                  # the operator's world yaw (an override), None = refinement chooses
+    yaw_deg: float | None = None                  # the operator's yaw (world deg); None: refinement chooses
+    instruction: str | None = None                # the job's, which may say how to turn the object
 
     @property
     def who(self) -> str:
@@ -57,8 +59,10 @@ def make_revision(scenes: SceneLibrary, scene_id: str, options: dict[str, Any], 
     og = scenes.object_geometry(scene_id, cfg.object)
     result = place(task.scene, task.object, pixel=req.pixel, localization=req.localization, config=cfg,
                    scene_model=sm, start_p_world=start_p_world, on_stage=on_stage, object_geom=og,
-                   instruction=task.instruction, yaw_deg=req.yaw_deg)
+                   instruction=task.instruction if req.instruction is None else req.instruction, yaw_deg=req.yaw_deg)
     doc = result.to_json()   # here too: the plan's JSON is CPU work
+    if result.refinement is not None:
+        doc["footprint_world"] = footprint_outline(result.refinement.p_object_world, float(result.p_star_world[2]))
     if req.localize_ms is not None:
         doc["timings_ms"]["localize"] = round(req.localize_ms, 1)
     if req.localization is not None and req.localization.evidence.get("detection") is not None:
@@ -79,8 +83,9 @@ def write_files(rev_dir: Path, result, doc: dict[str, Any]) -> None:
     if doc.get("trajectory"):
         (rev_dir / "trajectory.csv").write_text(artefacts.trajectory_csv(doc["trajectory"]))
     og = result.object
-    if og is not None and result.p_star_world is not None:
-        p = og.p_world + og.translation_to(result.p_star_world)
+    if og is not None and result.p_star_world is not None:   # at P*, turned to the yaw refinement chose
+        rf = result.refinement
+        p = rf.p_object_world if rf is not None else og.p_world + og.translation_to(result.p_star_world)
         (rev_dir / "object_at_p_star.ply").write_bytes(artefacts.ply_bytes(p))
     if og is not None and result.p_init_world is not None:
         p = og.p_world + og.translation_to(result.p_init_world)
@@ -99,4 +104,4 @@ def job_fields(result, doc: dict[str, Any]) -> dict[str, Any]:
 
 def revision_event(revision: int, req: RevisionRequest, doc: dict[str, Any]) -> dict[str, Any]:
     return {"revision": revision, "source": req.source, "made_by": req.made_by, "status": doc["status"],
-            "message": doc["message"], "pixel": doc["pixel"]}
+            "message": doc["message"], "pixel": doc["pixel"], "yaw_deg": (doc.get("refinement") or {}).get("yaw_deg")}

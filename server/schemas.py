@@ -85,31 +85,28 @@ class JobCreate(StrictModel):
     options: JobOptions = Field(default_factory=JobOptions)
 
 
-class Pixel(StrictModel):
-    pixel: tuple[PixelCoord, PixelCoord] = Field(description="(u, v) on the scene image, pixels (u right, v down)")
-    via: Literal["page", "api"] = Field("api", description="what made this override, recorded with the revision: the "
-                                                           "operator page says `page`; a planner leaves the default "
-                                                           "(`3d` is set by the console for clicks in its 3D view)")
-
-
 class Override(StrictModel):
-    """A new revision from the operator: a pixel, a yaw, or both."""
+    """A new plan revision from the operator or a planner: a point, a yaw, or both."""
     pixel: tuple[PixelCoord, PixelCoord] | None = Field(
-        None, description="(u, v) on the scene image, pixels (u right, v down); omitted: the current revision's pixel")
+        None, description="(u, v) on the scene image, pixels (u right, v down); absent: the current revision's point")
     yaw_deg: float | None = Field(
-        None, ge=-360.0, le=360.0,
-        description="the object's (the gripper's) world yaw at release, degrees ENU about +z (0 = world x; the held "
-                    "yaw is 90, the vehicle facing north): refinement keeps this yaw - at the point when the object "
-                    "fits there, else the nearest free supported spot at it; omitted: refinement chooses the yaw")
+        None, ge=-360.0, le=360.0, allow_inf_nan=False,
+        description="the object's (the gripper's) world yaw at release, degrees ENU about +z (0 = world x, "
+                    "counter-clockwise; the held yaw is 90, the vehicle facing north): refinement keeps this yaw - "
+                    "at the point when the object fits there, else the nearest free supported spot at it; "
+                    "omitted: refinement chooses the yaw")
     via: Literal["page", "api"] = Field("api", description="what made this override, recorded with the revision: the "
                                                            "operator page says `page`; a planner leaves the default "
                                                            "(`3d` is set by the console for clicks in its 3D view)")
 
     @model_validator(mode="after")
-    def _something(self) -> "Override":
+    def _point_or_yaw(self) -> "Override":
         if self.pixel is None and self.yaw_deg is None:
             raise ValueError("give a pixel, a yaw_deg, or both")
         return self
+
+
+Pixel = Override   # the name before yaw_deg (#23)
 
 
 class MadeBy(BaseModel):
@@ -168,6 +165,8 @@ class RevisionInfo(BaseModel):
     message: str | None = None
     made_by: MadeBy | None = Field(None, description="who/what made this revision (absent on revisions stored "
                                                      "before the console recorded it)")
+    yaw_deg: float | None = Field(None, description="the object's yaw at release (world, degrees) in this revision's "
+                                                   "plan; absent when the plan carries no yaw")
 
 
 class Job(BaseModel):
