@@ -89,6 +89,7 @@ class PlacementResult:
                            "grasp_offset_m": round(self.plan.grasp_offset_m, 4),
                            "duration_s": round(self.plan.trajectory.duration_s, 3),
                            "unseen_transit_m": round(self.plan.unseen_transit_m, 3),
+                           "returns_to_start": self.plan.returns_to_start,
                            "waypoints_world": [r(p) for p in self.plan.waypoints_world]}
         return doc
 

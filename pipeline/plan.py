@@ -51,6 +51,10 @@ class PlanConfig:
     planner_time_s: float = 0.5
     check_step_m: float = 0.02
     max_altitude_m: float = 10.0
+    # after the climb, fly the transit back to where it started (the capture viewpoint), so the
+    # vehicle's fixed camera can look at the placement; flown as part of the retract
+    return_to_start: bool = False
+    v_return: float = 0.5                 # m/s: what the vehicle tracks without lag (the executor's transit cap)
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,6 +66,7 @@ class Plan:
     grasp_offset_m: float
     planner: str                    # "direct" or "ompl-rrtconnect"
     unseen_transit_m: float = 0.0   # length of the transit whose swept column the camera did not see free
+    returns_to_start: bool = False  # the retract flies the transit back to its start (PlanConfig.return_to_start)
 
 
 class _Checker:
@@ -148,8 +153,10 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
     via, planner, unseen_m = _transit(start, approach, chk, hmap, cfg, grasp)
     transit = [start, *via, approach]
     traj = _time_parametrize(transit, approach, release, cfg)
-    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
-                release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m)
+    back = transit[::-1][1:] if cfg.return_to_start else []
+    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach] + back), approach_p_world=approach,
+                release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m,
+                returns_to_start=cfg.return_to_start)
 
 
 def _transit(start: np.ndarray, approach: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig,
@@ -236,6 +243,10 @@ def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: 
     pieces.append(("descent", approach, release, _segment(otg, approach, release, cfg.v_descent, cfg.a_descent, cfg.j_max)))
     pieces.append(("release", release, release, cfg.release_dwell_s))
     pieces.append(("retract", release, approach, _segment(otg, release, approach, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+    if cfg.return_to_start:   # the transit's path backwards: it was checked free on the way in
+        for a, b in zip(transit[::-1][:-1], transit[::-1][1:]):
+            if np.linalg.norm(b - a) > 1e-4:
+                pieces.append(("retract", a, b, _segment(otg, a, b, min(cfg.v_max, cfg.v_return), cfg.a_max, cfg.j_max)))
 
     ts, ps, vs, phs = [], [], [], []
     t0, t_release = 0.0, None
@@ -257,7 +268,7 @@ def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: 
             phs.append(phase)
         t0 += dur
     ts.append(t0)
-    ps.append(approach.copy())
+    ps.append((transit[0] if cfg.return_to_start else approach).copy())
     vs.append(np.zeros(3))
     phs.append("retract")
     return Trajectory(t_s=np.array(ts), p_world=np.array(ps), v_world=np.array(vs), phase=tuple(phs),

@@ -19,7 +19,7 @@ from .console import Console
 from .deps import require_read
 from .domain_errors import DomainError
 from .errors import ApiError, Problem, problem_of
-from .routes import events, info, jobs, localizers, scenes, vehicle
+from .routes import camera, events, info, jobs, localizers, scenes, vehicle
 from .settings import ServerSettings
 
 log = logging.getLogger("aermani.console")
@@ -98,7 +98,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
 
     _install_error_handlers(app)
     api = APIRouter(prefix="/api/v1")
-    for mod in (scenes, jobs, events, vehicle, localizers, info):
+    for mod in (camera, scenes, jobs, events, vehicle, localizers, info):
         # reads beyond loopback need a token too (require_read passes everything on loopback)
         api.include_router(mod.router, dependencies=[Depends(require_read)])
 

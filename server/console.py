@@ -74,13 +74,18 @@ class Console:
         # a bad profile stops the start here, naming the field: nothing connects or arms
         self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo,
                                       profile=load_console_profile(s.vehicle_profile, s.demo))
+        from .camera import ConsoleCamera
+        # the profile's camera, placed with the vehicle link's own pose stream (the demo: the sim's)
+        self.camera = ConsoleCamera(self.vehicle.profile, self.vehicle.poses, s.camera_options)
         upstream_secret = self._start_view()
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
                                 s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
+        self.engine.camera = self.camera
         if self.view is not None:
             from .view3d_door import View3DDoor
             self.bridge = ViewBridge(self.engine, self.scenes, self.view)
             self.engine.view = self.bridge
+            self.vehicle.add_listener(self._vehicle_to_view)   # the vehicle drawn before any job flies
             self.view.enable_clicks()     # the client sends clicks; the door takes them out of the stream
             if self.vehicle.profile is not None:   # the fence the console flies with, in the scene's world
                 self.view.show_fence(self.vehicle.profile.geofence.edges_world())
@@ -116,8 +121,11 @@ class Console:
         s = self.settings
         url = None
         if s.demo:
-            self.sim = await asyncio.to_thread(SimChild(s.data_dir, s.demo_vehicle_port).start)
+            self.sim = await asyncio.to_thread(SimChild(s.data_dir, s.demo_vehicle_port,
+                                                        camera=self.camera.configured).start)
             url = self.sim.url
+            if self.sim.camera_port is not None:
+                self.camera.attach(port=self.sim.camera_port)
         elif s.vehicle_url:
             url = s.vehicle_url
         if url:
@@ -126,10 +134,21 @@ class Console:
             except DomainError as e:
                 log.warning("vehicle not connected at start: %s", e.detail)
 
+    def _vehicle_to_view(self, d: dict) -> None:
+        if d["kind"] == "position" and self.vehicle.holder_job_id is None and self.bridge is not None:
+            self.bridge.vehicle_moved(d["p_body_world"], d["p_gripper_world"])
+
+    def held_object_scene(self) -> str | None:
+        """The scene whose held-object view a capture takes (the demo: the sample task's battery)."""
+        sid = self.settings.held_object_scene or ("demo-sample" if self.settings.demo else None)
+        return sid if sid is not None and self.scenes.exists(sid) else None
+
     async def stop(self) -> None:
         self.hub.close_all()
         await self.engine.shutdown()
         await self.vehicle.close()
+        if getattr(self, "camera", None) is not None:
+            await asyncio.to_thread(self.camera.close)
         if self.sim is not None:
             await asyncio.to_thread(self.sim.stop)
         if self.view is not None:

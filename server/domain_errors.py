@@ -84,3 +84,23 @@ class IdempotencyMismatch(InvalidInput):
 class TooLarge(DomainError):
     """An upload over the size limits."""
     code = "too_large"
+
+
+class NoCamera(Conflict):
+    """The vehicle profile names no camera, or the console holds none (not started yet)."""
+    code = "no_camera"
+
+
+class CameraUnreachable(DomainError):
+    """The camera named by the profile gave no frame (its process is gone, the link timed out)."""
+    code = "camera_unreachable"
+
+
+class PoseRefused(InvalidInput):
+    """The vehicle's pose stream cannot place the frame; `code` is the reason (pose_stale,
+    outside_stream, estimator_reset)."""
+    code = "pose_stale"
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(detail, field="pose")
+        self.code = reason

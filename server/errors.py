@@ -42,7 +42,8 @@ TITLES = {400: "Bad request", 401: "Unauthorized", 404: "Not found", 405: "Metho
 
 # the most specific kind first: a StaleRevision is a Conflict
 STATUS_OF: tuple[tuple[type[de.DomainError], int], ...] = (
-    (de.NotFound, 404), (de.Conflict, 409), (de.InvalidInput, 422), (de.TooLarge, 413))
+    (de.NotFound, 404), (de.Conflict, 409), (de.InvalidInput, 422), (de.TooLarge, 413),
+    (de.CameraUnreachable, 503))
 
 
 def problem_of(e: de.DomainError) -> tuple[int, dict[str, Any]]:

@@ -22,7 +22,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.localize.base import LocalizationResult
 
-from . import artefacts, flights, revisions
+from . import artefacts, flights, revisions, verify
 from .domain_errors import (Conflict, DomainError, IdempotencyMismatch, InvalidInput, NotFound, PlanRefused,
                             StaleRevision)
 from .hub import EventHub
@@ -60,6 +60,7 @@ class JobEngine:
         self._flights: dict[str, flights.FlightRecord] = {}
         self.view = view            # the 3D view's bridge (server/view_bridge.py), or None
         self.simulated_drop = simulated_drop
+        self.camera = None          # the console's camera (server/camera.py): plans come back to look, flights are verified
         vehicle.add_listener(self._on_vehicle_event)
 
     # ------------------------------------------------------------------ reads
@@ -251,7 +252,7 @@ class JobEngine:
         revision = int(job["revision"]) + 1
         try:
             result, doc = await self._cpu_call(
-                revisions.make_revision, self.scenes, job["scene_id"], job.get("options") or {}, req,
+                revisions.make_revision, self.scenes, job["scene_id"], self._plan_options(job), req,
                 self.vehicle.plan_start_world(), self.job_dir(job_id) / f"rev-{revision}", on_stage)
         except InputError as e:
             raise InvalidInput(str(e), field=e.field) from None
@@ -264,6 +265,12 @@ class JobEngine:
         if result.ok:
             return await self._move(job, "present", "plan ready: waiting for the operator's confirm")
         return await self._move(job, "fail", doc["message"])
+
+    def _plan_options(self, job: Job) -> dict[str, Any]:
+        opts = dict(job.get("options") or {})
+        if opts.get("return_to_viewpoint") is None:   # with a camera, come back to look (server/verify.py)
+            opts["return_to_viewpoint"] = self.camera is not None and self.camera.configured
+        return opts
 
     # ------------------------------------------------------------------ operator actions
     async def _cancel_work(self, job_id: str) -> bool:
@@ -369,13 +376,17 @@ class JobEngine:
             self.view.vehicle_moved(d["p_body_world"], d["p_gripper_world"])
 
     async def _fly(self, job_id: str, traj) -> None:
-        status, message, res_json = "failed", "", None
+        status, message, res_json, before, checked = "failed", "", None, None, None
         try:
             if self.view is not None:
                 self.view.flight_started(job_id)
+            before = await verify.before_flight(self.camera, await self.get(job_id), self.job_dir(job_id))
             res = await self.vehicle.execute(traj)
             res_json = res.to_json()
             status, message = res_json["status"], res_json["message"]
+            if status == "done":   # looked at while the job still holds the vehicle: nothing else moves it
+                checked = await verify.after_flight(self.camera, self.scenes, await self.get(job_id), before,
+                                                    self.job_dir(job_id))
         except asyncio.CancelledError:
             self.vehicle.abort("console shutting down")
             raise
@@ -389,9 +400,16 @@ class JobEngine:
             record = self._flights.pop(job_id, None) or flights.FlightRecord()
             out = await self._cpu_call(flights.outcome, job, res_json, record, self.job_dir(job_id), self.scenes,
                                        self.simulated_drop)
-            execution = {**(job.get("execution") or {}), "result": res_json, "outcome": out, "finished_at": time.time()}
+            execution = {**(job.get("execution") or {}), "result": res_json, "outcome": out, "finished_at": time.time(),
+                         "verification": checked}
+            if checked is not None:
+                await self.emit(job_id, "verification", checked)
+                if self.view is not None:
+                    self.view.verified(job_id, checked)
             await self._move(job, EXECUTION_FINAL.get(status, "fail"), message, {
                 "execution": execution, "message": message, "status": "ok" if status == "done" else status})
+        if status == "done" and self.vehicle.is_simulated:
+            await self.vehicle.load_next_object()
         if self._tasks.get(job_id) is asyncio.current_task():
             self._tasks.pop(job_id, None)
 

@@ -21,6 +21,7 @@ COLOURS: dict[str, tuple[int, int, int]] = {
     "click": (255, 255, 255),
     "frustum": (30, 30, 30),
     "fence": (200, 200, 0),        # olive-yellow: the vehicle profile's geofence
+    "seen": (0, 230, 120),         # spring green: where the check after the flight saw the placed object
 }
 # Line widths in screen pixels (independent of zoom).
 WIDTH_PX: dict[str, float] = {"transit": 5.0, "descent": 6.0, "release": 6.0, "retract": 4.0}

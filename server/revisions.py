@@ -25,6 +25,8 @@ PLAN_OPTIONS = ("h_offset_m", "release_delta_m", "clearance_m")
 def place_config(opts: dict[str, Any]) -> PlaceConfig:
     """The pipeline's configuration for a job's `options` (unset ones keep the defaults)."""
     kw = {k: float(opts[k]) for k in PLAN_OPTIONS if opts.get(k) is not None}
+    # verification needs the camera back where it looked from (server/verify.py)
+    kw["return_to_start"] = bool(opts.get("return_to_viewpoint") or False)
     cfg = PlaceConfig(plan=replace(PlanConfig(), **kw))
     if opts.get("object_size_m") is not None:
         cfg = replace(cfg, default_object_size_m=tuple(float(x) for x in opts["object_size_m"]))

@@ -80,7 +80,11 @@ class SceneLibrary:
                 "width": intr.get("width"), "height": intr.get("height"),
                 "has_edit": (p / EDIT_FILE).is_file(), "has_object": obj is not None,
                 "has_object_mask": bool(obj and obj.get("mask")),
-                "has_ground_truth": doc.get("ground_truth") is not None}
+                "has_ground_truth": doc.get("ground_truth") is not None,
+                # a capture says where and when it was taken; a file scene says only its depth scale
+                "source": meta.get("source") or "file", "captured_at": meta.get("captured_at"),
+                "depth_scale": doc.get("scene", {}).get("depth_scale"), "T_world_body": meta.get("T_world_body"),
+                "camera": meta.get("camera")}
 
     def list(self) -> list[dict[str, Any]]:
         out = []

@@ -28,11 +28,19 @@ class SceneInfo(BaseModel):
     has_object: bool
     has_object_mask: bool
     has_ground_truth: bool
+    source: Literal["file", "capture"] = Field("file", description="capture: taken by the vehicle's camera "
+                                                                   "(POST /scenes/capture); file: uploaded or generated")
+    captured_at: float | None = Field(None, description="capture: when it was taken (Unix time, s)")
+    depth_scale: float | None = Field(None, description="the depth PNG's value per metre (metres = value / depth_scale)")
+    T_world_body: list[list[float]] | None = Field(None, description="capture: the vehicle body's pose at the image's "
+                                                                     "time, from its own pose stream (4x4)")
+    camera: str | None = Field(None, description="capture: the camera (the vehicle profile's [camera] id)")
 
 
 class SceneDetail(SceneInfo):
     intrinsics: dict[str, float]
-    T_world_cam: list[list[float]]
+    T_world_cam: list[list[float]] = Field(description="the camera's pose in the world (4x4, OpenCV optical); "
+                                                       "capture: T_world_body @ the profile's T_body_cam")
     object_intrinsics: dict[str, float] | None = None
     images: dict[str, str] = Field(description="image name -> URL of its PNG")
 
@@ -76,6 +84,10 @@ class JobOptions(StrictModel):
     release_delta_m: float | None = Field(None, ge=0.0, le=0.2, allow_inf_nan=False, description="release this far above contact (δ)")
     clearance_m: float | None = Field(None, ge=0.0, le=1.0, allow_inf_nan=False, description="transit clearance to the scene")
     object_size_m: tuple[Side, Side, Side] | None = Field(None, description="box (x, y, z) in metres, used when the scene has no object view")
+    return_to_viewpoint: bool | None = Field(None, description="after the climb, fly the transit back to where the "
+                                                               "plan starts (the capture viewpoint), so the camera can "
+                                                               "verify the placement; default: on when the console "
+                                                               "holds a camera")
 
 
 class JobCreate(StrictModel):
@@ -126,6 +138,30 @@ class RevisionInfo(BaseModel):
                                                      "before the console recorded it)")
 
 
+class Verification(BaseModel):
+    """execution.verification: the placement checked by looking (a capture after the flight)."""
+    seen: bool = Field(description="the placed object was found near P* as what changed against the capture before")
+    p_seen_world: list[float] | None = Field(None, description="where it rests (base point, world m), comparable with P*")
+    error_m: float | None = Field(None, description="|p_seen_world - P*|")
+    message: str = Field(description="what was seen, e.g. 'placed object seen 0.8 cm from P*', or why not")
+    checked: bool = Field(True, description="false when no check could be made (no camera, no capture)")
+    before: str | None = Field(None, description="what it was compared with: preflight (a capture before the flight) or scene")
+    images: dict[str, str] = Field(default_factory=dict, description="the kept captures: name -> artefact URL")
+    ms: float | None = Field(None, description="capture + comparison time")
+
+
+class Execution(BaseModel):
+    """A job's flight: the revision confirmed, the executor's result, the outcome and the check by looking."""
+    model_config = ConfigDict(extra="allow")
+    id: str
+    revision: int
+    confirmed_at: float | None = None
+    result: dict[str, Any] | None = Field(None, description="the executor's result (status, message, errors, phases)")
+    outcome: dict[str, Any] | None = Field(None, description="release error, the simulated rest, the flight's files")
+    verification: Verification | None = Field(None, description="the placement checked from a capture after the "
+                                                                "flight (absent until it ran; null without a camera)")
+
+
 class Job(BaseModel):
     model_config = ConfigDict(extra="allow")
     id: str
@@ -148,7 +184,7 @@ class Job(BaseModel):
     p_star_world: list[float] | None = None
     localization: dict[str, Any] | None = None
     result: dict[str, Any] | None = Field(None, description="the current revision's full placement result (PLAN.json)")
-    execution: dict[str, Any] | None = None
+    execution: Execution | None = None
     replay_of: str | None = None
     created_at: float
     updated_at: float
@@ -259,4 +295,41 @@ class ViewTicket(BaseModel):
 
 
 class ViewShow(StrictModel):
-    job_id: str = Field(max_length=64, description="the job the 3D view should show")
+    job_id: str | None = Field(None, max_length=64, description="the job the 3D view should show")
+    scene_id: str | None = Field(None, max_length=80, description="or a scene without a plan (the selected scene, "
+                                                                  "a capture)")
+
+
+# ---------------------------------------------------------------------------------------------- camera
+class CameraStatus(BaseModel):
+    configured: bool = Field(description="the vehicle profile names a camera ([camera] id + T_body_cam)")
+    id: str | None = Field(None, description="the camera source (registry kind `camera`), from the profile")
+    connected: bool = Field(description="the console holds an open link to the camera now")
+    last_error: str | None = None
+    frames: int = Field(description="frames read since the console started (previews and captures)")
+    T_body_cam: list[list[float]] | None = Field(None, description="the camera's extrinsics from the profile (4x4)")
+    pose_samples: int = Field(description="vehicle poses (ODOMETRY) held for placing frames")
+    pose_t_s: float | None = Field(None, description="the newest pose's time on the vehicle's clock")
+    preview: str | None = Field(None, description="URL of the low-rate JPEG preview")
+
+
+class CaptureJob(StrictModel):
+    instruction: str | None = Field(None, max_length=500, description="default: the captured scene's instruction")
+    localizer: LocalizerSpec = Field(default_factory=LocalizerSpec)
+    options: JobOptions = Field(default_factory=JobOptions)
+
+
+class CaptureRequest(StrictModel):
+    name: str | None = Field(None, max_length=120, description="the scene's label (default: 'Capture HH:MM:SS')")
+    scene_id: str | None = Field(None, max_length=80, description="default: cap-<UTC time>-<random>")
+    instruction: str | None = Field(None, max_length=500, description="default: the held object's scene's instruction")
+    object_scene_id: str | None = Field(None, max_length=80, description="the scene whose held-object view the capture "
+                                                                         "takes (default: the console's held-object scene; "
+                                                                         "the demo: demo-sample)")
+    start_job: CaptureJob | None = Field(None, description="also create a job on the capture (as POST /jobs)")
+
+
+class CaptureOut(BaseModel):
+    scene: SceneDetail
+    job: Job | None = Field(None, description="the job started on it, when start_job was given")
+    timings_ms: dict[str, float] = Field(description="grab (frame + pose), store (PNG + task written and validated), total")

@@ -26,6 +26,9 @@ class ServerSettings(BaseSettings):
     vehicle_profile: Path | None = None               # the vehicle profile (TOML); the demo: vehicle/profiles/sim.toml
     demo: bool = False                                # demo scene library + simulated vehicle child process
     demo_vehicle_port: int = 0                        # 0: a free UDP port
+    camera_options: dict = Field(default_factory=dict)  # the profile camera's source options (the sim: {"port": N});
+                                                      # the demo fills in its child's port
+    held_object_scene: str | None = None              # the scene whose held-object view captures take (demo: demo-sample)
     cors_origins: list[str] = Field(default_factory=list)   # closed unless configured
     max_upload_mb: float = 40.0
     max_image_megapixels: float = 12.0

@@ -45,21 +45,30 @@ def _die_with_parent() -> None:
 
 
 class SimChild:
-    """`python -m vehicle.sim` on a free 127.0.0.1 UDP port, hovering, events to a file."""
+    """`python -m vehicle.sim` on a free 127.0.0.1 UDP port, hovering, events to a file; with
+    `camera`, carrying its RGB-D camera (`camera_port` from its `camera` event)."""
 
-    def __init__(self, data_dir: Path, port: int = 0, start: str = "hover"):
+    def __init__(self, data_dir: Path, port: int = 0, start: str = "hover", camera: bool = False):
         self.port = port or _free_udp_port()
         self.events_path = Path(data_dir) / "sim-events.jsonl"
         self.start_mode = start
+        self.camera = camera
         self.proc: subprocess.Popen | None = None
 
+    @property
+    def camera_port(self) -> int | None:
+        ev = next((e for e in self.events() if e.get("event") == "camera"), None)
+        return None if ev is None else int(ev["port"])
+
     def start(self, timeout_s: float = 15.0) -> "SimChild":
+        if self.camera:
+            timeout_s += 25.0   # the camera's process imports open3d and builds its world first
         self.events_path.parent.mkdir(parents=True, exist_ok=True)
         self.events_path.write_text("")
         root = Path(__file__).resolve().parents[1]
         env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
         self.proc = subprocess.Popen([sys.executable, "-m", "vehicle.sim", "--port", str(self.port), "--start", self.start_mode,
-                                      "--events", str(self.events_path)], cwd=root, env=env,
+                                      "--events", str(self.events_path)] + (["--camera"] if self.camera else []), cwd=root, env=env,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=_die_with_parent)
         t_end = time.monotonic() + timeout_s
         while time.monotonic() < t_end:
@@ -70,7 +79,7 @@ class SimChild:
                 return self
             time.sleep(0.05)
         self.stop()
-        raise RuntimeError("the simulated vehicle did not start within 15 s")
+        raise RuntimeError(f"the simulated vehicle did not start within {timeout_s:.0f} s")
 
     def events(self) -> list[dict]:
         try:
@@ -123,6 +132,7 @@ class VehicleManager:
         self.autopilot_restarted = False
         self.supervisor = LinkSupervisor(self)
         self._plan_checker = None
+        self.poses = self._pose_buffer()   # the vehicle's own pose stream: where a camera frame was taken
 
     @property
     def connecting(self) -> bool:
@@ -132,6 +142,12 @@ class VehicleManager:
     def busy(self) -> bool:
         """A connect, setup or disconnect holds the link now."""
         return self._lock.locked()
+
+    def _pose_buffer(self):
+        from vehicle import frames
+        from vehicle.camera.pose_buffer import PoseBuffer
+        f = self._profile().frame
+        return PoseBuffer(T_world_home=frames.home_pose(f.home_world_m, f.home_yaw_deg))
 
     def _profile(self):
         from vehicle.profile import default_profile
@@ -187,6 +203,8 @@ class VehicleManager:
             # a restart seen on this link (MAVSDK takes a restarted autopilot up again by itself, the
             # bring-up it needs is not redone): its boot clock goes back
             ex.link.watch_in_mavsdk_thread("LOCAL_POSITION_NED", self._on_boot_clock)
+            # on MAVSDK's thread as it arrives: a capture waits for the pose after its frame
+            ex.link.watch_in_mavsdk_thread("ODOMETRY", self.poses.on_odometry)
             self.executor, self.url, self.last_error = ex, url, None
             self.t_connected_s = time.monotonic()
             if simulated is not None:
@@ -359,6 +377,19 @@ class VehicleManager:
 
     async def execute(self, trajectory):
         return await self.executor.execute(trajectory)
+
+    async def load_next_object(self) -> None:
+        """The simulated vehicle only: DO_GRIPPER grab after a placement - its next object is in the
+        gripper (as a person loads a real one), so a second placement can follow."""
+        from vehicle import px4
+        ex = self.executor
+        if not self.is_simulated or ex is None or ex.link is None or self.holder_job_id is not None:
+            return
+        try:
+            await ex.link.command_long(px4.MAV_CMD_DO_GRIPPER, (ex.cfg.gripper_instance, px4.GRIPPER_ACTION_GRAB),
+                                       timeout_s=2.0)
+        except Exception as e:  # noqa: BLE001 - the next flight then releases nothing new; said in the log
+            log.warning("the simulated vehicle did not take the next object: %s", e)
 
     def abort(self, reason: str) -> bool:
         if self.executor is None or self.holder_job_id is None:

@@ -51,6 +51,8 @@ class ViewBridge:
                 obj = object_geometry(task.object).p_world
             pv = PlanView.from_json(job["id"], job["revision"], job["result"], obj) if job.get("result") else None
             self.view.show_plan(pv)
+            ver = (job.get("execution") or {}).get("verification") or {}
+            self.view.show_verification(ver.get("p_seen_world"), ver.get("message"))
             self.job_id, self.shown = job["id"], (job["id"], job["revision"])
 
     def job_planned(self, job: dict[str, Any], result) -> None:
@@ -64,9 +66,30 @@ class ViewBridge:
                 task = self.scenes.task(job["scene_id"])
                 self.view.show_scene(job["scene_id"], task.scene, result.scene_model)
                 self.view.show_plan(PlanView.from_result(job["id"], job["revision"], result))
+                self.view.show_verification(None, None)
                 self.job_id, self.shown = job["id"], (job["id"], job["revision"])
             except Exception:  # noqa: BLE001 - the 3D view must never break planning
                 log.exception("3D view update failed")
+
+    def scene_selected(self, scene_id: str) -> None:
+        """Show a scene with no plan (the page selected it, or a capture was just taken; any thread):
+        the 3D view is never blank before a job plans."""
+        with self._lock:
+            try:
+                task = self.scenes.task(scene_id)
+                self.view.show_scene(scene_id, task.scene, self.scenes.scene_model(scene_id, _scene_cfg()))
+                self.view.show_plan(None)
+                self.view.show_verification(None, None)
+                self.job_id, self.shown = None, None
+            except Exception:  # noqa: BLE001 - the 3D view must never break a capture
+                log.exception("3D view scene update failed")
+
+    def verified(self, job_id: str, v: dict[str, Any]) -> None:
+        """The check after a flight: where the placed object was seen."""
+        try:
+            self.view.show_verification(v.get("p_seen_world"), v.get("message"))
+        except Exception:  # noqa: BLE001
+            log.exception("3D view verification update failed")
 
     def flight_started(self, job_id: str) -> None:
         if self.job_id == job_id:

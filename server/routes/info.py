@@ -10,7 +10,7 @@ from fastapi import APIRouter, Header, Request, Response
 from .. import phases
 from ..console import Console
 from ..deps import READ_COOKIE, Auth, ConsoleDep, EngineDep, session_role
-from ..domain_errors import Unavailable
+from ..domain_errors import InvalidInput, Unavailable
 from ..errors import responses
 from ..schemas import Info, SessionInfo, ViewShow, ViewTicket
 
@@ -48,11 +48,17 @@ async def session(request: Request, response: Response, c: ConsoleDep,
             "bind": "loopback" if c.settings.loopback else "network"}
 
 
-@router.post("/view", response_model=Info, dependencies=Auth, responses=responses(401, 404, 409),
-             summary="Make the 3D view follow this job (the page calls it when it shows a job)")
+@router.post("/view", response_model=Info, dependencies=Auth, responses=responses(401, 404, 409, 422),
+             summary="Make the 3D view follow this job, or show a scene (the page calls it when it shows one)")
 async def view_show(body: ViewShow, c: ConsoleDep, engine: EngineDep) -> Any:
     if c.bridge is None:
         raise Unavailable(VIEW_OFF)
+    if body.job_id is None:
+        if body.scene_id is None:
+            raise InvalidInput("give job_id or scene_id", field="job_id")
+        await asyncio.to_thread(c.scenes.path, body.scene_id)   # 404 for an unknown scene
+        await asyncio.to_thread(c.bridge.scene_selected, body.scene_id)
+        return _info(c)
     job = await engine.get(body.job_id)
     await asyncio.to_thread(c.bridge.show_job, job)
     return _info(c)

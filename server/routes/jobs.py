@@ -22,6 +22,7 @@ ARTEFACTS = {
     "edited.png": "image/png", "overlay.png": "image/png", "trajectory.json": "application/json",
     "trajectory.csv": "text/csv", "object.ply": "application/octet-stream", "object_x_init.ply": "application/octet-stream",
     "scene.ply": "application/octet-stream", "height.svg": "image/svg+xml", "flight.json": "application/json",
+    "verify-before.png": "image/png", "verify-after.png": "image/png",   # the verification's captures
 }
 
 
@@ -98,7 +99,8 @@ async def get_revision(job_id: str, revision: int, engine: EngineDep) -> Any:
 @router.get("/{job_id}/artefacts/{name}", response_class=Response,
             responses={**responses(404), 200: {"content": {m: {} for m in set(ARTEFACTS.values())},
                                                 "description": "the artefact"}},
-            summary="edited.png, overlay.png, trajectory.json|csv, object.ply, object_x_init.ply, scene.ply, height.svg, flight.json")
+            summary="edited.png, overlay.png, trajectory.json|csv, object.ply, object_x_init.ply, scene.ply, height.svg, "
+                    "flight.json, verify-before.png, verify-after.png")
 async def artefact(job_id: str, name: str, engine: EngineDep, scenes: ScenesDep, revision: int | None = Query(None, ge=1, le=10**9)) -> Any:
     job = await engine.get(job_id)
     if name not in ARTEFACTS:
@@ -117,7 +119,8 @@ async def artefact(job_id: str, name: str, engine: EngineDep, scenes: ScenesDep,
     path = {"edited.png": jd / "edited.png", "trajectory.json": jd / f"rev-{rev}" / "plan.json",
             "trajectory.csv": jd / f"rev-{rev}" / "trajectory.csv", "object.ply": jd / f"rev-{rev}" / "object_at_p_star.ply",
             "object_x_init.ply": jd / f"rev-{rev}" / "object_at_x_init.ply", "height.svg": jd / "height.svg",
-            "flight.json": jd / "flight.json"}[name]
+            "flight.json": jd / "flight.json", "verify-before.png": jd / "verify-before.png",
+            "verify-after.png": jd / "verify-after.png"}[name]
     if not path.is_file():
         raise NotFound(f"job {job_id} has no {name}" + ("" if rev else " (no plan yet)"))
     if name == "trajectory.json":

@@ -58,6 +58,7 @@ class View3D:
         self._plan_layer: PlanLayer | None = None
         self._vehicle: VehicleLayer | None = None
         self._fence = None        # the vehicle profile's geofence outline (/fence)
+        self._seen: list[Any] = []  # the verification's seen object (/verify): sphere + label
         self._click = ClickMarker()
         self._scene_cache: dict[str, PreparedScene] = {}  # scene_id -> prepared arrays (not re-sent while shown)
         self._plan: PlanView | None = None
@@ -193,6 +194,22 @@ class View3D:
             if self._vehicle is not None:
                 self._vehicle.remove()
             self._vehicle = None
+
+    # ---------------------------------------------------------------- verification
+    def show_verification(self, p_seen_world, text: str | None) -> None:
+        """Where the check after the flight saw the placed object (None clears it)."""
+        s = self._server.scene
+        with self._lock, self._server.atomic():
+            for h in self._seen:
+                h.remove()
+            self._seen = []
+            if p_seen_world is None:
+                return
+            p = np.asarray(p_seen_world, float)
+            self._seen = [s.add_icosphere("/verify/seen", radius=0.014, color=COLOURS["seen"], position=p,
+                                          subdivisions=2, material="toon3"),
+                          s.add_label("/verify/seen/label", text or "seen", position=(0.0, 0.0, 0.05),
+                                      anchor="bottom-center", font_screen_scale=0.9)]
 
     # ---------------------------------------------------------------- fence
     def show_fence(self, segments_world) -> None:

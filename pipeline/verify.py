@@ -1,0 +1,111 @@
+"""Did the object land where it was planned? Pure: two RGB-D views in, the placed object out.
+
+The check compares the scene before the flight (the job's scene) with a capture after it, in the
+world frame, near P*: a median-height map per `cell_m` cell of each view inside `radius_m` of P*,
+and the cells that rose by more than `min_rise_m` are what changed. Their largest connected
+patch near P* is the placed object; its footprint centre and its top minus the object's height
+give where it rests (`p_seen_world`, comparable with P*, the planned base point). Working in the
+world frame, the two views need not share a pose; whatever stood there before (a first object,
+the bin's walls) is in both and does not count.
+
+Cells the before-view never saw (behind a wall, outside its image) are compared with the surface
+at P* instead, so an object in a spot the scene camera saw only obliquely is still found.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import RGBDFrame, depth_to_points_cam, transform_points
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    radius_m: float = 0.20       # search around P* (refinement moves it at most 15 cm)
+    cell_m: float = 0.01
+    min_rise_m: float = 0.012    # above the stereo noise at ~2 m, below a 3.5 cm battery
+    min_cells: int = 6           # a 5x8 cm object is ~40 cells; a few noisy cells are not it
+    min_points: int = 2          # readings a cell needs to count
+    stride: int = 1              # every pixel: at stride 2 the cells at 2 m get too few readings (1.0-1.5 cm off)
+
+
+@dataclass(frozen=True, eq=False)
+class Verification:
+    seen: bool
+    p_seen_world: np.ndarray | None
+    error_m: float | None
+    message: str
+    n_cells: int = 0
+    rise_m: float | None = None  # the patch's height above what was there before
+
+    def to_json(self) -> dict:
+        r = None if self.p_seen_world is None else [round(float(x), 4) for x in self.p_seen_world]
+        return {"seen": self.seen, "p_seen_world": r, "error_m": None if self.error_m is None else round(self.error_m, 4),
+                "message": self.message, "n_cells": self.n_cells,
+                "rise_m": None if self.rise_m is None else round(self.rise_m, 4)}
+
+
+def world_points(frame: RGBDFrame, stride: int = 1) -> np.ndarray:
+    p_cam, _ = depth_to_points_cam(frame.depth_m, frame.intrinsics, stride=stride)
+    return transform_points(frame.T_world_cam, p_cam)
+
+
+def median_height_map(p_world: np.ndarray, center_xy, radius_m: float, cell_m: float,
+                      min_points: int = 2) -> np.ndarray:
+    """(n, n) median z per cell of the square around center_xy (NaN: fewer than min_points)."""
+    n = int(np.ceil(2 * radius_m / cell_m))
+    lo = np.asarray(center_xy, float) - radius_m
+    ij = np.floor((p_world[:, :2] - lo) / cell_m).astype(np.int64)
+    ok = np.all((ij >= 0) & (ij < n), axis=1)
+    ij, z = ij[ok], p_world[ok, 2]
+    out = np.full((n, n), np.nan)
+    if not len(z):
+        return out
+    cell = ij[:, 1] * n + ij[:, 0]            # row = y, column = x
+    order = np.lexsort((z, cell))
+    cell, z = cell[order], z[order]
+    uniq, start, count = np.unique(cell, return_index=True, return_counts=True)
+    keep = count >= min_points
+    med = z[start[keep] + count[keep] // 2]
+    out.flat[uniq[keep]] = med
+    return out
+
+
+def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height_m: float,
+                cfg: VerifyConfig = VerifyConfig()) -> Verification:
+    """The placed object as what rose near P* from `before` to `after` (see the module doc)."""
+    import cv2
+    p_star = np.asarray(p_star_world, float)
+    c = p_star[:2]
+    h_before = median_height_map(world_points(before, cfg.stride), c, cfg.radius_m, cfg.cell_m, cfg.min_points)
+    h_after = median_height_map(world_points(after, cfg.stride), c, cfg.radius_m, cfg.cell_m, cfg.min_points)
+    if np.isfinite(h_after).sum() < cfg.min_cells:
+        return Verification(False, None, None, f"not seen: the capture after the flight has no depth within "
+                                               f"{cfg.radius_m * 100:.0f} cm of P* (out of view or occluded); "
+                                               "look at the kept capture")
+    ref = np.where(np.isfinite(h_before), h_before, p_star[2])
+    rise = h_after - ref
+    changed = np.isfinite(h_after) & (rise > cfg.min_rise_m)
+    n_lab, lab = cv2.connectedComponents(changed.astype(np.uint8), connectivity=8)
+    n = h_after.shape[0]
+    centers = (np.arange(n) + 0.5) * cfg.cell_m + (c - cfg.radius_m)[:, None]   # [0]: x per column, [1]: y per row
+    best, best_d = None, np.inf
+    for k in range(1, n_lab):
+        rows, cols = np.nonzero(lab == k)
+        if len(rows) < cfg.min_cells:
+            continue
+        xy = np.array([centers[0][cols].mean(), centers[1][rows].mean()])
+        d = float(np.linalg.norm(xy - c))
+        if d < best_d:
+            best, best_d = (rows, cols, xy), d
+    if best is None:
+        return Verification(False, None, None, f"not seen: nothing rose by more than {cfg.min_rise_m * 100:.1f} cm "
+                                               f"within {cfg.radius_m * 100:.0f} cm of P* between the scene and the "
+                                               "capture after the flight; look at the kept capture")
+    rows, cols, xy = best
+    top = float(np.percentile(h_after[rows, cols], 75))   # the top face; the visible sides sit lower
+    p_seen = np.array([xy[0], xy[1], top - float(object_height_m)])
+    err = float(np.linalg.norm(p_seen - p_star))
+    return Verification(True, p_seen, err, f"placed object seen {err * 100:.1f} cm from P*", n_cells=len(rows),
+                        rise_m=float(np.median(rise[rows, cols])))
