@@ -83,6 +83,8 @@ def _serve(args) -> int:
         print(f"  API: http://{shown}:{settings.port}/docs    3D view: {view}", flush=True)
         if console.sim is not None:
             print(f"  simulated vehicle: {console.sim.url} (child process {console.sim.proc.pid})", flush=True)
+            if console.sim.camera_port is not None:
+                print(f"  its camera: 127.0.0.1:{console.sim.camera_port} (the page's camera panel: Capture)", flush=True)
         elif settings.vehicle_url:
             print(f"  vehicle: {settings.vehicle_url} ({'connected' if console.vehicle.connected else 'NOT connected: retrying'})",
                   flush=True)

@@ -3,8 +3,9 @@
 The check compares the scene before the flight (the job's scene) with a capture after it, in the
 world frame, near P*: a median-height map per `cell_m` cell of each view inside `radius_m` of P*,
 and the cells that rose by more than `min_rise_m` are what changed. Their largest connected
-patch near P* is the placed object; its footprint centre and its top minus the object's height
-give where it rests (`p_seen_world`, comparable with P*, the planned base point). Working in the
+patch near P* is the placed object; its footprint centre on the surface it covers (as the
+before-view saw it; its top less its height where that view saw nothing) is where it rests
+(`p_seen_world`, comparable with P*, the planned base point). Working in the
 world frame, the two views need not share a pose; whatever stood there before (a first object,
 the bin's walls) is in both and does not count.
 
@@ -25,7 +26,7 @@ class VerifyConfig:
     radius_m: float = 0.20       # search around P* (refinement moves it at most 15 cm)
     cell_m: float = 0.01
     min_rise_m: float = 0.012    # above the stereo noise at ~2 m, below a 3.5 cm battery
-    min_cells: int = 6           # a 5x8 cm object is ~40 cells; a few noisy cells are not it
+    min_cells: int = 6           # a 5x8 cm object is ~40 cells (~18 once opened); a few noisy cells are not it
     min_points: int = 2          # readings a cell needs to count
     stride: int = 1              # every pixel: at stride 2 the cells at 2 m get too few readings (1.0-1.5 cm off)
 
@@ -86,8 +87,11 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
                                                "look at the kept capture")
     ref = np.where(np.isfinite(h_before), h_before, p_star[2])
     rise = h_after - ref
-    changed = np.isfinite(h_after) & (rise > cfg.min_rise_m)
-    n_lab, lab = cv2.connectedComponents(changed.astype(np.uint8), connectivity=8)
+    changed = (np.isfinite(h_after) & (rise > cfg.min_rise_m)).astype(np.uint8)
+    # opened with a 3x3 cell: the rims of what stood there before, seen from two viewpoints, differ
+    # by a cell or two (a side face in one view, the top in the other) and must not join the object
+    changed = cv2.morphologyEx(changed, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n_lab, lab = cv2.connectedComponents(changed, connectivity=8)
     n = h_after.shape[0]
     centers = (np.arange(n) + 0.5) * cfg.cell_m + (c - cfg.radius_m)[:, None]   # [0]: x per column, [1]: y per row
     best, best_d = None, np.inf
@@ -104,8 +108,13 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
                                                f"within {cfg.radius_m * 100:.0f} cm of P* between the scene and the "
                                                "capture after the flight; look at the kept capture")
     rows, cols, xy = best
-    top = float(np.percentile(h_after[rows, cols], 75))   # the top face; the visible sides sit lower
-    p_seen = np.array([xy[0], xy[1], top - float(object_height_m)])
+    under = h_before[rows, cols]
+    under = under[np.isfinite(under)]
+    if len(under) >= cfg.min_cells // 2:   # it rests on what was there before: the surface under its footprint
+        z = float(np.median(under))
+    else:                                  # never seen before: its top less its height (the object view's, ~5 mm short)
+        z = float(np.percentile(h_after[rows, cols], 75)) - float(object_height_m)
+    p_seen = np.array([xy[0], xy[1], z])
     err = float(np.linalg.norm(p_seen - p_star))
     return Verification(True, p_seen, err, f"placed object seen {err * 100:.1f} cm from P*", n_cells=len(rows),
                         rise_m=float(np.median(rise[rows, cols])))

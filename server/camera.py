@@ -15,6 +15,13 @@ from .domain_errors import CameraUnreachable, NoCamera, PoseRefused
 
 PREVIEW_MAX_AGE_S = 0.5      # a preview this fresh is served again: two pollers cost one render
 PREVIEW_WIDTH_PX = 320
+GAP_FACTOR = 2.5             # a bracket this many times the stream's usual interval: poses were dropped
+
+
+def _interval_s(poses) -> float:
+    """The pose stream's usual sample interval (the median; 20 ms at the sim's 50 Hz)."""
+    t = np.array([p.t_s for p in poses[-50:]])
+    return float(np.median(np.diff(t))) if len(t) > 2 else np.inf
 
 
 class ConsoleCamera:
@@ -85,17 +92,40 @@ class ConsoleCamera:
                     self.last_error = e.detail
                     raise
 
-    def capture(self, name: str = "capture", max_pose_age_s: float | None = None):
-        """(CameraFrame, CapturedScene): a frame placed with the vehicle's pose stream."""
+    def capture(self, name: str = "capture", max_pose_age_s: float | None = None, tries: int = 3):
+        """(CameraFrame, CapturedScene): a frame placed with the vehicle's pose stream. A frame that
+        fell into a gap of the stream (poses dropped on a loaded host: a tilting vehicle's attitude
+        is then interpolated over too long) is taken again, up to `tries` frames."""
         from pipeline.pose_stream import PoseLookupError
         from vehicle.camera.scene import DEFAULT_MAX_POSE_AGE_S, frame_to_scene
-        frame = self.grab()
-        poses = self.poses.wait_covering(frame.t_s, 0.3)   # a pose usually follows the image by a few ms
-        try:
-            cap = frame_to_scene(frame, poses, self.T_body_cam, max_pose_age_s or DEFAULT_MAX_POSE_AGE_S, name)
-        except PoseLookupError as e:
-            raise PoseRefused(e.reason, f"the frame cannot be placed: {e}") from None
+        for attempt in range(tries):
+            frame = self.grab()
+            poses = self.poses.wait_covering(frame.t_s, 0.3)   # a pose usually follows the image by a few ms
+            try:
+                cap = frame_to_scene(frame, poses, self.T_body_cam, max_pose_age_s or DEFAULT_MAX_POSE_AGE_S, name)
+            except PoseLookupError as e:
+                raise PoseRefused(e.reason, f"the frame cannot be placed: {e}") from None
+            if cap.lookup.t_after_s - cap.lookup.t_before_s <= GAP_FACTOR * _interval_s(poses):
+                break
         return frame, cap
+
+    def wait_still(self, timeout_s: float = 4.0, window_s: float = 0.4, max_move_m: float = 0.004,
+                   max_turn_deg: float = 0.15) -> bool:
+        """Until the vehicle's own poses over the last `window_s` stay within a few mm and a tenth of
+        a degree (a check capture after a move: no tilt from braking left in it); False at the timeout."""
+        from pipeline.pose_stream import rotation_angle_deg
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            s = self.poses.samples()
+            if s and s[-1].t_s - s[0].t_s >= window_s:
+                recent = [x for x in s if x.t_s >= s[-1].t_s - window_s]
+                p = np.array([x.p_world for x in recent])
+                R0 = recent[-1].T_world_body()[:3, :3]
+                if (np.ptp(p, axis=0).max() <= max_move_m and
+                        max(rotation_angle_deg(R0, x.T_world_body()[:3, :3]) for x in recent) <= max_turn_deg):
+                    return True
+            time.sleep(0.05)
+        return False
 
     def preview_jpeg(self, max_age_s: float = PREVIEW_MAX_AGE_S) -> bytes:
         import cv2

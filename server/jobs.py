@@ -268,8 +268,9 @@ class JobEngine:
 
     def _plan_options(self, job: Job) -> dict[str, Any]:
         opts = dict(job.get("options") or {})
-        if opts.get("return_to_viewpoint") is None:   # with a camera, come back to look (server/verify.py)
-            opts["return_to_viewpoint"] = self.camera is not None and self.camera.configured
+        if opts.get("return_to_viewpoint") is None:   # a capture: come back to where it was taken and look
+            opts["return_to_viewpoint"] = (self.camera is not None and self.camera.configured
+                                           and self.scenes.info(job["scene_id"]).get("source") == "capture")
         return opts
 
     # ------------------------------------------------------------------ operator actions

@@ -86,8 +86,8 @@ class JobOptions(StrictModel):
     object_size_m: tuple[Side, Side, Side] | None = Field(None, description="box (x, y, z) in metres, used when the scene has no object view")
     return_to_viewpoint: bool | None = Field(None, description="after the climb, fly the transit back to where the "
                                                                "plan starts (the capture viewpoint), so the camera can "
-                                                               "verify the placement; default: on when the console "
-                                                               "holds a camera")
+                                                               "verify the placement; default: on for a scene "
+                                                               "captured by the console's camera")
 
 
 class JobCreate(StrictModel):

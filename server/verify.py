@@ -65,10 +65,11 @@ async def after_flight(camera, scenes, job: dict[str, Any], before_frame, job_di
         return _not_checked("not checked: the job has no P*")
     plan = (job.get("result") or {}).get("plan") or {}
     if not plan.get("returns_to_start"):
-        return _not_checked("not checked: this plan ends above P*, where the camera does not look; plan with "
-                            "options.return_to_viewpoint to check by looking")
+        return _not_checked("not checked: this plan ends above P*, where the camera does not look (a file scene; "
+                            "capture the scene, or plan with options.return_to_viewpoint, to check by looking)")
     t0 = time.perf_counter()
     try:
+        await asyncio.to_thread(camera.wait_still)   # the return's braking tilt gone: one steady view
         _, cap = await asyncio.to_thread(camera.capture, "verify-after")
         out = await asyncio.to_thread(_compare, scenes, job, before_frame, cap.frame, job_dir)
     except DomainError as e:

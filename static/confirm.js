@@ -35,7 +35,8 @@ export function renderConfirm(job) {
   const prof = p ? ` with profile "${p.name}" (fence ${fenceText(p.fence)}, pose source ${p.pose_source}, `
     + `tolerance ${(p.placement_tolerance_m * 100).toFixed(1)} cm)` : "";
   what.textContent = `Fly revision ${job.revision} on ${veh}${prof}: go to ${Number(r.plan.approach_p_world[2] - r.release_p_world[2]).toFixed(2)} m above the point, `
-    + `descend, release at ${fmt(r.release_p_world, 2)} m, climb. About ${r.plan.duration_s.toFixed(0)} s.`;
+    + `descend, release at ${fmt(r.release_p_world, 2)} m, climb${r.plan.returns_to_start ? ", fly back to the viewpoint and look" : ""}. `
+    + `About ${r.plan.duration_s.toFixed(0)} s.`;
   btn.disabled = false;
   btn.dataset.revision = String(job.revision);
   if (!hold) $("confirm-hint").textContent = HINT;

@@ -56,6 +56,11 @@ function renderOutcome(job) {
   const lines = [`<p class="${ok ? "ok" : "bad"}" data-testid="outcome-status">${esc(r.status)}: ${esc(withoutCode(r.status, r.message))}</p>`, "<dl class=\"facts\">"];
   if (r.release_error_m !== null && r.release_error_m !== undefined) lines.push(`<dt>Release error</dt><dd data-testid="release-error">${(r.release_error_m * 100).toFixed(1)} cm from the plan</dd>`);
   if (o.rest_p_world) lines.push(`<dt>Came to rest</dt><dd>${fmt(o.rest_p_world, 3)} m${o.simulated ? " (simulated drop)" : ""}, ${(o.rest_error_m * 100).toFixed(1)} cm from P*</dd>`);
+  const v = ex.verification;
+  if (v) {
+    const after = v.images && v.images.after ? ` <a href="${esc(v.images.after)}" target="_blank" rel="noopener">capture</a>` : "";
+    lines.push(`<dt>Checked by looking</dt><dd data-testid="verification" class="${v.seen ? "ok" : "bad"}">${esc(v.message)}${after}</dd>`);
+  }
   lines.push(`<dt>Setpoints</dt><dd>${r.setpoint_rate_hz} Hz, p99 ${r.setpoint_interval_p99_ms} ms, max gap ${r.max_gap_ms} ms</dd>`);
   lines.push(`<dt>Flight</dt><dd>${r.duration_s} s</dd></dl>`);
   out.innerHTML = lines.join("");

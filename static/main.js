@@ -5,6 +5,7 @@
 // This module boots the page and wires who redraws when the store changes.
 import { bindAbort, updateAbort } from "./abort.js";
 import { get, showAlert, startSession } from "./api.js";
+import { setupCamera } from "./camera.js";
 import { bindConfirm, renderConfirm } from "./confirm.js";
 import { $ } from "./dom.js";
 import { renderFlight } from "./flight.js";
@@ -52,7 +53,7 @@ async function boot() {
     return;
   }
   if (!store.get("token")) showAlert("No token: you can watch, but not run or fly. Open the URL that `aermani-place serve` printed.");
-  fillScenes(); fillLocalizers(); renderLegend(); setup3D();
+  fillScenes(); fillLocalizers(); renderLegend(); setup3D(); setupCamera();
   openVehicleStream();
   await refreshHistory();
   if (hs.job) await openJob(hs.job); else { store.set("job", null); await onSceneChange(); }

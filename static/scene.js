@@ -7,6 +7,7 @@ import { closeJob, createJob, refreshHistory } from "./job.js";
 import { markerColour, phases } from "./palette.js";
 import { showObjectView } from "./segment.js";
 import * as store from "./state.js";
+import { show3DScene } from "./view.js";
 
 let sceneReq = 0;      // the latest showSceneImages call: an older one's answer is dropped
 
@@ -15,7 +16,8 @@ export function fillScenes() {
   sel.innerHTML = "";
   for (const s of scenes) {
     const o = document.createElement("option");
-    o.value = s.id; o.textContent = s.label || s.id;
+    o.value = s.id; o.textContent = s.source === "capture" ? `${s.label || s.id} · captured` : s.label || s.id;
+    o.dataset.source = s.source || "file";
     sel.append(o);
   }
   if (!scenes.length) {
@@ -26,10 +28,11 @@ export function fillScenes() {
 export async function onSceneChange() {
   const id = $("scene").value, job = store.get("job");
   const sc = store.get("scenes").find((s) => s.id === id);
-  $("scene-note").textContent = sc ? [sc.category && sc.category.replace(/_/g, " "), `${sc.width}x${sc.height}`, sc.note].filter(Boolean).join(" · ") : "";
+  const taken = sc && sc.source === "capture" ? `captured by camera "${sc.camera}" at ${new Date(sc.captured_at * 1000).toLocaleTimeString()}` : null;
+  $("scene-note").textContent = sc ? [taken, sc.category && sc.category.replace(/_/g, " "), `${sc.width}x${sc.height}`, sc.note].filter(Boolean).join(" · ") : "";
   if (sc && (!job || job.scene_id !== id || job.terminal)) {
     $("instruction").value = sc.instruction || "";
-    if (!job || job.scene_id !== id) showSceneImages(id, null);
+    if (!job || job.scene_id !== id) { showSceneImages(id, null); show3DScene(id); }
   }
   updateLocalizerNote();
 }

@@ -34,3 +34,14 @@ export async function show3D(job) {
   shown = key;
   try { await post("/api/v1/view", { job_id: job.id }); } catch { shown = null; }
 }
+
+// No job open: the view shows the selected scene (a capture, a file scene) and the vehicle, not a
+// blank page until something plans.
+export async function show3DScene(sceneId) {
+  const info = store.get("info");
+  if (!sceneId || !store.get("token") || !info || !info.view3d) return;
+  const key = `scene:${sceneId}`;
+  if (shown === key) return;
+  shown = key;
+  try { await post("/api/v1/view", { scene_id: sceneId }); } catch { shown = null; }
+}
