@@ -148,7 +148,7 @@ class Console:
         await self.engine.shutdown()
         await self.vehicle.close()
         if getattr(self, "camera", None) is not None:
-            await asyncio.to_thread(self.camera.close)
+            self.camera.close()   # a socket's close: no thread needed (the pool may be gone at shutdown)
         if self.sim is not None:
             await asyncio.to_thread(self.sim.stop)
         if self.view is not None:
