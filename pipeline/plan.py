@@ -54,7 +54,13 @@ class PlanConfig:
     # after the climb, fly the transit back to where it started (the capture viewpoint), so the
     # vehicle's fixed camera can look at the placement; flown as part of the retract
     return_to_start: bool = False
-    v_return: float = 0.5                 # m/s: what the vehicle tracks without lag (the executor's transit cap)
+    # the way back as gently as the executor flies the transit (stretched to 0.5 m/s: a/4, j/8): at
+    # a_max the simulated vehicle overshot the viewpoint by 19 cm and was put on hold 11 cm past it
+    v_return: float = 0.5                 # m/s
+    a_return: float = 0.25                # m/s^2
+    j_return: float = 0.4                 # m/s^3
+    return_dwell_s: float = 1.5           # held at the start before the flight ends: the vehicle stops there,
+                                          # not ~15 cm on where its lag carries it when the stream stops
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,7 +252,9 @@ def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: 
     if cfg.return_to_start:   # the transit's path backwards: it was checked free on the way in
         for a, b in zip(transit[::-1][:-1], transit[::-1][1:]):
             if np.linalg.norm(b - a) > 1e-4:
-                pieces.append(("retract", a, b, _segment(otg, a, b, min(cfg.v_max, cfg.v_return), cfg.a_max, cfg.j_max)))
+                pieces.append(("retract", a, b, _segment(otg, a, b, min(cfg.v_max, cfg.v_return),
+                                                               min(cfg.a_max, cfg.a_return), min(cfg.j_max, cfg.j_return))))
+        pieces.append(("retract", transit[0], transit[0], cfg.return_dwell_s))
 
     ts, ps, vs, phs = [], [], [], []
     t0, t_release = 0.0, None

@@ -253,7 +253,7 @@ class JobEngine:
         try:
             result, doc = await self._cpu_call(
                 revisions.make_revision, self.scenes, job["scene_id"], self._plan_options(job), req,
-                self.vehicle.plan_start_world(), self.job_dir(job_id) / f"rev-{revision}", on_stage)
+                self._plan_start(job), self.job_dir(job_id) / f"rev-{revision}", on_stage)
         except InputError as e:
             raise InvalidInput(str(e), field=e.field) from None
         await self.store.add_revision(job_id, revision, req.source, doc)
@@ -265,6 +265,19 @@ class JobEngine:
         if result.ok:
             return await self._move(job, "present", "plan ready: waiting for the operator's confirm")
         return await self._move(job, "fail", doc["message"])
+
+    def _plan_start(self, job: Job):
+        """Where the vehicle is; for a capture flown back to, where it was taken: each flight then
+        starts and ends at that viewpoint (the executor bridges a few cm) and does not drift by the
+        few cm the executor's release trim leaves at the end of every flight."""
+        start = self.vehicle.plan_start_world()
+        if start is None or not self._plan_options(job)["return_to_viewpoint"]:
+            return start
+        T_wb = self.scenes.info(job["scene_id"]).get("T_world_body")
+        ex = self.vehicle.executor
+        if T_wb is None or ex is None:
+            return start
+        return np.asarray(T_wb, float)[:3, 3] + np.asarray(ex.cfg.p_body_gripper, float)
 
     def _plan_options(self, job: Job) -> dict[str, Any]:
         opts = dict(job.get("options") or {})
