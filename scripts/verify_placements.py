@@ -75,7 +75,7 @@ def place_once(c, data: Path, target_xy) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10)
-    ap.add_argument("--data", type=Path, default=None, help="console data folder (default: a temporary one)")
+    ap.add_argument("--data", type=Path, default=None, help="console data folder, kept (default: a temporary one, removed)")
     args = ap.parse_args()
     from fastapi.testclient import TestClient
 
@@ -107,7 +107,8 @@ def main() -> int:
     seen = [r for r in done if r["verification"].get("seen")]
     err = np.array([r["verification"]["error_m"] for r in seen])
     vt = np.array([r["seen_vs_truth_m"] for r in seen if r["seen_vs_truth_m"] is not None])
-    print(f"\nplacements {len(rows)}, done {len(done)}, seen {len(seen)}")
+    print(f"\nplacements {len(rows)}, done {len(done)}, seen {len(seen)} (of the done flights; a flight that failed "
+          "- a setpoint stall, a link loss on a loaded host - is not checked, and the next plans start where it stopped)")
     if len(seen):
         print(f"error_m (seen vs P*): max {err.max() * 100:.2f} cm, median {np.median(err) * 100:.2f} cm "
               f"(target <= 2 cm): {'ok' if err.max() <= 0.02 else 'OVER'}")

@@ -12,7 +12,7 @@ from fastapi.responses import Response
 from ..deps import Auth, ConsoleDep, EngineDep, ScenesDep
 from ..errors import responses
 from ..schemas import CameraStatus, CaptureOut, CaptureRequest
-from .scenes import get_scene
+from .scenes import scene_detail
 
 router = APIRouter(tags=["camera"])
 
@@ -52,7 +52,18 @@ async def capture_scene(body: CaptureRequest, console: ConsoleDep, scenes: Scene
         req["instruction"] = req.get("instruction") or body.instruction
         job, _ = await engine.create(req)
         job = engine.public(job)
-    scene = await get_scene(sid, scenes)
+    # the reply from what was just written and validated: no second load of the task
+    info = await asyncio.to_thread(scenes.info, sid)
+    obj_intr = await asyncio.to_thread(_object_intrinsics, scenes, sid)
+    scene = scene_detail(info, cap.frame.intrinsics.to_dict(), cap.frame.T_world_cam.tolist(), obj_intr)
     return {"scene": scene, "job": job, "timings_ms": {"grab": round((t1 - t0) * 1e3, 1),
                                                        "store": round((t2 - t1) * 1e3, 1),
                                                        "total": round((time.perf_counter() - t0) * 1e3, 1)}}
+
+
+def _object_intrinsics(scenes, sid: str) -> dict | None:
+    import json
+
+    from pipeline.task import TASK_FILE
+    obj = json.loads((scenes.path(sid) / TASK_FILE).read_text()).get("object")
+    return None if not isinstance(obj, dict) else obj.get("intrinsics")

@@ -43,14 +43,20 @@ async def get_scene(scene_id: str, scenes: ScenesDep) -> Any:
             images["edited"] = f"/api/v1/scenes/{scene_id}/images/edited.png"
         return {**info, "intrinsics": scene_frame.intrinsics.to_dict(), "T_world_cam": scene_frame.T_world_cam.tolist(),
                 "object_intrinsics": obj_frame.intrinsics.to_dict(), "images": images}
+    return scene_detail(info, task.scene.intrinsics.to_dict(), task.scene.T_world_cam.tolist(),
+                        task.object.frame.intrinsics.to_dict() if task.object is not None else None)
+
+
+def scene_detail(info: dict[str, Any], intrinsics: dict, T_world_cam, object_intrinsics: dict | None) -> dict[str, Any]:
+    """GET /scenes/{id}'s body for a scene that loads (a capture builds it from what it just wrote)."""
+    scene_id = info["id"]
     images = {k: f"/api/v1/scenes/{scene_id}/images/{k}.png" for k in ("color", "depth")}
     if info["has_edit"]:
         images["edited"] = f"/api/v1/scenes/{scene_id}/images/edited.png"
     if info["has_object"]:
         for k in ("object_color", "object_depth", "object_mask_overlay") + (("object_mask",) if info["has_object_mask"] else ()):
             images[k] = f"/api/v1/scenes/{scene_id}/images/{k}.png"
-    return {**info, "intrinsics": task.scene.intrinsics.to_dict(), "T_world_cam": task.scene.T_world_cam.tolist(),
-            "object_intrinsics": task.object.frame.intrinsics.to_dict() if task.object is not None else None,
+    return {**info, "intrinsics": intrinsics, "T_world_cam": T_world_cam, "object_intrinsics": object_intrinsics,
             "images": images}
 
 
