@@ -13,7 +13,9 @@ let timer = null;
 function nextPreview(url) {
   clearTimeout(timer);
   timer = setTimeout(() => {
-    if (document.hidden) return nextPreview(url);
+    const v = store.get("vehicle");
+    // hidden page, or a flight: no new frame asked for (the render shares the host with the flight)
+    if (document.hidden || (v && v.holder_job_id)) return nextPreview(url);
     const img = $("camera-preview");
     img.onload = () => { $("camera-preview-empty").hidden = true; nextPreview(url); };
     img.onerror = () => { $("camera-preview-empty").hidden = false; nextPreview(url); };

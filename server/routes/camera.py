@@ -11,10 +11,12 @@ from fastapi.responses import Response
 
 from ..deps import Auth, ConsoleDep, EngineDep, ScenesDep
 from ..errors import responses
+from ..camera import PREVIEW_MAX_AGE_S
 from ..schemas import CameraStatus, CaptureOut, CaptureRequest
 from .scenes import scene_detail
 
 router = APIRouter(tags=["camera"])
+FLYING_PREVIEW_AGE_S = 5.0
 
 
 @router.get("/camera", response_model=CameraStatus, summary="The vehicle's camera: configured, link, pose stream")
@@ -24,9 +26,12 @@ async def camera_status(console: ConsoleDep) -> Any:
 
 @router.get("/camera/preview.jpg", response_class=Response, responses={
     **responses(409, 503), 200: {"content": {"image/jpeg": {}}, "description": "the camera's current view, 320 px wide"}},
-    summary="A low-rate live preview (rendered when asked, at most one frame per 0.5 s)")
+    summary="A low-rate live preview (rendered when asked, at most one frame per 0.5 s; per 5 s while a job flies)")
 async def camera_preview(console: ConsoleDep) -> Any:
-    jpg = await asyncio.to_thread(console.camera.preview_jpeg)
+    # while a job flies, the last preview is served for longer: the render shares the host's cores
+    # with the vehicle's setpoint stream (a stall on a loaded 2-core host holds the vehicle)
+    flying = console.vehicle.holder_job_id is not None
+    jpg = await asyncio.to_thread(console.camera.preview_jpeg, FLYING_PREVIEW_AGE_S if flying else PREVIEW_MAX_AGE_S)
     return Response(jpg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
 
 
