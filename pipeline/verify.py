@@ -28,6 +28,8 @@ class VerifyConfig:
     min_rise_m: float = 0.012    # above the stereo noise at ~2 m, below a 3.5 cm battery
     min_cells: int = 6           # a 5x8 cm object is ~40 cells (~18 once opened); a few noisy cells are not it
     min_points: int = 2          # readings a cell needs to count
+    min_opened_cells: int = 25   # fewer left by the opening: it ate the object, use the patch unopened
+    min_raw_cells: int = 16      # ... if that has 40 % of a 5x8 cm footprint (noise and rims have a few)
     stride: int = 1              # every pixel: at stride 2 the cells at 2 m get too few readings (1.0-1.5 cm off)
 
 
@@ -89,20 +91,12 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
     rise = h_after - ref
     changed = (np.isfinite(h_after) & (rise > cfg.min_rise_m)).astype(np.uint8)
     # opened with a 3x3 cell: the rims of what stood there before, seen from two viewpoints, differ
-    # by a cell or two (a side face in one view, the top in the other) and must not join the object
-    changed = cv2.morphologyEx(changed, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n_lab, lab = cv2.connectedComponents(changed, connectivity=8)
-    n = h_after.shape[0]
-    centers = (np.arange(n) + 0.5) * cfg.cell_m + (c - cfg.radius_m)[:, None]   # [0]: x per column, [1]: y per row
-    best, best_d = None, np.inf
-    for k in range(1, n_lab):
-        rows, cols = np.nonzero(lab == k)
-        if len(rows) < cfg.min_cells:
-            continue
-        xy = np.array([centers[0][cols].mean(), centers[1][rows].mean()])
-        d = float(np.linalg.norm(xy - c))
-        if d < best_d:
-            best, best_d = (rows, cols, xy), d
+    # by a cell or two (a side face in one view, the top in the other) and must not join the object.
+    # Far away (~2.6 m) the cells are sparse and opening leaves a fragment: then the patch as found.
+    centers = (np.arange(changed.shape[0]) + 0.5) * cfg.cell_m + (c - cfg.radius_m)[:, None]   # x per column, y per row
+    best = _nearest_patch(cv2.morphologyEx(changed, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)), centers, c, cfg.min_cells)
+    if best is None or len(best[0]) < cfg.min_opened_cells:
+        best = _nearest_patch(changed, centers, c, cfg.min_raw_cells) or best
     if best is None:
         return Verification(False, None, None, f"not seen: nothing rose by more than {cfg.min_rise_m * 100:.1f} cm "
                                                f"within {cfg.radius_m * 100:.0f} cm of P* between the scene and the "
@@ -118,3 +112,19 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
     err = float(np.linalg.norm(p_seen - p_star))
     return Verification(True, p_seen, err, f"placed object seen {err * 100:.1f} cm from P*", n_cells=len(rows),
                         rise_m=float(np.median(rise[rows, cols])))
+
+
+def _nearest_patch(mask: np.ndarray, centers, c, min_cells: int):
+    """(rows, cols, centroid xy) of the 8-connected patch of `mask` nearest to c, or None."""
+    import cv2
+    n_lab, lab = cv2.connectedComponents(mask, connectivity=8)
+    best, best_d = None, np.inf
+    for k in range(1, n_lab):
+        rows, cols = np.nonzero(lab == k)
+        if len(rows) < min_cells:
+            continue
+        xy = np.array([centers[0][cols].mean(), centers[1][rows].mean()])
+        d = float(np.linalg.norm(xy - c))
+        if d < best_d:
+            best, best_d = (rows, cols, xy), d
+    return best

@@ -5,6 +5,7 @@ P*. The result is the execution's `verification`; both captures stay with the jo
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from pathlib import Path
@@ -24,7 +25,12 @@ def _not_checked(message: str) -> dict[str, Any]:
 
 
 def _keep(job_dir: Path, name: str, frame) -> None:
+    """The capture as the operator sees it, and its depth and pose to check the check with."""
+    from pipeline.task import write_depth
     artefacts.write_png(job_dir / f"{name}.png", frame.color)
+    write_depth(job_dir / f"{name}-depth.png", frame.depth_m, 1000.0)
+    (job_dir / f"{name}-pose.json").write_text(json.dumps({"T_world_cam": np.asarray(frame.T_world_cam).tolist(),
+                                                           "intrinsics": frame.intrinsics.to_dict(), "depth_scale": 1000.0}))
 
 
 async def before_flight(camera, job: dict[str, Any], job_dir: Path):
