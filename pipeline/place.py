@@ -94,6 +94,7 @@ class PlacementResult:
                            "duration_s": round(self.plan.trajectory.duration_s, 3),
                            "unseen_transit_m": round(self.plan.unseen_transit_m, 3),
                            "unseen_spans_world": [[r(a), r(b)] for a, b in self.plan.unseen_spans_world],
+                           "returns_to_start": self.plan.returns_to_start,
                            "waypoints_world": [r(p) for p in self.plan.waypoints_world]}
         return doc
 

@@ -59,6 +59,16 @@ class PlanConfig:
     yaw_rate_max_dps: float = 45.0
     yaw_acc_max_dps2: float = 90.0
     yaw_jerk_max_dps3: float = 270.0
+    # after the climb, fly the transit back to where it started (the capture viewpoint), so the
+    # vehicle's fixed camera can look at the placement; flown as part of the retract
+    return_to_start: bool = False
+    # the way back as gently as the executor flies the transit (stretched to 0.5 m/s: a/4, j/8): at
+    # a_max the simulated vehicle overshot the viewpoint by 19 cm and was put on hold 11 cm past it
+    v_return: float = 0.5                 # m/s
+    a_return: float = 0.25                # m/s^2
+    j_return: float = 0.4                 # m/s^3
+    return_dwell_s: float = 1.5           # held at the start before the flight ends: the vehicle stops there,
+                                          # not ~15 cm on where its lag carries it when the stream stops
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +82,7 @@ class Plan:
     unseen_transit_m: float = 0.0   # length of the transit whose swept column the camera did not see free
     # where that is: (M, 2, 3) straight stretches [from, to] of the transit (drawn on the page and in 3D)
     unseen_spans_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
+    returns_to_start: bool = False  # the retract flies the transit back to its start (PlanConfig.return_to_start)
 
 
 class _Checker:
@@ -185,9 +196,10 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
             traj = replace(traj, yaw_deg=np.full(len(traj.t_s), y0))
         else:
             traj = _time_parametrize_yaw(transit, approach, release, cfg, y0, turn)
-    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach]), approach_p_world=approach,
+    back = transit[::-1][1:] if cfg.return_to_start else []
+    return Plan(trajectory=traj, waypoints_world=np.array(transit + [release, approach] + back), approach_p_world=approach,
                 release_p_world=release, grasp_offset_m=grasp, planner=planner, unseen_transit_m=unseen_m,
-                unseen_spans_world=spans)
+                unseen_spans_world=spans, returns_to_start=cfg.return_to_start)
 
 
 def _transit(start: np.ndarray, approach: np.ndarray, chk: _Checker, hmap: HeightMap, cfg: PlanConfig,
@@ -277,6 +289,12 @@ def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: 
     pieces.append(("descent", approach, release, _segment(otg, approach, release, cfg.v_descent, cfg.a_descent, cfg.j_max)))
     pieces.append(("release", release, release, cfg.release_dwell_s))
     pieces.append(("retract", release, approach, _segment(otg, release, approach, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+    if cfg.return_to_start:   # the transit's path backwards: it was checked free on the way in
+        for a, b in zip(transit[::-1][:-1], transit[::-1][1:]):
+            if np.linalg.norm(b - a) > 1e-4:
+                pieces.append(("retract", a, b, _segment(otg, a, b, min(cfg.v_max, cfg.v_return),
+                                                               min(cfg.a_max, cfg.a_return), min(cfg.j_max, cfg.j_return))))
+        pieces.append(("retract", transit[0], transit[0], cfg.return_dwell_s))
 
     ts, ps, vs, phs = [], [], [], []
     t0, t_release = 0.0, None
@@ -298,7 +316,7 @@ def _time_parametrize(transit: list[np.ndarray], approach: np.ndarray, release: 
             phs.append(phase)
         t0 += dur
     ts.append(t0)
-    ps.append(approach.copy())
+    ps.append((transit[0] if cfg.return_to_start else approach).copy())
     vs.append(np.zeros(3))
     phs.append("retract")
     return Trajectory(t_s=np.array(ts), p_world=np.array(ps), v_world=np.array(vs), phase=tuple(phs),
@@ -328,35 +346,57 @@ def _segment4(otg: Ruckig, a: np.ndarray, b: np.ndarray, v: float, acc: float, j
 def _time_parametrize_yaw(transit: list[np.ndarray], approach: np.ndarray, release: np.ndarray, cfg: PlanConfig,
                           yaw0_deg: float, turn_deg: float) -> Trajectory:
     """_time_parametrize with the gripper's yaw: the turn spread over the transit segments by length
-    (an in-place turn when there is no transit), then constant through descent, release and climb."""
+    (an in-place turn when there is no transit), then constant through descent, release and climb.
+    With return_to_start the way back turns the yaw back as well: the vehicle's fixed camera then
+    looks from the viewpoint as it did when it captured the scene."""
     otg = Ruckig(4)
-    segs = [(a, b) for a, b in zip(transit[:-1], transit[1:]) if np.linalg.norm(b - a) > 1e-4] or [(approach, approach)]
-    lengths = np.array([np.linalg.norm(b - a) for a, b in segs])
-    shares = lengths / lengths.sum() if lengths.sum() > 0 else np.ones(len(segs)) / len(segs)
     y_end = yaw0_deg + turn_deg
-    pieces, y = [], yaw0_deg
-    for (a, b), share in zip(segs, shares):
-        y1 = y + turn_deg * share
-        pieces.append(("transit", _segment4(otg, np.append(a, y), np.append(b, y1), cfg.v_max, cfg.a_max, cfg.j_max, cfg)))
-        y = y1
+
+    def turning(segs, y_from, turn, v, acc, jerk, phase):
+        segs = [(a, b) for a, b in segs if np.linalg.norm(b - a) > 1e-4]
+        if not segs:
+            return []
+        lengths = np.array([np.linalg.norm(b - a) for a, b in segs])
+        out, y = [], y_from
+        for (a, b), share in zip(segs, lengths / lengths.sum()):
+            y1 = y + turn * share
+            out.append((phase, _segment4(otg, np.append(a, y), np.append(b, y1), v, acc, jerk, cfg), None, None))
+            y = y1
+        return out
+
+    pieces = turning(list(zip(transit[:-1], transit[1:])), yaw0_deg, turn_deg, cfg.v_max, cfg.a_max, cfg.j_max, "transit") \
+        or [("transit", _segment4(otg, np.append(approach, yaw0_deg), np.append(approach, y_end), cfg.v_max, cfg.a_max,
+                                  cfg.j_max, cfg), None, None)]   # no transit: an in-place turn
     a3 = Ruckig(3)
-    pieces.append(("descent", _segment(a3, approach, release, cfg.v_descent, cfg.a_descent, cfg.j_max)))
-    pieces.append(("release", cfg.release_dwell_s))
-    pieces.append(("retract", _segment(a3, release, approach, cfg.v_descent, cfg.a_descent, cfg.j_max)))
+    pieces.append(("descent", _segment(a3, approach, release, cfg.v_descent, cfg.a_descent, cfg.j_max), None, y_end))
+    pieces.append(("release", cfg.release_dwell_s, release, y_end))
+    pieces.append(("retract", _segment(a3, release, approach, cfg.v_descent, cfg.a_descent, cfg.j_max), None, y_end))
+    end_p, end_yaw = approach, y_end
+    if cfg.return_to_start:   # the transit backwards (checked free on the way in), turning back
+        back = list(zip(transit[::-1][:-1], transit[::-1][1:]))
+        pieces += turning(back, y_end, -turn_deg, min(cfg.v_max, cfg.v_return), min(cfg.a_max, cfg.a_return),
+                          min(cfg.j_max, cfg.j_return), "retract")
+        pieces.append(("retract", cfg.return_dwell_s, transit[0], yaw0_deg))
+        end_p, end_yaw = transit[0], yaw0_deg
+    return _sampled_yaw(pieces, release, end_p, end_yaw, cfg)
+
+
+def _sampled_yaw(pieces, release: np.ndarray, end_p, end_yaw: float, cfg: PlanConfig) -> Trajectory:
+    """Samples every sample_dt_s of (phase, ruckig segment or dwell seconds, dwell point, held yaw) pieces."""
     ts, ps, vs, ys, phs = [], [], [], [], []
     t0, t_release, dt = 0.0, 0.0, cfg.sample_dt_s
-    for phase, seg in pieces:
+    for phase, seg, p_hold, yaw_hold in pieces:
         dur = seg if isinstance(seg, float) else seg.duration
         if phase == "release":
             t_release = t0
         for k in range(max(1, int(np.ceil(dur / dt)))):
             t = min(k * dt, dur)
             if isinstance(seg, float):
-                p, v, yaw = release, np.zeros(3), y_end
+                p, v, yaw = p_hold, np.zeros(3), yaw_hold
             else:
                 q, qd, _ = seg.at_time(t)
                 p, v = np.asarray(q[:3], float), np.asarray(qd[:3], float)
-                yaw = float(q[3]) if len(q) == 4 else y_end
+                yaw = float(q[3]) if len(q) == 4 else yaw_hold
             ts.append(t0 + t)
             ps.append(np.asarray(p, float))
             vs.append(np.asarray(v, float))
@@ -364,9 +404,9 @@ def _time_parametrize_yaw(transit: list[np.ndarray], approach: np.ndarray, relea
             phs.append(phase)
         t0 += dur
     ts.append(t0)
-    ps.append(approach.copy())
+    ps.append(np.asarray(end_p, float).copy())
     vs.append(np.zeros(3))
-    ys.append(y_end)
+    ys.append(end_yaw)
     phs.append("retract")
     return Trajectory(t_s=np.array(ts), p_world=np.array(ps), v_world=np.array(vs), phase=tuple(phs),
                       t_release_s=float(t_release), release_p_world=release.copy(),
