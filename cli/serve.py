@@ -23,6 +23,12 @@ def register(sub) -> None:
     p.add_argument("--demo", action="store_true", help="demo scene library + the simulated vehicle as a child process")
     p.add_argument("--no-view3d", action="store_true", help="do not start the viser 3D view")
     p.add_argument("--view3d-port", type=int, default=None, help="port of the 3D view (default: a free one)")
+    p.add_argument("--camera-recording", type=Path, default=None, metavar="PATH",
+                   help="play a recording as the camera (ROS 1 .bag, ROS 2 bag folder / .db3, .mcap, TUM folder): "
+                        "the page scrubs it by time and Capture stores its frame with the recording's own pose")
+    p.add_argument("--camera-intrinsics", type=Path, default=None, metavar="FILE",
+                   help="the recording's intrinsics JSON (fx, fy, cx, cy, width, height[, depth_scale]): a TUM folder "
+                        "needs it; it overrides a bag's colour CameraInfo")
     p.add_argument("--abort-action", choices=["hold", "climb"], default=None, help="what Abort does in flight (default hold)")
     p.add_argument("--log-level", default="warning")
     p.set_defaults(func=_serve)
@@ -42,7 +48,9 @@ def _serve(args) -> int:
 
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "data_dir": args.data, "scenes_dir": args.scenes,
                                    "vehicle_url": args.vehicle, "view3d_port": args.view3d_port,
-                                   "abort_action": args.abort_action, "vehicle_profile": args.vehicle_profile}.items()
+                                   "abort_action": args.abort_action, "vehicle_profile": args.vehicle_profile,
+                                   "camera_recording": args.camera_recording,
+                                   "camera_intrinsics": args.camera_intrinsics}.items()
                  if v is not None}
     if args.demo:
         overrides["demo"] = True
@@ -56,6 +64,11 @@ def _serve(args) -> int:
             load_profile(settings.vehicle_profile)
         except ProfileError as e:
             print(f"serve: {e.message}", file=sys.stderr)
+            return 2
+    if settings.camera_recording is not None:
+        refusal = _recording_refusal(settings)
+        if refusal:
+            print(f"serve: {refusal}", file=sys.stderr)
             return 2
     token_configured = settings.token is not None and bool(settings.token.get_secret_value())
     token = settings.ensure_token()
@@ -90,6 +103,10 @@ def _serve(args) -> int:
                   flush=True)
         else:
             print("  vehicle: none (plans only; connect one from the page or POST /api/v1/vehicle/connect)", flush=True)
+        if settings.camera_recording is not None:
+            cam = console.camera
+            print(f"  camera: recording {cam.path} ({cam.recording.kind}, {cam.duration_s:.2f} s; the page's "
+                  "camera panel scrubs it)", flush=True)
         prof = console.vehicle.profile
         print(f"  vehicle profile: {prof.name} ({prof.source})" if prof is not None else
               "  vehicle profile: none (a real vehicle plans but does not fly: --vehicle-profile FILE)", flush=True)
@@ -106,3 +123,14 @@ def _serve(args) -> int:
     except KeyboardInterrupt:
         pass
     return 0 if server.started else 1
+
+
+def _recording_refusal(settings) -> str | None:
+    """Why --camera-recording cannot be played (opened once here, so a bad one stops the start)."""
+    from vehicle.camera.recorded import open_recording
+    from vehicle.camera.recorded.errors import RecordingError
+    try:
+        open_recording(settings.camera_recording, intrinsics=settings.camera_intrinsics).close()
+    except RecordingError as e:
+        return f"--camera-recording {settings.camera_recording}: {e}"
+    return None

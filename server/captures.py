@@ -42,8 +42,11 @@ def _copy_object(scenes: SceneLibrary, object_scene_id: str, staging) -> tuple[d
 
 def store_capture(scenes: SceneLibrary, cap, *, camera_id: str, label: str | None = None,
                   instruction: str | None = None, scene_id: str | None = None,
-                  object_scene_id: str | None = None, purpose: str = "operator") -> str:
-    """Write `cap` (vehicle.camera.scene.CapturedScene) as a new scene; returns its id."""
+                  object_scene_id: str | None = None, purpose: str = "operator",
+                  extra_meta: dict[str, Any] | None = None) -> str:
+    """Write `cap` (vehicle.camera.scene.CapturedScene, or a recording's server.camera_recording.
+    RecordedCapture: no body pose or lookup when the recording gives the camera's) as a new scene;
+    `extra_meta` goes into console.json (a recording's path and time). Returns its id."""
     sid = scene_id or new_capture_id()
     sid = scenes._new_id(sid)
     st = scenes._stage()
@@ -62,10 +65,10 @@ def store_capture(scenes: SceneLibrary, cap, *, camera_id: str, label: str | Non
         when = time.time()
         meta = {"label": label or time.strftime("Capture %H:%M:%S", time.localtime(when)), "source": "capture",
                 "captured_at": when, "t_vehicle_s": cap.t_s, "camera": camera_id, "purpose": purpose,
-                "T_world_body": np.round(cap.T_world_body, 7).tolist(),
-                "pose_lookup": {"t_before_s": cap.lookup.t_before_s, "t_after_s": cap.lookup.t_after_s,
-                                "held_s": cap.lookup.held_s},
-                "object_from": object_scene_id}
+                "T_world_body": None if cap.T_world_body is None else np.round(cap.T_world_body, 7).tolist(),
+                "pose_lookup": None if cap.lookup is None else {
+                    "t_before_s": cap.lookup.t_before_s, "t_after_s": cap.lookup.t_after_s, "held_s": cap.lookup.held_s},
+                "object_from": object_scene_id, **(extra_meta or {})}
         (st / META_FILE).write_text(json.dumps(meta))
     except BaseException:
         shutil.rmtree(st, ignore_errors=True)

@@ -74,13 +74,12 @@ class Console:
         # a bad profile stops the start here, naming the field: nothing connects or arms
         self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo,
                                       profile=load_console_profile(s.vehicle_profile, s.demo))
-        from .camera import ConsoleCamera
-        # the profile's camera, placed with the vehicle link's own pose stream (the demo: the sim's)
-        self.camera = ConsoleCamera(self.vehicle.profile, self.vehicle.poses, s.camera_options)
+        self.camera = self._make_camera()
         upstream_secret = self._start_view()
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
                                 s.cpu_workers, simulated_drop=s.demo, cpu_pool=self.cpu_pool, cpu_procs=self.cpu_procs)
-        self.engine.camera = self.camera
+        # a recording is not what the vehicle sees now: no look before / after a flight with it
+        self.engine.camera = None if s.camera_recording is not None else self.camera
         if self.view is not None:
             from .view3d_door import View3DDoor
             self.bridge = ViewBridge(self.engine, self.scenes, self.view)
@@ -96,6 +95,15 @@ class Console:
         await self._connect_vehicle()
         if self.announce is not None:
             self.announce()
+
+    def _make_camera(self):
+        s = self.settings
+        if s.camera_recording is not None:   # placed with the recording's own poses
+            from .camera_recording import RecordingCamera
+            return RecordingCamera(s.camera_recording, s.camera_intrinsics, self.vehicle.profile)
+        from .camera import ConsoleCamera
+        # the profile's camera, placed with the vehicle link's own pose stream (the demo: the sim's)
+        return ConsoleCamera(self.vehicle.profile, self.vehicle.poses, s.camera_options)
 
     def _start_view(self) -> str | None:
         """The viser view on loopback, answering only the console's relay; returns the relay's secret."""
@@ -122,7 +130,8 @@ class Console:
         url = None
         if s.demo:
             self.sim = await asyncio.to_thread(SimChild(s.data_dir, s.demo_vehicle_port,
-                                                        camera=self.camera.configured).start)
+                                                        camera=self.camera.configured and
+                                                        s.camera_recording is None).start)
             url = self.sim.url
             if self.sim.camera_port is not None:
                 self.camera.attach(port=self.sim.camera_port)

@@ -84,7 +84,7 @@ class SceneLibrary:
                 # a capture says where and when it was taken; a file scene says only its depth scale
                 "source": meta.get("source") or "file", "captured_at": meta.get("captured_at"),
                 "depth_scale": doc.get("scene", {}).get("depth_scale"), "T_world_body": meta.get("T_world_body"),
-                "camera": meta.get("camera")}
+                "camera": meta.get("camera"), "recording": meta.get("recording")}
 
     def list(self) -> list[dict[str, Any]]:
         out = []

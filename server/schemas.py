@@ -16,6 +16,17 @@ class StrictModel(BaseModel):
 
 
 # ---------------------------------------------------------------------------------------------- scenes
+class RecordingRef(BaseModel):
+    path: str = Field(description="the recording the console plays (`serve --camera-recording`)")
+    kind: str = Field(description="ros1, ros2, mcap or tum")
+    at_s: float = Field(description="the frame's time: seconds after the recording's first colour frame")
+    t_s: float = Field(description="the frame's stamp on the recording's clock (s)")
+    pose_frame: str | None = Field(None, description="camera: the recording's T_world_cam as it stands; body: its "
+                                                     "body pose x the profile's T_body_cam")
+    skew_ms: float | None = Field(None, description="depth stamp - colour stamp")
+    topics: dict[str, str] | None = Field(None, description="role -> the topic or file each was read from")
+
+
 class SceneInfo(BaseModel):
     id: str
     label: str
@@ -34,7 +45,9 @@ class SceneInfo(BaseModel):
     depth_scale: float | None = Field(None, description="the depth PNG's value per metre (metres = value / depth_scale)")
     T_world_body: list[list[float]] | None = Field(None, description="capture: the vehicle body's pose at the image's "
                                                                      "time, from its own pose stream (4x4)")
-    camera: str | None = Field(None, description="capture: the camera (the vehicle profile's [camera] id)")
+    camera: str | None = Field(None, description="capture: the camera (the vehicle profile's [camera] id; "
+                                                 "`recording` for a recording's frame)")
+    recording: RecordingRef | None = Field(None, description="capture from a recording: which one and the frame's time")
 
 
 class SceneDetail(SceneInfo):
@@ -311,6 +324,13 @@ class CameraStatus(BaseModel):
     pose_samples: int = Field(description="vehicle poses (ODOMETRY) held for placing frames")
     pose_t_s: float | None = Field(None, description="the newest pose's time on the vehicle's clock")
     preview: str | None = Field(None, description="URL of the low-rate JPEG preview")
+    source: Literal["live", "recording"] = Field("live", description="recording: `serve --camera-recording`, "
+                                                 "scrubbed by time (`at_s` on the preview and the capture)")
+    recording: str | None = Field(None, description="recording: its path")
+    recording_kind: str | None = Field(None, description="recording: ros1, ros2, mcap or tum")
+    duration_s: float | None = Field(None, description="recording: its last colour frame, s after its first")
+    at_s: float | None = Field(None, description="recording: the current time (the last previewed or captured), "
+                                                 "s after its first colour frame")
 
 
 class CaptureJob(StrictModel):
@@ -327,6 +347,8 @@ class CaptureRequest(StrictModel):
                                                                          "takes (default: the console's held-object scene; "
                                                                          "the demo: demo-sample)")
     start_job: CaptureJob | None = Field(None, description="also create a job on the capture (as POST /jobs)")
+    at_s: float | None = Field(None, description="a recording: the frame's time, s after its first colour frame "
+                                                 "(the nearest frame; default the current time); 422 on a live camera")
 
 
 class CaptureOut(BaseModel):

@@ -28,6 +28,8 @@ class ServerSettings(BaseSettings):
     demo_vehicle_port: int = 0                        # 0: a free UDP port
     camera_options: dict = Field(default_factory=dict)  # the profile camera's source options (the sim: {"port": N});
                                                       # the demo fills in its child's port
+    camera_recording: Path | None = None              # a recording (bag / MCAP / TUM folder) as the camera, scrubbed
+    camera_intrinsics: Path | None = None             # by time, placed by its own poses; its intrinsics JSON (TUM)
     held_object_scene: str | None = None              # the scene whose held-object view captures take (demo: demo-sample)
     cors_origins: list[str] = Field(default_factory=list)   # closed unless configured
     max_upload_mb: float = 40.0

@@ -1,20 +1,33 @@
 """/api/v1/camera (status, the live preview) and POST /api/v1/scenes/capture (the current frame
-as a scene, optionally with a job on it)."""
+as a scene, optionally with a job on it). A recording (server/camera_recording.py) takes `at_s`."""
 from __future__ import annotations
 
 import asyncio
 import time
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from ..deps import Auth, ConsoleDep, EngineDep, ScenesDep
+from ..domain_errors import InvalidInput
 from ..errors import responses
 from ..schemas import CameraStatus, CaptureOut, CaptureRequest
 from .scenes import get_scene
 
 router = APIRouter(tags=["camera"])
+
+AT_S_DOC = "a recording: the frame's time, s after its first colour frame (the nearest frame; default the current time)"
+
+
+def _at(camera, at_s: float | None) -> dict[str, float]:
+    """The time argument for the camera: only a recording has one."""
+    if at_s is None:
+        return {}
+    if not getattr(camera, "is_recording", False):
+        raise InvalidInput("at_s is a recording's time; this console's camera is live (it gives the frame it "
+                           "sees now): leave at_s out, or serve a recording with --camera-recording", field="at_s")
+    return {"at_s": at_s}
 
 
 @router.get("/camera", response_model=CameraStatus, summary="The vehicle's camera: configured, link, pose stream")
@@ -23,10 +36,10 @@ async def camera_status(console: ConsoleDep) -> Any:
 
 
 @router.get("/camera/preview.jpg", response_class=Response, responses={
-    **responses(409, 503), 200: {"content": {"image/jpeg": {}}, "description": "the camera's current view, 320 px wide"}},
-    summary="A low-rate live preview (rendered when asked, at most one frame per 0.5 s)")
-async def camera_preview(console: ConsoleDep) -> Any:
-    jpg = await asyncio.to_thread(console.camera.preview_jpeg)
+    **responses(409, 422, 503), 200: {"content": {"image/jpeg": {}}, "description": "the camera's current view, 320 px wide"}},
+    summary="A low-rate live preview (rendered when asked, at most one frame per 0.5 s); a recording's frame at `at_s`")
+async def camera_preview(console: ConsoleDep, at_s: float | None = Query(None, description=AT_S_DOC)) -> Any:
+    jpg = await asyncio.to_thread(console.camera.preview_jpeg, **_at(console.camera, at_s))
     return Response(jpg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
 
 
@@ -37,11 +50,15 @@ async def camera_preview(console: ConsoleDep) -> Any:
 async def capture_scene(body: CaptureRequest, console: ConsoleDep, scenes: ScenesDep, engine: EngineDep) -> Any:
     from ..captures import store_capture
     t0 = time.perf_counter()
-    frame, cap = await asyncio.to_thread(console.camera.capture)
+    at = _at(console.camera, body.at_s)
+    frame, cap = await asyncio.to_thread(console.camera.capture, **at)
     t1 = time.perf_counter()
     obj_scene = body.object_scene_id or console.held_object_scene()
-    sid = await asyncio.to_thread(store_capture, scenes, cap, camera_id=console.camera.camera_id, label=body.name,
-                                  instruction=body.instruction, scene_id=body.scene_id, object_scene_id=obj_scene)
+    extra = console.camera.scene_meta(cap) if getattr(console.camera, "is_recording", False) else None
+    sid = await asyncio.to_thread(store_capture, scenes, cap, camera_id=console.camera.camera_id,
+                                  label=body.name or (f"Recording {cap.at_s:.2f} s" if extra else None),
+                                  instruction=body.instruction, scene_id=body.scene_id, object_scene_id=obj_scene,
+                                  extra_meta=extra)
     t2 = time.perf_counter()
     if console.bridge is not None:
         console.bridge.scene_selected(sid)
