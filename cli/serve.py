@@ -46,17 +46,7 @@ def _serve(args) -> int:
     from server.app import create_app
     from server.settings import ServerSettings
 
-    overrides = {k: v for k, v in {"host": args.host, "port": args.port, "data_dir": args.data, "scenes_dir": args.scenes,
-                                   "vehicle_url": args.vehicle, "view3d_port": args.view3d_port,
-                                   "abort_action": args.abort_action, "vehicle_profile": args.vehicle_profile,
-                                   "camera_recording": args.camera_recording,
-                                   "camera_intrinsics": args.camera_intrinsics}.items()
-                 if v is not None}
-    if args.demo:
-        overrides["demo"] = True
-    if args.no_view3d:
-        overrides["view3d"] = False
-    settings = ServerSettings(**overrides)
+    settings = ServerSettings(**_overrides(args))
     if settings.vehicle_profile is not None:
         from vehicle.profile import ProfileError, load_profile, resolve_path
         try:   # refused before anything starts, naming the field
@@ -123,6 +113,21 @@ def _serve(args) -> int:
     except KeyboardInterrupt:
         pass
     return 0 if server.started else 1
+
+
+def _overrides(args) -> dict:
+    """The flags given, as ServerSettings fields (unset flags leave the environment's values)."""
+    overrides = {k: v for k, v in {"host": args.host, "port": args.port, "data_dir": args.data, "scenes_dir": args.scenes,
+                                   "vehicle_url": args.vehicle, "view3d_port": args.view3d_port,
+                                   "abort_action": args.abort_action, "vehicle_profile": args.vehicle_profile,
+                                   "camera_recording": args.camera_recording,
+                                   "camera_intrinsics": args.camera_intrinsics}.items()
+                 if v is not None}
+    if args.demo:
+        overrides["demo"] = True
+    if args.no_view3d:
+        overrides["view3d"] = False
+    return overrides
 
 
 def _recording_refusal(settings) -> str | None:

@@ -120,19 +120,24 @@ class RecordingCamera:
                                     cap.report)
 
     def preview_jpeg(self, at_s: float | None = None) -> bytes:
+        return self.preview_at(at_s)[0]
+
+    def preview_at(self, at_s: float | None = None) -> tuple[bytes, float]:
+        """(JPEG, the frame's own time in s after the first): the page shows which frame it got."""
         import cv2
         cap = self.frame_at(at_s)
+        at = float(cap.report["at_s"])
         hit = self._previews.get(cap.t_s)
         if hit is not None:
             self._previews.move_to_end(cap.t_s)
-            return hit
+            return hit, at
         h, w = cap.color.shape[:2]
         small = cv2.resize(cap.color, (PREVIEW_WIDTH_PX, round(h * PREVIEW_WIDTH_PX / w)), interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 75])
         self._previews[cap.t_s] = buf.tobytes()
         while len(self._previews) > PREVIEW_CACHE:
             self._previews.popitem(last=False)
-        return self._previews[cap.t_s]
+        return self._previews[cap.t_s], at
 
     def scene_meta(self, cap: RecordedCapture) -> dict[str, Any]:
         """What the stored scene says of its source and time (console.json)."""

@@ -1,14 +1,17 @@
 // The drone's camera: a low-rate live preview (the next frame is asked for only once the last one
 // has loaded, and not while the page is hidden: the server renders on demand) and Capture, which
-// stores the current frame as a scene, selects it and shows it in the 3D view.
+// stores the current frame as a scene, selects it and shows it in the 3D view. A recording as the
+// camera has a time slider instead of the live preview (recording.js); Capture takes its time.
 import { get, post, showAlert } from "./api.js";
 import { $ } from "./dom.js";
 import { closeJob } from "./job.js";
+import { recordingTime, setupRecording } from "./recording.js";
 import { fillScenes, onSceneChange } from "./scene.js";
 import * as store from "./state.js";
 
 const PREVIEW_EVERY_MS = 700;   // ~1.4 frames/s: enough to aim, cheap for a 2-core host
 let timer = null;
+let recording = false;
 
 function nextPreview(url) {
   clearTimeout(timer);
@@ -23,7 +26,10 @@ function nextPreview(url) {
 
 function sayStatus(cam) {
   const bits = [`camera "${cam.id}"`];
-  bits.push(cam.pose_samples ? `${cam.pose_samples} poses from the vehicle` : "no vehicle pose yet");
+  if (cam.source === "recording") {
+    bits[0] = `recording ${cam.recording.split("/").pop()} (${cam.recording_kind}, ${cam.duration_s.toFixed(3)} s)`;
+    bits.push("placed by its own poses");
+  } else bits.push(cam.pose_samples ? `${cam.pose_samples} poses from the vehicle` : "no vehicle pose yet");
   if (cam.last_error) bits.push(cam.last_error);
   $("camera-status").textContent = bits.join(" · ");
 }
@@ -33,14 +39,15 @@ async function capture() {
   btn.disabled = true;
   $("camera-status").textContent = "capturing…";
   try {
-    const out = await post("/api/v1/scenes/capture", {});
+    const out = await post("/api/v1/scenes/capture", recording ? { at_s: recordingTime() } : {});
     const { scenes } = await get("/api/v1/scenes");
     store.set("scenes", scenes);
     if (store.get("job")) closeJob();
     fillScenes();
     $("scene").value = out.scene.id;
     await onSceneChange();
-    $("camera-status").textContent = `captured ${out.scene.label} (${out.timings_ms.total.toFixed(0)} ms): click the scene image to place`;
+    const at = out.scene.recording ? ` at ${out.scene.recording.at_s.toFixed(3)} s` : "";
+    $("camera-status").textContent = `captured ${out.scene.label}${at} (${out.timings_ms.total.toFixed(0)} ms): click the scene image to place`;
     showAlert(null);
   } catch (e) {
     $("camera-status").textContent = `capture refused: ${e.message}`;
@@ -56,5 +63,7 @@ export async function setupCamera() {
   $("capture").disabled = !store.get("token");
   $("capture").addEventListener("click", capture);
   sayStatus(cam);
-  nextPreview(cam.preview);
+  recording = cam.source === "recording";
+  if (recording) setupRecording(cam);
+  else nextPreview(cam.preview);
 }

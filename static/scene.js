@@ -28,7 +28,9 @@ export function fillScenes() {
 export async function onSceneChange() {
   const id = $("scene").value, job = store.get("job");
   const sc = store.get("scenes").find((s) => s.id === id);
-  const taken = sc && sc.source === "capture" ? `captured by camera "${sc.camera}" at ${new Date(sc.captured_at * 1000).toLocaleTimeString()}` : null;
+  const rec = sc && sc.recording;   // a frame taken from a recording says which and when in it
+  const taken = !sc || sc.source !== "capture" ? null : rec ? `taken from recording ${rec.path.split("/").pop()} at ${rec.at_s.toFixed(3)} s`
+    : `captured by camera "${sc.camera}" at ${new Date(sc.captured_at * 1000).toLocaleTimeString()}`;
   $("scene-note").textContent = sc ? [taken, sc.category && sc.category.replace(/_/g, " "), `${sc.width}x${sc.height}`, sc.note].filter(Boolean).join(" · ") : "";
   if (sc && (!job || job.scene_id !== id || job.terminal)) {
     $("instruction").value = sc.instruction || "";

@@ -36,11 +36,18 @@ async def camera_status(console: ConsoleDep) -> Any:
 
 
 @router.get("/camera/preview.jpg", response_class=Response, responses={
-    **responses(409, 422, 503), 200: {"content": {"image/jpeg": {}}, "description": "the camera's current view, 320 px wide"}},
+    **responses(409, 422, 503), 200: {"content": {"image/jpeg": {}}, "description": "the camera's current view, 320 px wide; a recording's "
+                                                          "says its frame's time in X-Frame-At-S (s after the first)",
+           "headers": {"X-Frame-At-S": {"description": "a recording: the frame's time", "schema": {"type": "string"}}}}},
     summary="A low-rate live preview (rendered when asked, at most one frame per 0.5 s); a recording's frame at `at_s`")
 async def camera_preview(console: ConsoleDep, at_s: float | None = Query(None, description=AT_S_DOC)) -> Any:
-    jpg = await asyncio.to_thread(console.camera.preview_jpeg, **_at(console.camera, at_s))
-    return Response(jpg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+    headers = {"Cache-Control": "no-store"}
+    if getattr(console.camera, "is_recording", False):   # which frame the time gave: the page shows it
+        jpg, frame_at_s = await asyncio.to_thread(console.camera.preview_at, at_s)
+        headers["X-Frame-At-S"] = f"{frame_at_s:.6f}"
+    else:
+        jpg = await asyncio.to_thread(console.camera.preview_jpeg, **_at(console.camera, at_s))
+    return Response(jpg, media_type="image/jpeg", headers=headers)
 
 
 @router.post("/scenes/capture", response_model=CaptureOut, status_code=201, dependencies=Auth,
@@ -56,7 +63,7 @@ async def capture_scene(body: CaptureRequest, console: ConsoleDep, scenes: Scene
     obj_scene = body.object_scene_id or console.held_object_scene()
     extra = console.camera.scene_meta(cap) if getattr(console.camera, "is_recording", False) else None
     sid = await asyncio.to_thread(store_capture, scenes, cap, camera_id=console.camera.camera_id,
-                                  label=body.name or (f"Recording {cap.at_s:.2f} s" if extra else None),
+                                  label=body.name or (f"Recording {cap.at_s:.3f} s" if extra else None),
                                   instruction=body.instruction, scene_id=body.scene_id, object_scene_id=obj_scene,
                                   extra_meta=extra)
     t2 = time.perf_counter()

@@ -73,3 +73,10 @@ def test_at_s_on_a_live_camera_is_refused(client):
     for r in (client.get("/api/v1/camera/preview.jpg", params={"at_s": 1.0}),
               client.post("/api/v1/scenes/capture", json={"at_s": 1.0})):
         assert r.status_code == 422 and r.json()["type"] == "invalid_input" and r.json()["field"] == "at_s"
+
+
+def test_serve_refuses_a_recording_it_cannot_play_before_starting(tmp_path, capsys):
+    from cli import main
+    rc = main(["serve", "--camera-recording", str(tmp_path / "missing.bag"), "--data", str(tmp_path / "data")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--camera-recording" in err and "does not exist" in err
