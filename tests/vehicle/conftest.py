@@ -30,7 +30,9 @@ class SimProcess:
         self.proc = subprocess.Popen([sys.executable, "-m", "vehicle.sim", "--port", str(self.port),
                                       "--events", str(self.events_path), *self.args],
                                      cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
-        t_end = time.monotonic() + 10
+        # a sim with its camera imports open3d and builds its world first: ~3 s on a quiet host, >10 s seen
+        # on a loaded one (a bound on starting at all, not a speed figure)
+        t_end = time.monotonic() + 40
         while not any(e["event"] == "ready" for e in self.events()):
             assert self.proc.poll() is None, "sim-vehicle exited at start"
             assert time.monotonic() < t_end, "sim-vehicle did not start"
