@@ -23,5 +23,5 @@ def test_a_yaw_override_is_a_revision_whose_confirm_says_the_turn(page_factory, 
     assert r.status_code == 200, r.text
     expect(page.get_by_test_id("plan-revision")).to_have_text("2")
     expect(what).to_contain_text("Fly revision 2")
-    expect(what).to_contain_text("turn 35 deg, go to")
+    expect(what).to_contain_text("turn +35° (to yaw 125° world) in the transit, go to")
     shot(page, "confirm-turn-35")
