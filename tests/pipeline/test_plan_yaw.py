@@ -76,3 +76,23 @@ def test_placement_json_names_the_yaw_and_the_plan_flies_it():
     assert rf["yaw_deg"] == pytest.approx((90.0 + rf["turn_deg"] + 180) % 360 - 180, abs=1e-3)
     assert (doc["release_yaw_deg"] - rf["yaw_deg"]) % 360 == pytest.approx(0.0, abs=1e-3)
     assert doc["trajectory"][0]["yaw_deg"] == pytest.approx(90.0)
+
+
+def test_a_turned_plan_that_returns_to_its_viewpoint_turns_back_on_the_way():
+    """return_to_start (a captured scene's plan: the fixed camera looks again from where it captured):
+    the way back retraces the transit and turns the yaw back, so the camera sees what it saw."""
+    start = np.array([0.5, -0.4, 1.9])
+    cfg = PlanConfig(return_to_start=True)
+    plan = plan_top_down(P_STAR, 0.035, _flat(), cfg, start_p_world=start, yaw_deg=140.0, start_yaw_deg=90.0)
+    tr = plan.trajectory
+    ph = np.asarray(tr.phase)
+    assert plan.returns_to_start and ph[-1] == "retract"
+    np.testing.assert_allclose(tr.p_world[-1], start, atol=1e-6)          # back at the viewpoint...
+    assert tr.yaw_deg[-1] == pytest.approx(90.0, abs=1e-6)               # ...facing as it captured
+    at_release = (ph == "descent") | (ph == "release")
+    assert np.ptp(tr.yaw_deg[at_release]) < 1e-9 and tr.yaw_deg[at_release][0] == pytest.approx(140.0, abs=1e-6)
+    assert tr.release_yaw_deg == pytest.approx(140.0, abs=1e-6)
+    # the turn back happens on the way back (retract beyond the climb), within the yaw rate
+    dy = np.abs(np.diff(tr.yaw_deg)) / np.diff(tr.t_s)
+    assert dy.max() <= cfg.yaw_rate_max_dps * 1.01
+    assert np.all(np.isfinite(tr.p_world)) and len(tr.t_s) == len(tr.yaw_deg)
