@@ -107,6 +107,7 @@ class Console:
         frame, cap = await asyncio.to_thread(self.camera.capture)
         return await asyncio.to_thread(store_capture, self.scenes, cap, camera_id=self.camera.camera_id, label=label,
                                        object_scene_id=self.held_object_scene(), purpose="task")
+
     def _make_camera(self):
         s = self.settings
         if s.camera_recording is not None:   # placed with the recording's own poses
