@@ -53,7 +53,7 @@ async def decision(c: AsyncClient, job_id: str, revision: int, timeout_s: float)
             job = ev.job
             if job is None:
                 continue
-            ex = job.execution or {}
+            ex = job.execution.model_dump(mode="json") if job.execution is not None else {}
             if ex.get("revision") == revision:
                 return "confirmed", job
             if job.declined is not None and job.declined.revision == revision:

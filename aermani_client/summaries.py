@@ -41,7 +41,7 @@ def plan_summary(result: dict[str, Any] | None) -> dict[str, Any] | None:
 
 def job_summary(job: Job) -> dict[str, Any]:
     """The job as an agent needs it (see the module's docstring)."""
-    ex = job.execution or {}
+    ex = job.execution.model_dump(mode="json") if job.execution is not None else {}
     res = ex.get("result") or {}
     out = {
         "job_id": job.id, "state": str(job.state), "allowed_actions": list(job.allowed_actions),

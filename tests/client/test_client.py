@@ -42,7 +42,7 @@ def test_sync_job_override_stale_confirm_fly_and_replay(console):
         assert "revision 1 is not the current one" in e.value.detail
         c.confirm(job.id, 2)
         job = c.wait_for(job.id, "done", 120)
-        assert job.state == "done" and job.execution["revision"] == 2
+        assert job.state == "done" and job.execution.revision == 2
         assert c.artefact(job.id, "overlay.png").startswith(PNG)
         assert c.revision(job.id, 1)["revision"] == 1
         again = c.replay(job.id)

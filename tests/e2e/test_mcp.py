@@ -185,7 +185,7 @@ def test_flies_only_after_the_pages_confirm(console, page_factory):
     assert agent.answer["outcome"] == "confirmed", agent.answer
     with Client(console.base, token=TOKEN) as c:
         done = c.wait_for(job_id, "done", 120)
-    assert done.state == "done" and done.execution["revision"] == 1
+    assert done.state == "done" and done.execution.revision == 1
     watch.stop.set()
 
 

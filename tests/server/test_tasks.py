@@ -75,7 +75,7 @@ def test_a_failing_second_step_stops_the_task_and_keeps_the_first(serve_factory)
         assert t.state == "failed" and t.failed_step == 1 and "step 2 of 3 failed" in t.message
         assert [s.state for s in t.steps] == ["done", "failed", "skipped"]
         s0 = t.steps[0]
-        assert s0.job_id == first and s0.job_state == "done" and c.job(first).execution["result"]["status"] == "done"
+        assert s0.job_id == first and s0.job_state == "done" and c.job(first).execution.result["status"] == "done"
         assert c.job(t.steps[1].job_id).status == "no_marker"
         # a step without a scene, while this console cannot capture: said clearly
         t2 = _task_end(c, c.create_task([{"instruction": "place the battery in the red bin"}]).id)
