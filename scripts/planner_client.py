@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         except ApiProblem as e:
             print(f"planner: refused ({e.status} {e.type}): {e.detail}", file=sys.stderr)
             return 1
-    ex = job.execution or {}
+    ex = job.execution.model_dump(mode="json") if job.execution is not None else {}
     out = ex.get("result") or {}
     print(f"job {job.id}: {job.state}: {job.message}")
     if out.get("release_error_m") is not None:
