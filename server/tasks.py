@@ -22,8 +22,8 @@ from .store import AsyncStore
 log = logging.getLogger("aermani.console.tasks")
 JOB_ENDS = {"done", "failed", "aborted", "interrupted"}
 POLL_S = 0.25
-NO_CAPTURE = ("capture not available: this console cannot capture a scene (the camera's capture route is not "
-              "here); give the step a scene_id")
+NO_CAPTURE = ("capture not available: this console has no camera to capture a scene with (its vehicle profile "
+              "names none); give the step a scene_id")
 
 
 class TaskRunner:

@@ -150,10 +150,10 @@ def test_tools_resources_and_the_plan(console):
             moved = _data(await m.call_tool("override_point", {"job_id": job["job_id"], "pixel_u": job["pixel_uv"][0] + 3,
                                                                "pixel_v": job["pixel_uv"][1]}))
             assert moved["revision"] == 2
-            paths = httpx.get(console.base + "/openapi.json", timeout=30).json()["paths"]
-            if "/api/v1/scenes/capture" not in paths:     # until the camera's capture route is on the console
-                no_scene = await m.call_tool("create_placement", {"instruction": "place the battery in the red bin"})
-                assert no_scene.is_error and "capture not available" in no_scene.content[0].text
+            # a capture through the agent's tool: a scene from the drone's camera, in the library as captured
+            cap = _data(await m.call_tool("capture_scene", {"name": "agent view"}))
+            scene = httpx.get(f"{console.base}/api/v1/scenes/{cap['scene_id']}", timeout=30).json()
+            assert scene["source"] == "capture" and scene["depth_scale"] > 0
             failed = _data(await m.call_tool("create_placement", {"instruction": "place it", "scene_id": "demo-no-dot",
                                                                  "localizer": "replay"}))
             assert failed["state"] == "failed" and failed["why_failed"]["status"] == "no_marker"

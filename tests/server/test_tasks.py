@@ -77,9 +77,14 @@ def test_a_failing_second_step_stops_the_task_and_keeps_the_first(serve_factory)
         s0 = t.steps[0]
         assert s0.job_id == first and s0.job_state == "done" and c.job(first).execution.result["status"] == "done"
         assert c.job(t.steps[1].job_id).status == "no_marker"
-        # a step without a scene, while this console cannot capture: said clearly
-        t2 = _task_end(c, c.create_task([{"instruction": "place the battery in the red bin"}]).id)
-        assert t2.state == "failed" and t2.steps[0].state == "failed" and "capture not available" in t2.steps[0].message
+        # a step without a scene: the demo console captures one with the drone's camera (the whole
+        # captured two-step task: test_tasks_capture.py); aborted here while it waits for its click
+        t2 = c.create_task([{"instruction": "place the battery in the red bin", "localizer": {"name": "click"}}])
+        _step_job(c, t2.id, 0)
+        assert c.task(t2.id).steps[0].scene_id.startswith("cap-")
+        c.abort_task(t2.id, "test")
+        t2 = _task_end(c, t2.id)
+        assert t2.state == "aborted" and t2.steps[0].state in ("aborted", "failed")
         with pytest.raises(ApiProblem) as e:                       # a scene that does not exist: refused at once
             c.create_task([{"instruction": "x", "scene_id": "demo-sample"}, {"instruction": "y", "scene_id": "nope"}])
         assert e.value.status == 404 and e.value.field == "steps.1.scene_id"
