@@ -78,7 +78,7 @@ class ViewBridge:
         with self._lock:
             try:
                 task = self.scenes.task(scene_id)
-                self.view.show_scene(scene_id, task.scene, self.scenes.scene_model(scene_id, _scene_cfg()))
+                self.view.show_scene(scene_id, task.scene, self.scenes.scene_model(scene_id, _scene_cfg(task)))
                 self.view.show_plan(None)
                 self.view.show_verification(None, None)
                 self.job_id, self.shown = None, None

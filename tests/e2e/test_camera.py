@@ -14,7 +14,20 @@ from playwright.sync_api import expect
 from .conftest import click_scene_pixel, hold_confirm, shot
 
 BIN_FLOOR_WORLD = np.array([1.55, 0.28, 0.762])   # the demo world's red bin (pipeline/bench/sample.py)
-SIZE_XY_M = (0.05, 0.08)                          # the demo's held object (battery) footprint
+
+
+def _overlap_m(a: np.ndarray, b: np.ndarray) -> float:
+    """How deep two convex outlines (K, 2) overlap along their least-overlapping axis (<= 0: apart)."""
+    depth = np.inf
+    for poly in (a, b):
+        e = np.roll(poly, -1, axis=0) - poly
+        for n in np.stack([-e[:, 1], e[:, 0]], axis=1):
+            if np.hypot(*n) < 1e-9:
+                continue
+            n = n / np.hypot(*n)
+            pa, pb = a @ n, b @ n
+            depth = min(depth, min(pa.max(), pb.max()) - max(pa.min(), pb.min()))
+    return float(depth)
 
 
 def _project(scene: dict, p_world) -> tuple[float, float]:
@@ -87,8 +100,10 @@ def test_capture_place_verify_then_place_beside_the_first(page_factory, console3
     # beside it on the bin floor, close enough that the battery would overlap it: refinement moves it clear
     job2 = _place(page, second, p1 + [0.0, -0.065, 0.0], "cam-2")
     p2 = np.asarray(job2["p_star_world"])
-    d = np.abs(p2[:2] - p1[:2])
-    assert d[0] >= SIZE_XY_M[0] - 0.006 or d[1] >= SIZE_XY_M[1] - 0.006, (p1, p2)   # footprints do not overlap
+    # the footprints (the plans' outlines at their yaws; the first where it was seen) do not overlap
+    # by more than the 6 mm the cells and the noise allow - refinement may have turned the second
+    first = np.asarray(job1["result"]["footprint_world"])[:, :2] + (p1 - np.asarray(job1["p_star_world"]))[:2]
+    assert _overlap_m(first, np.asarray(job2["result"]["footprint_world"])[:, :2]) < 0.006, (p1, p2)
     assert abs(p2[2] - p1[2]) < 0.015                                              # beside it, not on it
     assert "sideways" in job2["result"]["refinement"]["message"]
     v2 = job2["execution"]["verification"]
