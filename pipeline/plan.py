@@ -414,3 +414,41 @@ def _sampled_yaw(pieces, release: np.ndarray, end_p, end_yaw: float, cfg: PlanCo
                               "a_descent": cfg.a_descent, "yaw_rate_max_dps": cfg.yaw_rate_max_dps,
                               "yaw_acc_max_dps2": cfg.yaw_acc_max_dps2, "yaw_jerk_max_dps3": cfg.yaw_jerk_max_dps3},
                       yaw_deg=np.array(ys))
+
+
+
+def straight_segment(a_world, b_world, v: float, acc: float, jerk: float, dt_s: float = 0.05,
+                     yaw_from_deg: float | None = None, yaw_to_deg: float | None = None, cfg: PlanConfig | None = None):
+    """A rest-to-rest straight line, jerk-limited by ruckig as the transit is, the limits on the
+    path's own speed (arc length s, not per axis: a diagonal is no faster), with a yaw change as a
+    second phase-synchronised axis turning the short way when both yaws are given; sampled every
+    dt_s. Returns t_s (N,), p (N,3), v (N,3), yaw_deg (N,) or None."""
+    a, b = np.asarray(a_world, float), np.asarray(b_world, float)
+    d = float(np.linalg.norm(b - a))
+    u = (b - a) / d if d > 1e-9 else np.zeros(3)
+    turn = yaw_from_deg is not None and yaw_to_deg is not None
+    cfg = cfg or PlanConfig()
+    n_ax = 2 if turn else 1
+    inp = InputParameter(n_ax)
+    y0 = float(yaw_from_deg) if turn else 0.0
+    y1 = y0 + (float(yaw_to_deg) - y0 + 180.0) % 360.0 - 180.0 if turn else 0.0
+    inp.current_position, inp.target_position = [0.0, y0][:n_ax], [d, y1][:n_ax]
+    inp.current_velocity = inp.current_acceleration = [0.0] * n_ax
+    inp.target_velocity = inp.target_acceleration = [0.0] * n_ax
+    inp.max_velocity = [v, cfg.yaw_rate_max_dps][:n_ax]
+    inp.max_acceleration = [acc, cfg.yaw_acc_max_dps2][:n_ax]
+    inp.max_jerk = [jerk, cfg.yaw_jerk_max_dps3][:n_ax]
+    inp.synchronization = Synchronization.Phase
+    seg = RuckigTrajectory(n_ax)
+    res = Ruckig(n_ax).calculate(inp, seg)
+    if res not in (Result.Working, Result.Finished):
+        raise StageFailure(Status.PLAN_FAILED, f"time parametrisation of the move failed ({res})")
+    n = max(1, int(np.ceil(seg.duration / dt_s)))
+    t = np.arange(n + 1) * dt_s
+    t[-1] = max(seg.duration, dt_s)   # a zero-length move still has two distinct sample times
+    q = [seg.at_time(float(min(tk, seg.duration))) for tk in t]
+    p = a + np.array([x[0][0] for x in q])[:, None] * u
+    vel = np.array([x[1][0] for x in q])[:, None] * u
+    p[-1], vel[-1] = b, 0.0
+    yaw = np.array([float(x[0][1]) for x in q]) if turn else None
+    return t, p, vel, yaw

@@ -35,6 +35,7 @@ class ExecutorConfig:
                                                # the approach pose by 20-30 cm after a 1 m/s transit)
     stale_telemetry_s: float = 0.8      # no position for this long = link lost (reported < 1 s)
     tracking_error_max_m: float = 0.15  # during descent and release
+    move_tracking_error_max_m: float = 0.5  # during a move to a viewpoint (vehicle/move.py)
     approach_tolerance_m: float = 0.05  # settled at the approach pose before descending...
     approach_max_speed_m_s: float = 0.1
     settle_wait_s: float = 6.0          # ...or abort + climb after this long

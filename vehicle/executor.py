@@ -1,16 +1,15 @@
 """Execute a placement plan on a PX4 vehicle through MAVSDK (offboard position + velocity setpoints).
 
 Flight: [takeoff if landed] -> [straight move to the plan start if away from it] -> transit ->
-vertical descent -> release the gripper at the release point -> vertical retract -> hold or land.
+vertical descent -> release the gripper -> vertical retract -> hold or land (execute_move: a move, held).
 
 Nothing moves until `execute()` is called with a plan that passed the fence and speed checks:
 construction does no I/O, `connect()` only listens, subscribes to telemetry and brings the pose
-source up. The executor is the flight's sequence; its pieces each do one job:
-  config.py (ExecutorConfig), telemetry.py (the vehicle's state and position quality),
-  pose/bringup.py (the pose source and its EKF2 parameters), mission.py (the whole flight as one
-  path, checked before arming), mission_run.py + gates.py (what to stream each tick, the settle /
-  release gates), streamer.py + setpoints.py (the setpoint thread, the send path and the vehicle's
-  echo that verifies it), flight.py (one flight's state), result.py (what it reports), px4.py.
+source up. The executor is the flight's sequence; its pieces each do one job: config.py,
+  telemetry.py (state, position quality), pose/bringup.py (pose source, EKF2 parameters), mission.py
+  (the flight as one path, checked before arming), mission_run.py + gates.py (what to stream each
+  tick, the gates), streamer.py + setpoints.py (the setpoint thread, send path, the vehicle's echo),
+  flight.py (one flight's state), result.py (what it reports), px4.py.
 
 Safety behaviours (each has a test in tests/vehicle or tests/px4):
   * geofence + max speed checked on the whole mission before arming;
@@ -44,6 +43,7 @@ from .flight import AbortRequested, Flight, FlightStop, SetpointStall, TrackingA
 from .link import MavLink
 from .mission import Mission, build_mission, straight_move
 from .mission_run import MissionRun
+from .move import move_mission
 from .pose.bringup import PoseSourceBringup
 from .quality import Gates, check_quality, derive_gates
 from .result import ExecutionResult, flight_result, interval_stats, segmented_interval_stats  # noqa: F401 - re-exported
@@ -51,7 +51,7 @@ from .safety import VehicleError, check_fence, check_speed
 from .setpoints import OffboardSetpoints, SendWrapper
 from .status import VehicleStatus
 from .stream_loop import FlightWatch, stream
-from .streamer import SetpointStreamer
+from .streamer import SetpointStreamer, raise_thread_priority
 from .telemetry import Telemetry
 
 
@@ -121,7 +121,7 @@ class Executor:
 
         self.bus.publish(PhaseEvent(phase="connect", detail=self.cfg.connection_url))
         if self.cfg.realtime_stream:
-            _raise_thread_priority()  # MAVSDK's threads, made next, inherit it (see _raise_thread_priority)
+            raise_thread_priority()  # MAVSDK's threads, made next, inherit it (see streamer.raise_thread_priority)
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
             await self._mavsdk.add_any_connection(self.cfg.connection_url)
@@ -225,19 +225,44 @@ class Executor:
     # ------------------------------------------------------------------ execute
     async def execute(self, plan: Trajectory) -> ExecutionResult:
         """Fly the plan. Returns the outcome; never raises for a vehicle-side failure."""
+        c = self.cfg
+
+        def build(p_start, landed):
+            return build_mission(plan, p_start, landed, p_body_gripper=c.p_body_gripper, start_tolerance_m=c.start_tolerance_m,
+                                 move_speed_m_s=c.move_speed_m_s, move_accel_m_s2=c.move_accel_m_s2,
+                                 transit_speed_max_m_s=c.transit_speed_max_m_s)
+        ok = isinstance(plan, Trajectory)
+        return await self._execute(build, plan if ok else None, None if ok else VehicleError(
+            VehicleStatus.INVALID_PLAN, "execute() needs a pipeline.trajectory.Trajectory"))
+
+    def move_mission(self, p_to_body_world, yaw_world_deg=None, p_from_body_world=None, landed=False) -> Mission:
+        """The body to a viewpoint (vehicle/move.py) from where it is (or p_from), checked; raises VehicleError."""
+        c, y = self.cfg, self.telemetry.yaw_ned_deg
+        m = move_mission(self.p_body_world if p_from_body_world is None else p_from_body_world, p_to_body_world, landed,
+                         p_body_gripper=c.p_body_gripper, yaw_to_world_deg=yaw_world_deg, move_speed_m_s=c.move_speed_m_s,
+                         yaw_from_world_deg=None if y is None else frames.yaw_ned_to_world_deg(y, c.T_world_home))
+        self.check_mission(m)
+        return m
+
+    async def execute_move(self, p_to_body_world, yaw_world_deg: float | None = None) -> ExecutionResult:
+        """Fly the body to a viewpoint and hold there (no release). Never raises for a vehicle-side failure."""
+        return await self._execute(lambda p, landed: self.move_mission(p_to_body_world, yaw_world_deg, p, landed), None, None)
+
+    async def _execute(self, build, plan: Trajectory | None, refused: VehicleError | None) -> ExecutionResult:
         fl = self._flight = Flight(self.cfg.stall_detect_s)
         try:
-            if not isinstance(plan, Trajectory):
-                raise VehicleError(VehicleStatus.INVALID_PLAN, "execute() needs a pipeline.trajectory.Trajectory")
-            self.check_plan(plan)
+            if refused is not None:
+                raise refused
+            if plan is not None:
+                self.check_plan(plan)
             if self._system is None:
                 raise VehicleError(VehicleStatus.NOT_CONNECTED, "not connected: call connect() first")
-            status, msg = await self._fly(fl, plan)
+            status, msg = await self._fly(fl, build)
         except VehicleError as e:
             status, msg = e.vehicle_status, e.message
         except FlightStop as e:
             status, msg = e.status, e.message
-        res = flight_result(status, msg, fl, plan if isinstance(plan, Trajectory) else None, time.monotonic() - fl.t0_s,
+        res = flight_result(status, msg, fl, plan, time.monotonic() - fl.t0_s,
                             quality=self.quality, pose_source=self.pose_source, reboot_required=self.reboot_required)
         self.bus.publish(OutcomeEvent(status=str(res.status), message=res.message))
         return res
@@ -294,10 +319,10 @@ class Executor:
             if confirmed is None or await confirmed() or time.monotonic() >= t_end:
                 return
 
-    async def _fly(self, fl: Flight, plan: Trajectory) -> tuple[VehicleStatus, str]:
+    async def _fly(self, fl: Flight, build) -> tuple[VehicleStatus, str]:
         from mavsdk.asyncio.plugins.action import ActionError
 
-        mission = await self._prepare(fl, plan)
+        mission = await self._prepare(fl, build)
         await self._start_offboard(fl, mission)
         try:
             status, msg = await self._run_mission(fl, mission)
@@ -305,7 +330,7 @@ class Executor:
             status, msg = e.status, e.message
         if status == VehicleStatus.LINK_LOST:
             return status, msg  # nothing to command: the stream is already torn down
-        if status == VehicleStatus.DONE and self.cfg.end_action == "land":
+        if status == VehicleStatus.DONE and self.cfg.end_action == "land" and mission.kind != "move":
             self._phase("land")
             try:
                 await self._cmd(self._action.land(), "land")
@@ -316,7 +341,7 @@ class Executor:
         await self._leave_holding(fl, on_ground=False)
         return status, msg
 
-    async def _prepare(self, fl: Flight, plan: Trajectory) -> Mission:
+    async def _prepare(self, fl: Flight, build) -> Mission:
         """The mission from the vehicle's state, checked (fence, speed, position quality, health)
         before anything is armed."""
         await self._wait_position(min(self.cfg.health_timeout_s, 3.0))
@@ -329,10 +354,7 @@ class Executor:
             # On the ground the body is at home height by definition; what the estimate says there
             # is its drift (PX4 SIH's GPS-grade EKF: +-0.1-0.45 m). The plan is checked, not the noise.
             p_start[2] = self._ground_z_world
-        mission = build_mission(plan, p_start, landed, p_body_gripper=self.cfg.p_body_gripper,
-                                start_tolerance_m=self.cfg.start_tolerance_m, move_speed_m_s=self.cfg.move_speed_m_s,
-                                move_accel_m_s2=self.cfg.move_accel_m_s2,
-                                transit_speed_max_m_s=self.cfg.transit_speed_max_m_s)
+        mission = build(p_start, landed)
         self.check_mission(mission)  # everything we will command, before anything is armed
         await self._check_position_quality(fl)  # refuses a vehicle that cannot place this finely
         if not self.armed:
@@ -414,16 +436,20 @@ class Executor:
         fl.left_ground = True
         run = MissionRun(m, self.cfg, fl.gates or self.gates(), self.telemetry, self.bus, fl, self._phase,
                          self._gripper_release)
+        move = m.kind == "move"
         try:
             await self._stream(fl, run.profile, run.finished, run.period_s, run.on_tick)
         except AbortRequested as a:
-            return await self._abort_flight(fl, self.cfg.abort_action, VehicleStatus.ABORTED, f"aborted: {a.reason}")
-        except TrackingAbort as e:  # a GateTimeout too
-            return await self._abort_flight(fl, "climb", VehicleStatus.TRACKING_ERROR, e.message)
+            return await self._abort_flight(fl, "hold" if move else self.cfg.abort_action, VehicleStatus.ABORTED,
+                                            f"aborted: {a.reason}")
+        except TrackingAbort as e:  # a GateTimeout too; a move stops where it is
+            return await self._abort_flight(fl, "hold" if move else "climb", VehicleStatus.TRACKING_ERROR, e.message)
         except SetpointStall as e:
             return await self._on_stall(fl, e)
         finally:
             run.cancel_gripper()
+        if move:
+            return VehicleStatus.DONE, "moved: settled at the target and holding there"
         if run.gripper_error is not None:
             return VehicleStatus.GRIPPER_FAILED, f"gripper release command failed ({run.gripper_error}); retracted and holding"
         return VehicleStatus.DONE, "placed: released at the planned point (the vehicle accepted the gripper command) and retracted"
@@ -472,14 +498,3 @@ class Executor:
         await self._stream(fl, profile, lambda tt: tt > t[-1] + (0.3 if action == "climb" else 0.1), period)
         return status, msg
 
-
-def _raise_thread_priority() -> None:
-    """nice -10 for this thread (and the MAVSDK threads it creates after), when allowed.
-    Why: the SCHED_FIFO setpoint thread still needs the GIL, and a normal-priority thread of this
-    process holding it while preempted by other processes is a priority inversion: on this 2-core
-    host at load 6-10 it showed as 200+ ms gaps in the stream and in the vision feed."""
-    import os
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, min(os.getpriority(os.PRIO_PROCESS, 0), -10))
-    except (AttributeError, PermissionError, OSError):
-        pass

@@ -143,6 +143,9 @@ def mission_gates(m: Mission, g: Gates, *, liftoff_wait_s: float, liftoff_height
         i_lift = next((i for i in i_to if m.p_body_world[i, 2] - z0 >= 0.5), i_to[-1])
         gates.append(LiftoffGate(m.t_s[i_lift], liftoff_wait_s, m.p_body_world[0, 2], liftoff_height_m))
         gates.append(TakeoffTopGate(m.t_s[i_to[-1]], settle_wait_s, max(g.approach_tolerance_m, 0.1)))
+    if m.kind == "move":   # no descent, no release: settled at the target, then the flight holds there
+        gates.append(ApproachGate(m.t_s[-1], settle_wait_s, g.approach_tolerance_m, g.approach_max_speed_m_s))
+        return gates
     if m.t_descent_s is not None and m.t_descent_s < m.t_release_s:
         gates.append(ApproachGate(m.t_descent_s, settle_wait_s, g.approach_tolerance_m, g.approach_max_speed_m_s))
     gates.append(ReleaseGate(m.t_release_s, release_wait_s, g.release_tolerance_m, g.release_max_speed_m_s,

@@ -30,6 +30,7 @@ class Mission:
     t_descent_s: float | None = None  # mission time the vertical descent starts (the approach pose)
     yaw_world_deg: np.ndarray | None = None  # (N,) the plan's gripper yaw (world ENU, deg, continuous); None = PX4 yaw 0
     release_yaw_world_deg: float | None = None
+    kind: str = "place"   # "place" (descend, release, retract) or "move" (vehicle/move.py: fly there and hold)
 
     def yaw_at(self, t: float) -> float | None:
         """The planned world yaw (deg) at mission time t, None when the plan has no yaw."""

@@ -77,6 +77,9 @@ class MissionRun:
             self.bus.publish(TrackingErrorEvent(error_m=round(err, 4), phase=ph))
             if err > self.cfg.tracking_error_max_m and self.gripper_task is None:
                 raise TrackingAbort(err, ph)
+        if ph == "move" and err > self.cfg.move_tracking_error_max_m:
+            raise TrackingAbort(err, ph, f"tracking error {err:.3f} m during the move exceeded the "
+                                         f"{self.cfg.move_tracking_error_max_m:.2f} m bound: stopped and holding")
         if not at_gate:
             return
         self.v_slow.add(t, tel.v_world)  # the release gate's speed: the slow part of the velocity

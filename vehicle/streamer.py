@@ -137,3 +137,15 @@ class SetpointStreamer:
             self.wake_lateness_s.append(time.monotonic() - t_next)
             self._send_now()
             self.send_duration_s.append(time.monotonic() - self.send_times[-1] if self.send_times else 0.0)
+
+
+def raise_thread_priority() -> None:
+    """nice -10 for this thread (and the MAVSDK threads it creates after), when allowed.
+    Why: the SCHED_FIFO setpoint thread still needs the GIL, and a normal-priority thread of this
+    process holding it while preempted by other processes is a priority inversion: on this 2-core
+    host at load 6-10 it showed as 200+ ms gaps in the stream and in the vision feed."""
+    import os
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, min(os.getpriority(os.PRIO_PROCESS, 0), -10))
+    except (AttributeError, PermissionError, OSError):
+        pass
