@@ -75,6 +75,8 @@ class Console:
         # a bad profile stops the start here, naming the field: nothing connects or arms
         self.vehicle = VehicleManager(self.hub, s.abort_action, is_simulated=s.demo,
                                       profile=load_console_profile(s.vehicle_profile, s.demo))
+        from .moves import Moves
+        self.moves = self.vehicle.moves = Moves(self.vehicle, self.hub)   # go to a viewpoint, confirmed like a plan
         self.camera = self._make_camera()
         upstream_secret = self._start_view()
         self.engine = JobEngine(self.store, self.scenes, self.vehicle, self.hub, s.data_dir, s.model_concurrency,
@@ -156,7 +158,9 @@ class Console:
                 log.warning("vehicle not connected at start: %s", e.detail)
 
     def _vehicle_to_view(self, d: dict) -> None:
-        if d["kind"] == "position" and self.vehicle.holder_job_id is None and self.bridge is not None:
+        from .moves import is_move
+        holder = self.vehicle.holder_job_id
+        if d["kind"] == "position" and (holder is None or is_move(holder)) and self.bridge is not None:
             self.bridge.vehicle_moved(d["p_body_world"], d["p_gripper_world"])
 
     def held_object_scene(self) -> str | None:
@@ -168,6 +172,7 @@ class Console:
         self.hub.close_all()
         await self.tasks.shutdown()
         await self.engine.shutdown()
+        await self.moves.shutdown()
         await self.vehicle.close()
         if getattr(self, "camera", None) is not None:
             self.camera.close()   # a socket's close: no thread needed (the pool may be gone at shutdown)

@@ -13,6 +13,7 @@ from .console import Console
 from .errors import ApiError
 from .hub import EventHub
 from .jobs import JobEngine
+from .moves import Moves
 from .scenes import SceneLibrary
 from .settings import ServerSettings
 from .store import AsyncStore
@@ -40,6 +41,10 @@ def get_vehicle(request: Request) -> VehicleManager:
     return request.app.state.console.vehicle
 
 
+def get_moves(request: Request) -> Moves:
+    return request.app.state.console.moves
+
+
 def get_tasks(request: Request) -> TaskRunner:
     return request.app.state.console.tasks
 
@@ -57,6 +62,7 @@ EngineDep = Annotated[JobEngine, Depends(get_engine)]
 StoreDep = Annotated[AsyncStore, Depends(get_store)]
 ScenesDep = Annotated[SceneLibrary, Depends(get_scenes)]
 VehicleDep = Annotated[VehicleManager, Depends(get_vehicle)]
+MovesDep = Annotated[Moves, Depends(get_moves)]
 HubDep = Annotated[EventHub, Depends(get_hub)]
 TasksDep = Annotated[TaskRunner, Depends(get_tasks)]
 SettingsDep = Annotated[ServerSettings, Depends(get_settings)]

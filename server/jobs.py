@@ -28,6 +28,7 @@ from .domain_errors import (Conflict, DomainError, IdempotencyMismatch, InvalidI
 from .hub import EventHub
 from .lifecycle import ACTIVE_STATES, DURABLE_EVENTS, EXECUTION_FINAL, JobState, allowed, allowed_actions, is_terminal
 from .localizer_factory import LocalizerFactory
+from .moves import is_move
 from .revisions import RevisionRequest
 from .scenes import SceneLibrary
 from .store import AsyncStore, Job, StaleState
@@ -384,7 +385,7 @@ class JobEngine:
     def _on_vehicle_event(self, d: dict[str, Any]) -> None:
         """Telemetry from the vehicle (on the loop): forwarded to the holding job's stream."""
         job_id = self.vehicle.holder_job_id
-        if job_id is None:
+        if job_id is None or is_move(job_id):   # a move to a viewpoint is no job's flight
             return
         record = self._flights.get(job_id)
         if record is not None:

@@ -310,6 +310,28 @@ class TaskList(BaseModel):
 
 
 # ---------------------------------------------------------------------------------------------- vehicle, localizers
+class GotoIn(StrictModel):
+    position_m: list[float] = Field(min_length=3, max_length=3, description="the vehicle body's target [x, y, z], world m "
+                                                                          "(the camera rides on the body)")
+    yaw_deg: float | None = Field(None, description="the target heading, world deg from +x towards +y; none: keep it")
+
+
+class MoveOut(BaseModel):
+    id: str
+    state: str = Field(description="pending (nothing moves), flying, done, superseded, stale, cancelled, or the "
+                                   "flight's ending (aborted, tracking_error, link_lost, ...)")
+    position_m: list[float] = Field(description="the body's target, world m")
+    yaw_deg: float | None = None
+    from_m: list[float] = Field(description="where the body was when the move was planned, world m")
+    duration_s: float = Field(description="the path's duration (jerk-limited line plus the hold at the end)")
+    distance_m: float
+    created_at: float
+    confirmed_at: float | None = None
+    finished_at: float | None = None
+    message: str
+    result: dict[str, Any] | None = Field(None, description="the executor's result once it ended")
+
+
 class VehicleStatusOut(BaseModel):
     model_config = ConfigDict(extra="allow")
     connected: bool
@@ -337,6 +359,7 @@ class VehicleStatusOut(BaseModel):
     setup: dict[str, Any] | None = None
     can_fly: bool = True
     fly_refusal: str | None = None
+    move: MoveOut | None = Field(None, description="the last move to a viewpoint asked for (POST /vehicle/goto)")
 
 
 class VehicleSetupOut(BaseModel):

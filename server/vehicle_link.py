@@ -132,6 +132,7 @@ class VehicleManager:
         self.autopilot_restarted = False
         self.supervisor = LinkSupervisor(self)
         self._plan_checker = None
+        self.moves = None                   # server/moves.py's Moves: the pending / flying move, in status()
         self.poses = self._pose_buffer()   # the vehicle's own pose stream: where a camera frame was taken
 
     @property
@@ -335,13 +336,16 @@ class VehicleManager:
                 "holder_job_id": self.holder_job_id, "abort_action": self.abort_action, "last_error": self.last_error,
                 "ready": self.executor is not None and not self.connecting,
                 "reconnects": self.supervisor.reconnects,
+                "move": None if self.moves is None else self.moves.current,
                 **profile_status(self.profile, ex, self.is_simulated, sorted(self.boot_pending))}
 
     # ------------------------------------------------------------------ flying
     def reserve(self, job_id: str) -> None:
         """Called under the engine's confirm lock: one job holds the vehicle at a time."""
         if self.holder_job_id is not None and self.holder_job_id != job_id:
-            raise VehicleBusy(f"the vehicle is flying job {self.holder_job_id}: wait for it or abort it first",
+            what = self.holder_job_id.replace("move-", "move ", 1) if self.holder_job_id.startswith("move-") \
+                else f"job {self.holder_job_id}"
+            raise VehicleBusy(f"the vehicle is flying {what}: wait for it or abort it first",
                               holder_job_id=self.holder_job_id)
         from .vehicle_profile import fly_refusal, position_refusal
         if self.executor is None or self.connecting:

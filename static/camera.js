@@ -4,6 +4,7 @@
 // camera has a time slider instead of the live preview (recording.js); Capture takes its time.
 import { get, post, showAlert } from "./api.js";
 import { $ } from "./dom.js";
+import { bindGoto } from "./goto.js";
 import { closeJob } from "./job.js";
 import { recordingTime, setupRecording } from "./recording.js";
 import { fillScenes, onSceneChange } from "./scene.js";
@@ -18,7 +19,7 @@ function nextPreview(url) {
   timer = setTimeout(() => {
     const v = store.get("vehicle");
     // hidden page, or a flight: no new frame asked for (the render shares the host with the flight)
-    if (document.hidden || (v && v.holder_job_id)) return nextPreview(url);
+    if (document.hidden || (v && v.holder_job_id && !v.holder_job_id.startsWith("move-"))) return nextPreview(url);
     const img = $("camera-preview");
     img.onload = () => { $("camera-preview-empty").hidden = true; nextPreview(url); };
     img.onerror = () => { $("camera-preview-empty").hidden = false; nextPreview(url); };
@@ -64,6 +65,7 @@ export async function setupCamera() {
   $("camera-card").hidden = false;
   $("capture").disabled = !store.get("token");
   $("capture").addEventListener("click", capture);
+  bindGoto();
   sayStatus(cam);
   recording = cam.source === "recording";
   if (recording) setupRecording(cam);

@@ -9,7 +9,7 @@ import { fenceText } from "./vehicle.js";
 
 const HOLD_MS = 1500;
 const HINT = "Press and hold for 1.5 s (mouse, Space or Enter) to fly.";
-let hold = null;       // the press in progress: { raf, done }
+let hold = null;       // the Confirm button's hold (bindHold)
 
 function refusal(job, v) {
   const can = job && job.allowed_actions.includes("confirm") && job.result && job.result.status === "ok";
@@ -17,6 +17,7 @@ function refusal(job, v) {
   if (job.state === "executing") return `Flying revision ${job.execution ? job.execution.revision : job.revision}.`;
   if (!can) return job.state === "done" ? "Done." : "Nothing to confirm: no flyable plan.";
   if (!v || !v.connected) return "No vehicle connected: the plan cannot be flown.";
+  if (v.holder_job_id && v.holder_job_id.startsWith("move-")) return "The vehicle is moving to a viewpoint: wait for it or cancel the move.";
   if (v.holder_job_id && v.holder_job_id !== job.id) return `The vehicle is flying job ${v.holder_job_id}.`;
   if (v.can_fly === false) return v.fly_refusal;
   if (v.ready === false) return "The vehicle is still coming up (pose source, parameters): wait for READY.";
@@ -71,33 +72,42 @@ export function renderConfirm(job) {
     + unseenText(r.plan);
   btn.disabled = false;
   btn.dataset.revision = String(job.revision);
-  if (!hold) $("confirm-hint").textContent = HINT;
+  if (!hold || !hold.active()) $("confirm-hint").textContent = HINT;
 }
 
-function startHold() {
-  const btn = $("confirm");
-  if (btn.disabled || hold) return;
-  const rev = Number(btn.dataset.revision);
-  const fill = btn.querySelector(".fill");
-  const t0 = performance.now();
-  hold = { raf: 0, done: false };
-  const step = () => {
-    const f = Math.min(1, (performance.now() - t0) / HOLD_MS);
-    fill.style.width = `${f * 100}%`;
-    if (f >= 1) { hold.done = true; endHold(false); sendConfirm(rev); return; }
-    hold.raf = requestAnimationFrame(step);
+// A deliberate press and hold of HOLD_MS on `btn` (mouse, Space or Enter) calls done(dataset as it
+// was at the press); a single click or an early release never does. Shared by every hold-to-confirm
+// button (this bar's Confirm, the camera panel's Confirm move).
+export function bindHold(btn, hint, done, early = "Released too early: press and HOLD for 1.5 s to fly.") {
+  let h = null;
+  const start = () => {
+    if (btn.disabled || h) return;
+    const data = { ...btn.dataset }, fill = btn.querySelector(".fill"), t0 = performance.now();
+    h = { raf: 0, done: false };
+    const step = () => {
+      const f = Math.min(1, (performance.now() - t0) / HOLD_MS);
+      fill.style.width = `${f * 100}%`;
+      if (f >= 1) { h.done = true; end(false); done(data); return; }
+      h.raf = requestAnimationFrame(step);
+    };
+    hint.textContent = "Keep holding…";
+    h.raf = requestAnimationFrame(step);
   };
-  $("confirm-hint").textContent = "Keep holding…";
-  hold.raf = requestAnimationFrame(step);
-}
-
-function endHold(early = true) {
-  if (!hold) return;
-  cancelAnimationFrame(hold.raf);
-  const wasDone = hold.done;
-  hold = null;
-  $("confirm").querySelector(".fill").style.width = "0";
-  if (early && !wasDone) $("confirm-hint").textContent = "Released too early: press and HOLD for 1.5 s to fly.";
+  const end = (wasEarly = true) => {
+    if (!h) return;
+    cancelAnimationFrame(h.raf);
+    const wasDone = h.done;
+    h = null;
+    btn.querySelector(".fill").style.width = "0";
+    if (wasEarly && !wasDone) hint.textContent = early;
+  };
+  btn.addEventListener("pointerdown", (ev) => { ev.preventDefault(); start(); });
+  btn.addEventListener("pointerup", () => end(true));
+  btn.addEventListener("pointerleave", () => end(true));
+  btn.addEventListener("keydown", (ev) => { if ((ev.key === " " || ev.key === "Enter") && !ev.repeat) { ev.preventDefault(); start(); } });
+  btn.addEventListener("keyup", (ev) => { if (ev.key === " " || ev.key === "Enter") end(true); });
+  btn.addEventListener("click", (ev) => ev.preventDefault());  // a single click never confirms
+  return { active: () => h !== null };
 }
 
 async function sendConfirm(rev) {
@@ -113,11 +123,5 @@ async function sendConfirm(rev) {
 
 export function bindConfirm() {
   $("decline").addEventListener("click", sendDecline);
-  const c = $("confirm");
-  c.addEventListener("pointerdown", (ev) => { ev.preventDefault(); startHold(); });
-  c.addEventListener("pointerup", () => endHold(true));
-  c.addEventListener("pointerleave", () => endHold(true));
-  c.addEventListener("keydown", (ev) => { if ((ev.key === " " || ev.key === "Enter") && !ev.repeat) { ev.preventDefault(); startHold(); } });
-  c.addEventListener("keyup", (ev) => { if (ev.key === " " || ev.key === "Enter") endHold(true); });
-  c.addEventListener("click", (ev) => ev.preventDefault());  // a single click never confirms
+  hold = bindHold($("confirm"), $("confirm-hint"), (d) => sendConfirm(Number(d.revision)));
 }

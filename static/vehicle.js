@@ -17,6 +17,8 @@ export function openVehicleStream() {
   patch("armed", (v, d) => { v.armed = d.armed; });
   patch("battery", (v, d) => { v.battery = d; });
   patch("link", (v, d) => { v.link_ok = d.ok; });
+  // a move to a viewpoint (goto.js draws it): its own state, a snapshot for its subscribers
+  es.addEventListener("move", (ev) => { const v = store.get("vehicle"); if (v) { v.move = JSON.parse(ev.data); store.set("vehicle", v); } });
   es.onerror = () => { streamDown = es.readyState !== EventSource.OPEN; renderVehicle(); };
   es.onopen = () => {
     const wasDown = streamDown;
@@ -33,14 +35,14 @@ function renderVehicle() {
   if (streamDown) { cls = "ind-bad"; w = "CONSOLE LINK LOST"; d = "the page lost the server; state may be old"; }
   else if (v && v.connected) {
     if (!v.link_ok || stale) { cls = "ind-bad"; w = "LINK LOST"; d = `no telemetry for ${((performance.now() - lastPosT) / 1000).toFixed(1)} s`; }
-    else if (v.holder_job_id) { cls = "ind-busy"; w = "FLYING"; d = `job ${v.holder_job_id}`; }
+    else if (v.holder_job_id) { cls = "ind-busy"; w = "FLYING"; d = v.holder_job_id.startsWith("move-") ? "move to a viewpoint" : `job ${v.holder_job_id}`; }
     else { cls = "ind-ok"; w = v.armed ? "READY · ARMED" : "READY"; d = `${v.simulated ? "simulated vehicle" : v.url} · ${v.flight_mode || "?"}`; }
   }
   ind.className = `indicator ${cls}`; $("vehicle-word").textContent = w; $("vehicle-detail").textContent = d;
   const facts = $("vehicle-facts");
   if (v && v.connected) {
     const b = v.battery ? `${v.battery.remaining_percent.toFixed(0)} %` : "–";
-    facts.innerHTML = `mode <b>${esc(v.flight_mode || "–")}</b> · ${v.armed ? "<b>armed</b>" : "disarmed"} · gripper <b>${esc(fmt(v.p_gripper_world, 2))}</b> m · battery <b>${b}</b>`
+    facts.innerHTML = `mode <b>${esc(v.flight_mode || "–")}</b> · ${v.armed ? "<b>armed</b>" : "disarmed"} · body <b id="vehicle-body">${esc(fmt(v.p_body_world, 2))}</b> m · gripper <b>${esc(fmt(v.p_gripper_world, 2))}</b> m · battery <b>${b}</b>`
       + profileFacts(v);
   } else facts.innerHTML = (v && v.last_error ? `last error: ${esc(v.last_error)}` : "") + (v ? profileFacts(v) : "");
 }

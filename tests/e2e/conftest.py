@@ -152,9 +152,9 @@ def shot(page, name: str) -> Path:
     return path
 
 
-def hold_confirm(page, ms: int = 1800) -> None:
-    """Press and hold the Confirm button (the only way the page confirms)."""
-    btn = page.get_by_role("button", name="Confirm", exact=True)
+def hold_confirm(page, ms: int = 1800, name: str = "Confirm") -> None:
+    """Press and hold the Confirm button, or another hold-to-confirm one (the only way the page confirms)."""
+    btn = page.get_by_role("button", name=name, exact=True)
     btn.scroll_into_view_if_needed()
     box = btn.bounding_box()
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)

@@ -146,7 +146,9 @@ MUTATIONS = [("post", "/api/v1/jobs", {"scene_id": "demo-sample"}), ("post", "/a
              ("post", "/api/v1/jobs/x/decline", {"plan_revision": 1}),
              ("post", "/api/v1/jobs/x/request-confirmation", {"plan_revision": 1}),
              ("post", "/api/v1/tasks", {"steps": [{"instruction": "x", "scene_id": "demo-sample"}]}),
-             ("post", "/api/v1/tasks/x/abort", {})]
+             ("post", "/api/v1/tasks/x/abort", {}),
+             ("post", "/api/v1/vehicle/goto", {"position_m": [0, 0, 2]}), ("post", "/api/v1/vehicle/goto/x/confirm", {}),
+             ("post", "/api/v1/vehicle/goto/x/cancel", {})]
 
 
 @pytest.mark.parametrize("method,path,body", MUTATIONS)
