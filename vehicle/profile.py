@@ -157,6 +157,7 @@ class Limits(_Section):
     move_accel_m_s2: float = Field(0.5, gt=0)
     transit_speed_max_m_s: float | None = Field(0.5, gt=0)  # the plan's transit is slowed to this (none: as planned)
     tracking_error_max_m: float = Field(0.15, gt=0)  # in descent and release, else abort + climb
+    move_tracking_error_max_m: float = Field(0.5, gt=0)  # in a move to a viewpoint, else stop and hold
     tracking_max_age_s: float = Field(0.25, gt=0)    # checks and gates act only on positions this fresh
     stale_telemetry_s: float = Field(0.8, gt=0)      # no position this long = link lost
 
@@ -428,6 +429,7 @@ def config_kwargs(profile: VehicleProfile) -> dict[str, Any]:
         move_speed_m_s=p.limits.move_speed_m_s, move_accel_m_s2=p.limits.move_accel_m_s2,
         transit_speed_max_m_s=p.limits.transit_speed_max_m_s, stale_telemetry_s=p.limits.stale_telemetry_s,
         tracking_error_max_m=p.limits.tracking_error_max_m,
+        move_tracking_error_max_m=p.limits.move_tracking_error_max_m,
         approach_tolerance_m=st.tolerance_m, approach_max_speed_m_s=st.max_speed_m_s, settle_wait_s=st.wait_s,
         release_tolerance_m=rl.tolerance_m, release_max_speed_m_s=rl.max_speed_m_s,
         release_speed_window_s=rl.speed_window_s, release_dwell_s=rl.dwell_s, release_wait_s=rl.wait_s,
