@@ -9,10 +9,6 @@ before-view saw it; its top less its height where that view saw nothing) is wher
 world frame, the two views need not share a pose; whatever stood there before (a first object,
 the bin's walls) is in both and does not count.
 
-With the plan's outline of the object at P* (`footprint_world`), the resting point is where that
-outline best covers the change (changed cells in, seen-unchanged cells out, unseen cells free): a
-box's far half lies in its own shadow, so the patch's centroid alone leans toward the camera.
-
 Cells the before-view never saw (behind a wall, outside its image) are compared with the surface
 at P* instead, so an object in a spot the scene camera saw only obliquely is still found.
 """
@@ -80,10 +76,8 @@ def median_height_map(p_world: np.ndarray, center_xy, radius_m: float, cell_m: f
 
 
 def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height_m: float,
-                cfg: VerifyConfig = VerifyConfig(), footprint_world=None) -> Verification:
-    """The placed object as what rose near P* from `before` to `after` (see the module doc).
-    footprint_world: the object's outline as planned at P* ((K, 2|3) convex polygon, PLAN.json's
-    `footprint_world`); with it the resting point is where that outline best covers the change."""
+                cfg: VerifyConfig = VerifyConfig()) -> Verification:
+    """The placed object as what rose near P* from `before` to `after` (see the module doc)."""
     import cv2
     p_star = np.asarray(p_star_world, float)
     c = p_star[:2]
@@ -108,9 +102,6 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
                                                f"within {cfg.radius_m * 100:.0f} cm of P* between the scene and the "
                                                "capture after the flight; look at the kept capture")
     rows, cols, xy = best
-    if footprint_world is not None:   # the planned outline fitted to what changed: a patch seen only in part
-        xy = _fit_footprint(np.asarray(footprint_world, float)[:, :2] - p_star[:2], changed.astype(bool),
-                            np.isfinite(h_after), centers, xy, cfg)
     under = h_before[rows, cols]
     under = under[np.isfinite(under)]
     if len(under) >= cfg.min_cells // 2:   # it rests on what was there before: the surface under its footprint
@@ -137,39 +128,3 @@ def _nearest_patch(mask: np.ndarray, centers, c, min_cells: int):
         if d < best_d:
             best, best_d = (rows, cols, xy), d
     return best
-
-
-def _fit_footprint(rel_xy: np.ndarray, changed: np.ndarray, observed: np.ndarray, centers, xy0: np.ndarray,
-                   cfg: VerifyConfig, reach_m: float = 0.04, step_m: float = 0.0025) -> np.ndarray:
-    """Where the outline (relative to its resting point) covers the most changed cells and the fewest
-    seen-unchanged ones, within reach_m of the patch's centroid xy0. The centroid alone is pulled
-    toward the side the camera saw (the far half of a box is in its own shadow); unseen cells cost
-    nothing here, so the outline slides over them. Ties (the cells are coarser than the answer):
-    the middle of the equally good offsets."""
-    if len(rel_xy) < 3:
-        return xy0
-    x, y = rel_xy[:, 0], rel_xy[:, 1]
-    cr = x * np.roll(y, -1) - np.roll(x, -1) * y
-    area2 = cr.sum()
-    if abs(area2) < 1e-8:
-        return xy0
-    centroid = np.array([((x + np.roll(x, -1)) * cr).sum(), ((y + np.roll(y, -1)) * cr).sum()]) / (3.0 * area2)
-    poly = rel_xy - centroid
-    if area2 < 0:
-        poly = poly[::-1]                       # counter-clockwise
-    anchor = -centroid                          # the resting point relative to the outline's centre
-    cx, cy = np.meshgrid(centers[0], centers[1])            # (n, n): row = y, column = x
-    pts = np.stack([cx.ravel(), cy.ravel()], axis=1)
-    score_of = np.where(changed.ravel(), 1.0, np.where(observed.ravel(), -1.0, 0.0))
-    k = np.arange(-reach_m, reach_m + 1e-9, step_m)
-    offs = np.stack(np.meshgrid(k, k), axis=-1).reshape(-1, 2)
-    centre0 = xy0                                            # the patch's centroid: the outline's centre, about
-    a, b = poly, np.roll(poly, -1, axis=0)
-    e = b - a                                                # (E, 2)
-    q = pts[None, :, :] - (centre0 + offs)[:, None, :]       # (M, P, 2) cells relative to each candidate centre
-    cross = e[None, None, :, 0] * (q[..., None, 1] - a[None, None, :, 1]) - e[None, None, :, 1] * (q[..., None, 0] - a[None, None, :, 0])
-    inside = np.all(cross >= 0.0, axis=-1)                   # (M, P)
-    score = inside.astype(float) @ score_of
-    best = np.flatnonzero(score >= score.max() - 1e-9)
-    # 1 cm cells leave a set of equally good offsets: its middle is the estimate
-    return centre0 + offs[best].mean(axis=0) + anchor

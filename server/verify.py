@@ -54,9 +54,7 @@ def _compare(scenes, job: dict[str, Any], before_frame, after_frame, job_dir: Pa
     plan = job.get("result") or {}
     height = float((plan.get("object") or {}).get("height_m") or 0.0)
     before = before_frame if before_frame is not None else scenes.task(job["scene_id"]).scene
-    fp = plan.get("footprint_world")   # the object's planned outline at P* (its yaw): fitted to the change
-    v = find_placed(before, after_frame, np.asarray(job["p_star_world"], float), height,
-                    footprint_world=np.asarray(fp, float) if fp and len(fp) >= 3 else None)
+    v = find_placed(before, after_frame, np.asarray(job["p_star_world"], float), height)
     _keep(job_dir, "verify-after", after_frame)
     images = {"after": f"/api/v1/jobs/{job['id']}/artefacts/verify-after.png"}
     if before_frame is not None:

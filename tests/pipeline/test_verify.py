@@ -78,21 +78,3 @@ def test_a_plan_can_fly_its_transit_back_after_the_climb():
     extra = tr.t_s > tp.t_s[-1]
     assert np.abs(tr.v_world[extra]).max() <= PlanConfig().v_return + 1e-6   # per axis, as ruckig limits it
     assert back.to_json()["plan"]["returns_to_start"] is True
-
-
-@pytest.mark.parametrize("p", [(1.9, -0.5, TABLE_Z), (1.62, 0.28, 0.762), (1.85, 0.4, TABLE_Z)])
-def test_the_planned_outline_fitted_to_a_patch_seen_in_part(p):
-    """The far half of a box is in its own shadow: the changed cells' centroid leans toward the
-    camera. With the planned outline the resting point is where the outline covers the change and
-    no seen-unchanged table: within 8 mm on the three seeds where the centroid alone was 1.1 cm off."""
-    parts = sample_scene_parts()
-    hx, hy = SIZE[0] / 2, SIZE[1] / 2
-    fp = np.array([[p[0] - hx, p[1] - hy, p[2]], [p[0] + hx, p[1] - hy, p[2]], [p[0] + hx, p[1] + hy, p[2]],
-                   [p[0] - hx, p[1] + hy, p[2]]])
-    errs = []
-    for seed in range(3):
-        before, after = shot(parts, T_HOVER, 10 + seed), shot(parts + [placed(p)], T_HOVER, 20 + seed)
-        v = find_placed(before, after, np.array(p), SIZE[2], footprint_world=fp)
-        assert v.seen, v.to_json()
-        errs.append(float(np.linalg.norm(v.p_seen_world - p)))
-    assert max(errs) < 0.008, errs
