@@ -40,13 +40,5 @@ def map_point_forward(u, v, dx, dy, zoom, w, h):
 
 def fcl_objects(parts):
     """python-fcl collision objects of the parts' true meshes (the judge of every accepted pose)."""
-    import fcl
-    objs = []
-    for p in parts:
-        v, f = np.asarray(p.mesh.vertices, float), np.asarray(p.mesh.triangles, np.int32)
-        m = fcl.BVHModel()
-        m.beginModel(len(v), len(f))
-        m.addSubModel(v, f)
-        m.endModel()
-        objs.append(fcl.CollisionObject(m, fcl.Transform()))
-    return objs
+    from pipeline.bench.fcl_judge import scene_objects
+    return scene_objects(parts)

@@ -15,20 +15,6 @@ from pipeline.pose_stream import rotation_angle_deg
 from .conftest import wait_state
 
 
-def _ready(c, timeout_s: float = 60.0) -> None:
-    t_end = time.monotonic() + timeout_s
-    while not (c.get("/api/v1/vehicle").json()["ready"] and c.get("/api/v1/camera").json()["pose_samples"] > 5):
-        assert time.monotonic() < t_end, "the demo vehicle or its pose stream did not come up"
-        time.sleep(0.2)
-
-
-@pytest.fixture
-def demo(client_factory):
-    c = client_factory(demo=True, cpu_processes=False)
-    _ready(c)
-    return c
-
-
 def _keep_frames(c) -> list:
     """The camera's frames as the console reads them (their meta has the simulator's truth)."""
     cam = c.app.state.console.camera

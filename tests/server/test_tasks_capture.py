@@ -7,21 +7,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
 
 from pipeline.geometry import CameraIntrinsics, project_world
 
 from .conftest import wait_state
-from .test_camera import _ready
 
 BIN_FLOOR_WORLD = np.array([1.55, 0.28, 0.762])   # the demo world's red bin (pipeline/bench/sample.py)
-
-
-@pytest.fixture
-def demo(client_factory):
-    c = client_factory(demo=True, cpu_processes=False)
-    _ready(c)
-    return c
 
 
 def _step(c, task_id: str, i: int, timeout_s: float = 90.0) -> dict:
