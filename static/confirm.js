@@ -84,6 +84,7 @@ export function bindHold(btn, hint, done, early = "Released too early: press and
     if (btn.disabled || h) return;
     const data = { ...btn.dataset }, fill = btn.querySelector(".fill"), t0 = performance.now();
     h = { raf: 0, done: false };
+    btn.classList.add("holding");   // styled, and how a test knows the hold is still running
     const step = () => {
       const f = Math.min(1, (performance.now() - t0) / HOLD_MS);
       fill.style.width = `${f * 100}%`;
@@ -98,6 +99,7 @@ export function bindHold(btn, hint, done, early = "Released too early: press and
     cancelAnimationFrame(h.raf);
     const wasDone = h.done;
     h = null;
+    btn.classList.remove("holding");
     btn.querySelector(".fill").style.width = "0";
     if (wasEarly && !wasDone) hint.textContent = early;
   };

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from playwright.sync_api import expect
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "build" / "test-artifacts" / "e2e"
@@ -153,13 +154,19 @@ def shot(page, name: str) -> Path:
 
 
 def hold_confirm(page, ms: int = 1800, name: str = "Confirm") -> None:
-    """Press and hold the Confirm button, or another hold-to-confirm one (the only way the page confirms)."""
+    """Press and hold the Confirm button, or another hold-to-confirm one (the only way the page confirms).
+
+    Waits for the button to be enabled first (the vehicle may still be coming up), and keeps the
+    button down past `ms` until the page's hold has completed: on a loaded host the page's frames
+    come late, and releasing on the clock alone released a hold the page had not yet counted."""
     btn = page.get_by_role("button", name=name, exact=True)
+    expect(btn).to_be_enabled(timeout=60_000)
     btn.scroll_into_view_if_needed()
     box = btn.bounding_box()
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.mouse.down()
     page.wait_for_timeout(ms)
+    expect(btn).not_to_have_class(re.compile(r"\bholding\b"), timeout=20_000)
     page.mouse.up()
 
 
