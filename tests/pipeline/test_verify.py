@@ -30,7 +30,10 @@ def placed(p):
                (0.95, 0.8, 0.1), role="placed")
 
 
-@pytest.mark.parametrize("p", [(1.55, 0.28, 0.762), (1.3, -0.4, TABLE_Z), (1.85, 0.4, TABLE_Z)])
+# the far corners (2.5-2.7 m from the camera) are where the cells' centroid leaned 1-1.8 cm towards
+# the camera; the points' extent keeps them within the centimetre
+@pytest.mark.parametrize("p", [(1.55, 0.28, 0.762), (1.3, -0.4, TABLE_Z), (1.85, 0.4, TABLE_Z), (1.93, 0.46, TABLE_Z),
+                               (1.9, -0.45, TABLE_Z), (1.6, -0.5, TABLE_Z)])
 def test_the_placed_object_is_found_within_a_centimetre(p):
     parts = sample_scene_parts()
     before = shot(parts, T_HOVER, 1)
@@ -78,3 +81,17 @@ def test_a_plan_can_fly_its_transit_back_after_the_climb():
     extra = tr.t_s > tp.t_s[-1]
     assert np.abs(tr.v_world[extra]).max() <= PlanConfig().v_return + 1e-6   # per axis, as ruckig limits it
     assert back.to_json()["plan"]["returns_to_start"] is True
+
+
+def test_at_the_far_corner_the_footprint_centre_does_not_lean_towards_the_camera():
+    """2.7 m from the camera, six noise draws: the centre of the risen points' extent stays within
+    8 mm of the true base point every time (the cells' centroid was 1.0-1.8 cm off towards the
+    camera, its side face and the opening's uneven rim)."""
+    parts, p = sample_scene_parts(), (1.93, 0.46, TABLE_Z)
+    errs = []
+    for seed in range(6):
+        v = find_placed(shot(parts, T_HOVER, 10 + seed), shot(parts + [placed(p)], T_HOVER, 20 + seed),
+                        np.array(p) + [0.004, -0.003, 0.0], SIZE[2])
+        assert v.seen, v.to_json()
+        errs.append(float(np.linalg.norm(v.p_seen_world - p)))
+    assert max(errs) < 0.008, errs
