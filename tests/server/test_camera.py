@@ -4,6 +4,7 @@ truth, the capture as a scene, the refusals, and a placement checked by looking.
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import numpy as np
@@ -98,7 +99,10 @@ def test_capture_with_a_job_then_the_flight_is_checked_by_looking(demo):
     assert job["state"] == "done", job["message"]
     v = job["execution"]["verification"]
     assert v["seen"] and v["checked"] and v["before"] == "preflight", v
-    assert v["error_m"] <= 0.02 and v["message"] == f"placed object seen {v['error_m'] * 100:.1f} cm from P*"
+    assert v["error_m"] <= 0.02
+    said = re.fullmatch(r"placed object seen (\d+\.\d) cm from P\*", v["message"])
+    # the message rounds the unrounded error (0.00648 -> 0.6), error_m is kept to 0.1 mm (0.0065)
+    assert said and abs(float(said.group(1)) - v["error_m"] * 100) <= 0.051, v
     data = demo.app.state.console.settings.data_dir
     rest = [json.loads(x) for x in (data / "sim-events.jsonl").read_text().splitlines() if '"released"' in x][-1]
     assert np.linalg.norm(np.asarray(v["p_seen_world"]) - rest["rest_p_world"]) <= 0.01
