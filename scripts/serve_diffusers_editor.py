@@ -19,16 +19,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import base64
-import binascii
 import io
 import json
 import os
+import sys
 import threading
+from pathlib import Path
 from typing import Any, Protocol
 
-MAX_REQUEST_BYTES = 40 << 20
-MAX_INPUT_PIXELS = 16_000_000
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from server.model_http import MAX_REQUEST_BYTES, Refused, decode_image, error, on_refused, read_json  # noqa: E402
+
 ALLOWED_PARAMS = {"steps", "seed", "true_cfg_scale", "guidance_scale", "negative_prompt"}
 
 MODELS = {"qwen": "Qwen/Qwen-Image-Edit", "qwen-2509": "Qwen/Qwen-Image-Edit-2509",
@@ -103,7 +104,6 @@ class DiffusersEditor:
 
 
 def create_app(editor: Editor, max_request_bytes: int = MAX_REQUEST_BYTES, api_key: str | None = None):
-    from PIL import Image, UnidentifiedImageError
     from starlette.applications import Starlette
     from starlette.requests import Request
     from starlette.responses import JSONResponse, Response
@@ -111,38 +111,17 @@ def create_app(editor: Editor, max_request_bytes: int = MAX_REQUEST_BYTES, api_k
 
     gpu_lock = threading.Lock()
 
-    def error(status: int, msg: str) -> JSONResponse:
-        return JSONResponse({"error": msg}, status_code=status)
-
     async def health(request: Request) -> Response:
         return JSONResponse({"ok": True, "model": editor.model_id})
 
     async def edit(request: Request) -> Response:
-        if api_key and request.headers.get("authorization") != f"Bearer {api_key}":
-            return error(401, "missing or wrong bearer token")
-        declared = request.headers.get("content-length")
-        if declared and declared.isdigit() and int(declared) > max_request_bytes:
-            return error(413, f"request over {max_request_bytes >> 20} MB")
-        raw = await request.body()
-        if len(raw) > max_request_bytes:
-            return error(413, f"request over {max_request_bytes >> 20} MB")
-        try:
-            body = json.loads(raw)
-        except ValueError:
-            return error(400, "body must be JSON {image, prompt, params}")
+        body = await read_json(request, api_key, max_request_bytes, "{image, prompt, params}")
         if not isinstance(body, dict) or not isinstance(body.get("prompt"), str) or not body["prompt"].strip():
             return error(400, "prompt must be a non-empty string")
         params = body.get("params") or {}
         if not isinstance(params, dict) or set(params) - ALLOWED_PARAMS:
             return error(400, f"params may only hold {sorted(ALLOWED_PARAMS)}")
-        try:
-            data = base64.b64decode(str(body.get("image", "")), validate=True)
-            img = Image.open(io.BytesIO(data))
-            if img.size[0] * img.size[1] > MAX_INPUT_PIXELS:
-                return error(413, f"image {img.size[0]}x{img.size[1]} is over {MAX_INPUT_PIXELS / 1e6:.0f} MP")
-            img = img.convert("RGB")
-        except (binascii.Error, ValueError, UnidentifiedImageError, OSError):
-            return error(400, "image must be a base64 PNG or JPEG")
+        img = decode_image(body.get("image", ""))
 
         def run():
             with gpu_lock:
@@ -156,7 +135,8 @@ def create_app(editor: Editor, max_request_bytes: int = MAX_REQUEST_BYTES, api_k
         sizes = {"in_size": list(img.size), "proc_size": list(proc), "out_size": list(out.size)}
         return Response(buf.getvalue(), media_type="image/png", headers={"X-Aermani-Sizes": json.dumps(sizes)})
 
-    return Starlette(routes=[Route("/health", health), Route("/edit", edit, methods=["POST"])])
+    return Starlette(routes=[Route("/health", health), Route("/edit", edit, methods=["POST"])],
+                     exception_handlers={Refused: on_refused})
 
 
 def main(argv: list[str] | None = None) -> int:

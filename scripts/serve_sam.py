@@ -22,9 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import base64
-import binascii
 import io
-import json
 import os
 import sys
 import time
@@ -32,9 +30,8 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from server.model_http import MAX_REQUEST_BYTES, Refused, decode_image, error, on_refused, read_json  # noqa: E402
 
-MAX_REQUEST_BYTES = 40 << 20
-MAX_INPUT_PIXELS = 16_000_000
 ALLOWED_PARAMS = {"text_threshold"}
 
 
@@ -45,31 +42,17 @@ def _number_list(x: Any, n: int | None) -> bool:
 
 def create_app(engine, max_request_bytes: int = MAX_REQUEST_BYTES, api_key: str | None = None):
     import numpy as np
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
     from starlette.applications import Starlette
     from starlette.requests import Request
     from starlette.responses import JSONResponse, Response
     from starlette.routing import Route
 
-    def error(status: int, msg: str) -> JSONResponse:
-        return JSONResponse({"error": msg}, status_code=status)
-
     async def health(request: Request) -> Response:
         return JSONResponse({"ok": True, "model": engine.model_id, "family": engine.family, "text": engine.understands_text})
 
     async def segment(request: Request) -> Response:
-        if api_key and request.headers.get("authorization") != f"Bearer {api_key}":
-            return error(401, "missing or wrong bearer token")
-        declared = request.headers.get("content-length")
-        if declared and declared.isdigit() and int(declared) > max_request_bytes:
-            return error(413, f"request over {max_request_bytes >> 20} MB")
-        raw = await request.body()
-        if len(raw) > max_request_bytes:
-            return error(413, f"request over {max_request_bytes >> 20} MB")
-        try:
-            body = json.loads(raw)
-        except ValueError:
-            return error(400, "body must be JSON {image, points, labels, box, text, params}")
+        body = await read_json(request, api_key, max_request_bytes, "{image, points, labels, box, text, params}")
         if not isinstance(body, dict):
             return error(400, "body must be a JSON object")
         points = body.get("points") or []
@@ -89,14 +72,7 @@ def create_app(engine, max_request_bytes: int = MAX_REQUEST_BYTES, api_key: str 
         params = body.get("params") or {}
         if not isinstance(params, dict) or set(params) - ALLOWED_PARAMS:
             return error(400, f"params may only hold {sorted(ALLOWED_PARAMS)}")
-        try:
-            data = base64.b64decode(str(body.get("image", "")), validate=True)
-            img = Image.open(io.BytesIO(data))
-            if img.size[0] * img.size[1] > MAX_INPUT_PIXELS:
-                return error(413, f"image {img.size[0]}x{img.size[1]} is over {MAX_INPUT_PIXELS / 1e6:.0f} MP")
-            rgb = np.asarray(img.convert("RGB"))
-        except (binascii.Error, ValueError, UnidentifiedImageError, OSError):
-            return error(400, "image must be a base64 PNG or JPEG")
+        rgb = np.asarray(decode_image(body.get("image", "")))
         H, W = rgb.shape[:2]
         for (u, v) in points:
             if not (0 <= u <= W - 1 and 0 <= v <= H - 1):
@@ -122,7 +98,8 @@ def create_app(engine, max_request_bytes: int = MAX_REQUEST_BYTES, api_key: str 
                              "model": engine.model_id, "family": engine.family, "size": [W, H],
                              "timings_ms": {"model": round((time.perf_counter() - t0) * 1e3, 2)}, "extra": out.extra})
 
-    return Starlette(routes=[Route("/health", health), Route("/segment", segment, methods=["POST"])])
+    return Starlette(routes=[Route("/health", health), Route("/segment", segment, methods=["POST"])],
+                     exception_handlers={Refused: on_refused})
 
 
 def main(argv: list[str] | None = None) -> int:
