@@ -18,3 +18,21 @@ def rgbd_real() -> Path:
     if not RGBD_REAL.is_dir():
         pytest.skip(f"real RGB-D frames not found at {RGBD_REAL} (set AERMANI_SHARED_DATA)")
     return RGBD_REAL
+
+
+@pytest.fixture
+async def connected_executor():
+    """`await make(url, connect_timeout_s, wrap_send=None, **cfg)`: an executor connected to `url`;
+    all closed after the test (tests/vehicle's simulated vehicle, tests/px4's PX4 SITL)."""
+    from vehicle.executor import Executor, ExecutorConfig
+    made = []
+
+    async def make(url: str, connect_timeout_s: float, wrap_send=None, **cfg) -> Executor:
+        ex = Executor(ExecutorConfig(connection_url=url, connect_timeout_s=connect_timeout_s, **cfg), wrap_send=wrap_send)
+        made.append(ex)
+        await ex.connect()
+        return ex
+
+    yield make
+    for ex in made:
+        await ex.close()

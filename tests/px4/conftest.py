@@ -106,16 +106,6 @@ def px4(tmp_path):
 
 
 @pytest.fixture
-async def px4_executor():
-    from vehicle.executor import Executor, ExecutorConfig
-    made = []
-
-    async def make(p: Px4, wrap_send=None, **cfg) -> Executor:
-        ex = Executor(ExecutorConfig(connection_url=p.url, connect_timeout_s=20.0, **cfg), wrap_send=wrap_send)
-        made.append(ex)
-        await ex.connect()
-        return ex
-
-    yield make
-    for ex in made:
-        await ex.close()
+def px4_executor(connected_executor):
+    """`await make(p, wrap_send=None, **cfg)`: an executor connected to the PX4 `p`."""
+    return lambda p, wrap_send=None, **cfg: connected_executor(p.url, 20.0, wrap_send, **cfg)

@@ -99,17 +99,6 @@ class StallingSend:
 
 
 @pytest.fixture
-async def executor_factory():
-    from vehicle.executor import Executor, ExecutorConfig
-    made = []
-
-    async def make(port: int, wrap_send=None, **cfg) -> Executor:
-        ex = Executor(ExecutorConfig(connection_url=f"udpin://127.0.0.1:{port}", connect_timeout_s=10.0, **cfg),
-                      wrap_send=wrap_send)
-        made.append(ex)
-        await ex.connect()
-        return ex
-
-    yield make
-    for ex in made:
-        await ex.close()
+def executor_factory(connected_executor):
+    """`await make(port, wrap_send=None, **cfg)`: an executor connected to the simulated vehicle on `port`."""
+    return lambda port, wrap_send=None, **cfg: connected_executor(f"udpin://127.0.0.1:{port}", 10.0, wrap_send, **cfg)
