@@ -37,6 +37,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from server.testing import ConsoleProcess  # noqa: E402 - after the path above
 PX4_DIR = Path(os.environ.get("AERMANI_PX4_SITL", ROOT.parent / "shared" / "tools" / "px4-sitl"))
 CLI = [sys.executable, "-m", "cli"]
 PROFILE = ROOT / "vehicle" / "profiles" / "px4-sitl.toml"
@@ -183,64 +184,28 @@ def fly_cli(args, plan: Path, wd: Path, pid: int, port: int) -> tuple[dict, dict
     return res, setup, rc, pid, json.loads(plan.read_text())["release_p_world"]
 
 
-class Console:
+class Console(ConsoleProcess):
     """One `aermani-place serve --vehicle-profile px4-sitl.toml --vehicle URL` for all runs (REST on a
     free port, no 3D view); the sample task is its one scene, flown as a Click job at its ground truth."""
 
     def __init__(self, out: Path, vehicle_url: str, profile: Path, task_dir: Path):
-        self.out, self.vehicle_url, self.profile, self.task_dir = out, vehicle_url, profile, task_dir
-        self.proc = None
+        self.scenes, self.task_dir = out / "console-scenes", task_dir
+        super().__init__(out / "console", out / "console.log",
+                         ["--scenes", str(self.scenes), "--no-view3d", "--vehicle-profile", str(profile),
+                          "--vehicle", vehicle_url, "--log-level", "info"])
 
     def start(self) -> "Console":
-        import secrets
         import shutil
-        import socket
-
-        import httpx
 
         from pipeline.geometry import project_world
         from pipeline.task import load_task
-        scenes = self.out / "console-scenes"
-        if not (scenes / "sample").exists():
-            shutil.copytree(self.task_dir, scenes / "sample")
-        task = load_task(scenes / "sample")
+        if not (self.scenes / "sample").exists():
+            shutil.copytree(self.task_dir, self.scenes / "sample")
+        task = load_task(self.scenes / "sample")
         uv, _ = project_world(task.p_gt_world, task.scene.intrinsics, task.scene.T_world_cam)
         self.pixel = [round(float(uv[0][0]), 1), round(float(uv[0][1]), 1)]
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        token = secrets.token_urlsafe(16)
-        env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               "AERMANI_SERVE_TOKEN": token}
-        self.log = open(self.out / "console.log", "w")
-        self.proc = subprocess.Popen([*CLI, "serve", "--port", str(port), "--data", str(self.out / "console"), "--scenes",
-                                      str(scenes), "--no-view3d", "--vehicle-profile", str(self.profile), "--vehicle",
-                                      self.vehicle_url, "--log-level", "info"], cwd=ROOT, env=env, stdout=self.log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-        self.http = httpx.Client(base_url=f"http://127.0.0.1:{port}", headers={"Authorization": f"Bearer {token}"},
-                                 timeout=60.0)
-        t_end = time.monotonic() + 90
-        while True:
-            try:
-                if self.http.get("/api/v1/info").status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > t_end:
-                raise RuntimeError(f"the console did not start; see {self.out / 'console.log'}")
-            time.sleep(0.3)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-        self.log.close()
-
-    def vehicle(self) -> dict:
-        return self.http.get("/api/v1/vehicle").json()
+        super().start(timeout_s=90)
+        return self
 
     def wait_vehicle(self, want, timeout_s: float) -> dict:
         t_end = time.monotonic() + timeout_s
@@ -251,9 +216,6 @@ class Console:
             if time.monotonic() > t_end:
                 raise TimeoutError(f"the console's vehicle is not ready after {timeout_s:.0f} s: {json.dumps(v)[:600]}")
             time.sleep(0.1)
-
-    def job(self, job_id: str) -> dict:
-        return self.http.get(f"/api/v1/jobs/{job_id}").json()
 
     def wait_job(self, job_id: str, states: set[str], timeout_s: float, poll_s: float = 0.2) -> dict:
         t_end = time.monotonic() + timeout_s

@@ -9,9 +9,7 @@ rate alone is scripts/bench_camera.py.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -24,24 +22,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=30)
     args = ap.parse_args()
-    from fastapi.testclient import TestClient
-
-    from server.app import create_app
-    from server.demo import ensure_demo_library
-    from server.settings import ServerSettings
-    tmp = Path(tempfile.mkdtemp(prefix="bench-capture-"))
+    from server.testing import ConsoleStartError, demo_console
     try:
-        ensure_demo_library(tmp / "scenes")
-        settings = ServerSettings(data_dir=tmp / "data", scenes_dir=tmp / "scenes", token="bench", view3d=False,
-                                  demo=True, cpu_processes=False)
-        with TestClient(create_app(settings), raise_server_exceptions=False) as c:
-            c.headers["Authorization"] = "Bearer bench"
-            t_end = time.monotonic() + 60
-            while not (c.get("/api/v1/vehicle").json()["ready"] and c.get("/api/v1/camera").json()["pose_samples"]):
-                if time.monotonic() > t_end:
-                    print("the demo vehicle did not come up")
-                    return 1
-                time.sleep(0.2)
+        with demo_console("bench-capture-", pose_samples_min=1) as c:
             c.post("/api/v1/scenes/capture", json={})   # first use opens the camera link
             total, grab, store, preview = [], [], [], []
             for _ in range(args.n):
@@ -55,8 +38,9 @@ def main() -> int:
                 t = time.perf_counter()
                 c.get("/api/v1/camera/preview.jpg")
                 preview.append((time.perf_counter() - t) * 1e3)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    except ConsoleStartError as e:
+        print(e)
+        return 1
 
     def line(name, xs):
         print(f"{name:<44s} p50 {np.percentile(xs, 50):6.1f} ms  p90 {np.percentile(xs, 90):6.1f} ms  max {max(xs):6.1f} ms")

@@ -5,11 +5,7 @@ One PX4 (instance 9) and one console per test; the tests run one after another."
 from __future__ import annotations
 
 import json
-import os
-import secrets
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,6 +13,8 @@ from pathlib import Path
 
 import httpx
 import pytest
+
+from server.testing import ConsoleProcess
 
 from .conftest import ROOT
 
@@ -70,55 +68,21 @@ def sample_scenes(tmp_path_factory) -> Path:
     return root
 
 
-class Console:
+class Console(ConsoleProcess):
+    """`aermani-place serve --vehicle-profile PROFILE --vehicle URL` with the sample task as its one
+    scene (copied into its data folder), up; `pixel` is the task's ground truth in its image."""
+
     def __init__(self, tmp_path: Path, scenes: Path, profile: Path, vehicle_url: str):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        token = secrets.token_urlsafe(16)
         data = tmp_path / "console"
         shutil.copytree(scenes, data / "scenes")
-        self.log_path = tmp_path / "console.log"
-        env = {**os.environ, "PYTHONPATH": str(ROOT), "AERMANI_SERVE_TOKEN": token}
-        self.proc = subprocess.Popen([sys.executable, "-m", "cli", "serve", "--port", str(port), "--data", str(data),
-                                      "--no-view3d", "--vehicle-profile", str(profile), "--vehicle", vehicle_url,
-                                      "--log-level", "info"], cwd=ROOT, env=env, stdout=open(self.log_path, "w"),
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-        self.http = httpx.Client(base_url=f"http://127.0.0.1:{port}", headers={"Authorization": f"Bearer {token}"},
-                                 timeout=60.0)
-        t_end = time.monotonic() + 120
-        while True:
-            try:
-                if self.http.get("/api/v1/info").status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert self.proc.poll() is None, f"the console exited:\n{self.log()[-3000:]}"
-            assert time.monotonic() < t_end, f"the console did not start:\n{self.log()[-3000:]}"
-            time.sleep(0.3)
+        super().__init__(data, tmp_path / "console.log", ["--no-view3d", "--vehicle-profile", str(profile),
+                                                          "--vehicle", vehicle_url, "--log-level", "info"])
+        self.start(timeout_s=120)
         from pipeline.geometry import project_world
         from pipeline.task import load_task
         task = load_task(data / "scenes" / "sample")
         uv, _ = project_world(task.p_gt_world, task.scene.intrinsics, task.scene.T_world_cam)
         self.pixel = [float(uv[0][0]), float(uv[0][1])]
-
-    def log(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
-
-    def vehicle(self) -> dict:
-        return self.http.get("/api/v1/vehicle").json()
 
     def wait_vehicle(self, want, timeout_s: float, what: str) -> dict:
         t_end = time.monotonic() + timeout_s
@@ -141,8 +105,8 @@ class Console:
         assert r.status_code == 202, r.text
         return self.wait_job(r.json()["id"], {"awaiting_confirmation", "failed"}, 120)
 
-    def job(self, job_id: str) -> dict:
-        return self.http.get(f"/api/v1/jobs/{job_id}").json()
+    def confirm(self, job: dict) -> httpx.Response:
+        return self.http.post(f"/api/v1/jobs/{job['id']}/confirm", json={"plan_revision": job["revision"]})
 
     def wait_job(self, job_id: str, states: set[str], timeout_s: float) -> dict:
         t_end = time.monotonic() + timeout_s
@@ -185,6 +149,18 @@ def armed_in_log(p) -> bool:
     return "Armed by external command" in p.log()
 
 
+def in_the_descent(tmp_path, px4, console):
+    """A PX4 and a console with the loose gates, a Click job confirmed and followed into its descent."""
+    p = px4(INSTANCE)
+    c = console(profile_file(tmp_path, "loose", LOOSE), p.url)
+    c.ready()
+    job = c.planned_job()
+    assert job["state"] == "awaiting_confirmation", job.get("message")
+    assert c.confirm(job).status_code == 202
+    c.wait_phase(job["id"], "descent")
+    return p, c, job
+
+
 def test_plan_outside_the_profiles_fence_refused_before_arming(tmp_path, px4, console):
     """The console's fence is the profile's: the sample plan (release at x 1.55 m) leaves a 1.2 m box."""
     p = px4(INSTANCE)
@@ -195,7 +171,7 @@ def test_plan_outside_the_profiles_fence_refused_before_arming(tmp_path, px4, co
     assert v["profile"]["pose_source"] == "sitl-truth" and v["profile"]["placement_tolerance_m"] == 0.03
     job = c.planned_job()
     assert job["state"] == "awaiting_confirmation", job.get("message")
-    r = c.http.post(f"/api/v1/jobs/{job['id']}/confirm", json={"plan_revision": job["revision"]})
+    r = c.confirm(job)
     assert r.status_code == 409 and r.json()["type"] == "plan_refused", r.text
     assert "geofence" in r.json()["detail"]
     time.sleep(1.0)
@@ -227,7 +203,7 @@ def test_console_flies_a_click_job_to_done_within_3cm_by_px4s_log(tmp_path, px4,
     job = c.planned_job()
     assert job["state"] == "awaiting_confirmation", job.get("message")
     release_p = job["result"]["release_p_world"]
-    r = c.http.post(f"/api/v1/jobs/{job['id']}/confirm", json={"plan_revision": job["revision"]})
+    r = c.confirm(job)
     assert r.status_code == 202, r.text
     job = c.wait_job(job["id"], {"done", "failed", "aborted"}, 200)
     res = job["execution"]["result"]
@@ -239,13 +215,7 @@ def test_console_flies_a_click_job_to_done_within_3cm_by_px4s_log(tmp_path, px4,
 
 
 def test_abort_from_the_console_in_the_descent_holds(tmp_path, px4, console):
-    p = px4(INSTANCE)
-    c = console(profile_file(tmp_path, "loose", LOOSE), p.url)
-    c.ready()
-    job = c.planned_job()
-    assert job["state"] == "awaiting_confirmation", job.get("message")
-    assert c.http.post(f"/api/v1/jobs/{job['id']}/confirm", json={"plan_revision": job["revision"]}).status_code == 202
-    c.wait_phase(job["id"], "descent")
+    p, c, job = in_the_descent(tmp_path, px4, console)
     r = c.http.post(f"/api/v1/jobs/{job['id']}/abort", json={"reason": "test: abort in the descent"})
     assert r.status_code in (200, 202), r.text
     job = c.wait_job(job["id"], {"done", "failed", "aborted"}, 60)
@@ -255,13 +225,7 @@ def test_abort_from_the_console_in_the_descent_holds(tmp_path, px4, console):
 
 
 def test_px4_killed_mid_flight_link_lost_console_stays_and_reconnects(tmp_path, px4, console):
-    p = px4(INSTANCE)
-    c = console(profile_file(tmp_path, "loose", LOOSE), p.url)
-    c.ready()
-    job = c.planned_job()
-    assert job["state"] == "awaiting_confirmation", job.get("message")
-    assert c.http.post(f"/api/v1/jobs/{job['id']}/confirm", json={"plan_revision": job["revision"]}).status_code == 202
-    c.wait_phase(job["id"], "descent")
+    p, c, job = in_the_descent(tmp_path, px4, console)
     p.kill()
     job = c.wait_job(job["id"], {"done", "failed", "aborted"}, 30)
     assert job["execution"]["result"]["status"] == "link_lost", job["execution"]

@@ -168,17 +168,10 @@ def gt_pixel(scene_dir: Path) -> list[float]:
     return [round(float(x), 2) for x in _gt(load_task(scene_dir))]
 
 
-def wait_demo_ready(c, timeout_s: float = 60.0) -> None:
-    """Until the demo's simulated vehicle is READY and its pose stream feeds the camera."""
-    t_end = time.monotonic() + timeout_s
-    while not (c.get("/api/v1/vehicle").json()["ready"] and c.get("/api/v1/camera").json()["pose_samples"] > 5):
-        assert time.monotonic() < t_end, "the demo vehicle or its pose stream did not come up"
-        time.sleep(0.2)
-
-
 @pytest.fixture
 def demo(client_factory):
     """The demo console in process (TestClient), its simulated vehicle and camera up."""
+    from server.testing import wait_demo_ready
     c = client_factory(demo=True, cpu_processes=False)
-    wait_demo_ready(c)
+    wait_demo_ready(c, pose_samples_min=6)
     return c
