@@ -170,6 +170,16 @@ def hold_confirm(page, ms: int = 1800, name: str = "Confirm") -> None:
     page.mouse.up()
 
 
+def pick_scene(page, scene: str, localizer: str, instruction: str | None = None) -> None:
+    """Choose the scene and the localizer (and type the instruction) as an operator does."""
+    page.get_by_role("combobox", name="Scene", exact=True).select_option(scene)
+    page.get_by_role("combobox", name="Localizer", exact=True).select_option(localizer)
+    if instruction is not None:
+        page.get_by_role("textbox", name="Instruction").fill(instruction)
+    # the page ignores clicks until the chosen scene's image has loaded (its pixels would be wrong)
+    page.wait_for_function(f"document.getElementById('scene-img').dataset.loadedScene === {scene!r}")
+
+
 def click_scene_pixel(page, u: float, v: float, width: int, height: int) -> None:
     img = page.get_by_role("img", name="Scene image")
     box = img.bounding_box()

@@ -5,13 +5,13 @@ from __future__ import annotations
 import httpx
 from playwright.sync_api import expect
 
-from .conftest import TOKEN, shot
-from .test_console import _pick, _state
+from .conftest import TOKEN, pick_scene, shot
+from .test_console import _state
 
 
 def test_a_yaw_override_is_a_revision_whose_confirm_says_the_turn(page_factory, console):
     page = page_factory(console.url)
-    _pick(page, "demo-sample", "replay")
+    pick_scene(page, "demo-sample", "replay")
     page.get_by_role("button", name="Run", exact=True).click()
     expect(page.get_by_test_id("plan-revision")).to_have_text("1")
     expect(_state(page)).to_have_text("awaiting confirmation")

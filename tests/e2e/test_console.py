@@ -9,25 +9,16 @@ import re
 import httpx
 from playwright.sync_api import expect
 
-from .conftest import TOKEN, click_scene_pixel, gt_pixel, hold_confirm, shot
+from .conftest import TOKEN, click_scene_pixel, gt_pixel, hold_confirm, pick_scene, shot
 
 
 def _state(page):
     return page.locator("#job-state")
 
 
-def _pick(page, scene: str, localizer: str, instruction: str | None = None):
-    page.get_by_role("combobox", name="Scene", exact=True).select_option(scene)
-    page.get_by_role("combobox", name="Localizer", exact=True).select_option(localizer)
-    if instruction is not None:
-        page.get_by_role("textbox", name="Instruction").fill(instruction)
-    # the page ignores clicks until the chosen scene's image has loaded (its pixels would be wrong)
-    page.wait_for_function(f"document.getElementById('scene-img').dataset.loadedScene === {scene!r}")
-
-
 def _click_flow_to_done(page, console, name: str):
     scene = "demo-direct-surface"
-    _pick(page, scene, "click", "put the spice jar on the cardboard box")
+    pick_scene(page, scene, "click", "put the spice jar on the cardboard box")
     page.get_by_role("button", name="Run", exact=True).click()
     expect(_state(page)).to_have_text("created")
     expect(page.locator("#status-box")).to_contain_text("Waiting for your click")
@@ -72,7 +63,7 @@ def test_a_click_mode_to_done(page_factory, console):
 
 def test_b_replay_shows_the_edit_with_the_marker_circled(page_factory, console):
     page = page_factory(console.url)
-    _pick(page, "demo-sample", "replay")
+    pick_scene(page, "demo-sample", "replay")
     page.get_by_role("button", name="Run", exact=True).click()
     expect(_state(page)).to_have_text("awaiting confirmation")
     edit = page.get_by_role("img", name="Edited image with the detected marker circled")
@@ -95,7 +86,7 @@ def test_b_replay_shows_the_edit_with_the_marker_circled(page_factory, console):
 def test_c_override_makes_a_new_revision_and_that_one_flies(page_factory, console):
     page = page_factory(console.url)
     scene = "demo-sample"
-    _pick(page, scene, "replay")
+    pick_scene(page, scene, "replay")
     page.get_by_role("button", name="Run", exact=True).click()
     expect(page.get_by_test_id("plan-revision")).to_have_text("1")
     expect(_state(page)).to_have_text("awaiting confirmation")   # "planned" comes first, and refuses a click
@@ -114,7 +105,7 @@ def test_c_override_makes_a_new_revision_and_that_one_flies(page_factory, consol
 def test_d_failed_localization_is_rescued_by_a_click(page_factory, console):
     page = page_factory(console.url)
     scene = "demo-no-dot"
-    _pick(page, scene, "replay")
+    pick_scene(page, scene, "replay")
     page.get_by_role("button", name="Run", exact=True).click()
     expect(_state(page)).to_have_text("failed")
     box = page.locator("#status-box")
@@ -134,7 +125,7 @@ def test_d_failed_localization_is_rescued_by_a_click(page_factory, console):
 def test_e_abort_during_the_descent_holds(page_factory, console):
     page = page_factory(console.url)
     scene = "demo-sample"
-    _pick(page, scene, "click")
+    pick_scene(page, scene, "click")
     u, v = gt_pixel(console, scene)
     click_scene_pixel(page, u, v, 640, 480)          # no job open: the click creates a Click-mode job
     expect(_state(page)).to_have_text("awaiting confirmation")
@@ -187,7 +178,7 @@ def test_g_3d_view_in_the_page_draws_the_plan_and_a_3d_click_overrides(page_fact
     page = page_factory(console3d.url)
     expect(page.locator("#view3d")).to_be_visible()
     scene = "demo-sample"
-    _pick(page, scene, "click")
+    pick_scene(page, scene, "click")
     frame = page.frame_locator("#view3d")
     view = next(f for f in page.frames if f != page.main_frame)
     u, v = gt_pixel(console3d, scene)
@@ -232,7 +223,7 @@ def test_h_object_view_click_segments_and_the_job_uses_the_mask(page_factory, co
     doc["object"].pop("mask")
     (root / "task.json").write_text(json.dumps(doc))
     page = page_factory(console.url)
-    _pick(page, scene, "click")
+    pick_scene(page, scene, "click")
     page.locator("#object-card summary").click()
     img = page.get_by_role("img", name="Held object view with its mask")
     expect(img).to_be_visible()
@@ -261,7 +252,7 @@ _STROKES = "() => [...new Set([...document.querySelectorAll('#scene-overlay line
 
 
 def _plan_on_scene(page, console):
-    _pick(page, "demo-direct-surface", "click")
+    pick_scene(page, "demo-direct-surface", "click")
     click_scene_pixel(page, *gt_pixel(console, "demo-direct-surface"), 1280, 720)
     expect(_state(page)).to_have_text("awaiting confirmation")
     expect(page.get_by_role("list", name=_LEGEND)).to_be_visible()

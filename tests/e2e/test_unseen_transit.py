@@ -11,7 +11,7 @@ import cv2
 import httpx
 from playwright.sync_api import expect
 
-from .conftest import TOKEN, click_scene_pixel, gt_pixel, shot
+from .conftest import TOKEN, click_scene_pixel, gt_pixel, pick_scene, shot
 
 SCENE = "demo-direct-surface"
 
@@ -40,9 +40,7 @@ def test_unseen_transit_is_shown_on_the_scene_and_named_by_confirm(page_factory,
     sid = _upload_with_a_hole(console)
     assert (console.root / "data" / "scenes" / sid / "scene_depth.png").exists()
     page = page_factory(console.url)
-    page.get_by_role("combobox", name="Scene", exact=True).select_option(sid)
-    page.get_by_role("combobox", name="Localizer", exact=True).select_option("click")
-    page.wait_for_function(f"document.getElementById('scene-img').dataset.loadedScene === {sid!r}")
+    pick_scene(page, sid, "click")
     page.get_by_role("button", name="Run", exact=True).click()
     click_scene_pixel(page, *gt_pixel(console, SCENE), 1280, 720)
     expect(page.locator("#job-state")).to_have_text("awaiting confirmation")

@@ -7,7 +7,7 @@ import re
 import httpx
 from playwright.sync_api import expect
 
-from .conftest import click_scene_pixel, gt_pixel, hold_confirm, shot
+from .conftest import click_scene_pixel, gt_pixel, hold_confirm, pick_scene, shot
 
 SCENE = "demo-sample"   # the battery: a long box, so a turn shows
 
@@ -18,9 +18,7 @@ def _outline(page) -> str:
 
 def test_a_yaw_set_by_keyboard_is_a_new_revision_that_flies(page_factory, console):
     page = page_factory(console.url)
-    page.get_by_role("combobox", name="Scene", exact=True).select_option(SCENE)
-    page.get_by_role("combobox", name="Localizer", exact=True).select_option("click")
-    page.wait_for_function(f"document.getElementById('scene-img').dataset.loadedScene === {SCENE!r}")
+    pick_scene(page, SCENE, "click")
     page.get_by_role("button", name="Run", exact=True).click()
     click_scene_pixel(page, *gt_pixel(console, SCENE), 640, 480)
     expect(page.locator("#job-state")).to_have_text("awaiting confirmation")
