@@ -42,13 +42,20 @@ class SensorModel:
     that are no surface - the projector's shadow beside a depth edge (structured light), occlusion
     borders and weak-texture speckle (stereo), dropouts between leaves or on far floors. An enclosed
     hole no wider than 2 * hole_thin_px (pooled px at 640 wide) takes the nearest reading on its rim
-    (conservative: a point is free only in front of that); a wider one stays unseen."""
+    (conservative: a point is free only in front of that); a wider one stays unseen - unless it is
+    a baseline shadow: along an image row (the projector-camera or stereo baseline) a hole between
+    a near reading z_n and a far one z_f is where the far surface is hidden from the projector (or
+    the other camera) by the near edge, f * baseline_m * (1/z_n - 1/z_f) px wide; a run of holes no
+    wider than that (x shadow_slack, + shadow_slack_px) takes the near reading, as a thin hole does."""
     name: str
     sigma0_m: float = 0.0
     sigma_z2: float = 0.0            # 1/m: sigma grows as sigma_z2 * z^2
     n_sigmas: float = 3.0            # a point is free this many sigmas in front of the reading
     flying_sigmas: float = 6.0       # a 3x3 depth range above this many sigmas is an edge (flying pixels)
     hole_thin_px: float = 0.0        # half-width of the widest sensor-artefact hole (0: every enclosed hole is unseen)
+    baseline_m: float = 0.0          # projector-camera / stereo baseline along image rows (0: no shadow rule)
+    shadow_slack: float = 1.25       # a shadow run may be this much wider than f B (1/z_n - 1/z_f) ...
+    shadow_slack_px: float = 2.0     # ... plus this (edge pixels the flying-pixel filter dropped)
 
     def sigma_m(self, z_m):
         return self.sigma0_m + self.sigma_z2 * np.square(z_m)
@@ -58,8 +65,8 @@ class SensorModel:
 # give ~1.5-2 mm at 1 m, ~1 cm at 2.3 m (the TUM desk frames' 1.5 cm depth steps there); ZED-like
 # stereo (12 cm baseline, HD720): the generator's StereoNoiseModel, 0.85 mm at 1 m.
 SENSORS = {
-    "zed": SensorModel("zed", sigma0_m=0.0005, sigma_z2=0.00085, hole_thin_px=6.0),
-    "kinect": SensorModel("kinect", sigma0_m=0.0005, sigma_z2=0.002, hole_thin_px=6.0),
+    "zed": SensorModel("zed", sigma0_m=0.0005, sigma_z2=0.00085, hole_thin_px=6.0, baseline_m=0.12),
+    "kinect": SensorModel("kinect", sigma0_m=0.0005, sigma_z2=0.002, hole_thin_px=6.0, baseline_m=0.075),
 }
 DEFAULT_SENSOR = "zed"   # the synthetic benchmark's camera; a scene names its own (task.json scene.sensor)
 
@@ -363,13 +370,13 @@ def build_scene_model(frame: RGBDFrame, cfg: SceneModelConfig = SceneModelConfig
     if cfg.visibility:
         hm.T_cam_world = invert_pose(frame.T_world_cam)
         hm.K_free, hm.free_depth_m = free_space_depth(frame.depth_m, keep, frame.intrinsics, cfg.free_pool_px,
-                                                      sensor.hole_thin_px)
+                                                      sensor.hole_thin_px, sensor)
         hm.free_margin_m, hm.free_margin_rel, hm.sensor = cfg.free_margin_m, cfg.free_margin_rel, sensor
     return hm
 
 
 def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int,
-                     thin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                     thin_px: float = 0.0, sensor: SensorModel | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A conservative small copy of the depth image for the free-space test: each pixel holds the
     nearest valid reading of its k x k block (so a point beside a silhouette counts as behind the
     nearer surface, and sparse holes do not open the view); blocks without a reading are NaN
@@ -398,10 +405,35 @@ def free_space_depth(depth_m: np.ndarray, valid: np.ndarray, intr, max_px: int,
         enclosed = holes & ~np.isin(lab, edge[edge > 0])
         if thin_px > 0 and enclosed.any():
             _fill_thin_holes(d, enclosed, lab, n, thin_px * d.shape[1] / 640.0)
+        if sensor is not None and sensor.baseline_m > 0 and enclosed.any():
+            _fill_baseline_shadows(d, enclosed & ~np.isfinite(d), intr.fx / k, sensor)
         d[enclosed & ~np.isfinite(d)] = np.nan
     K = np.array([[intr.fx / k, 0, (intr.cx + 0.5) / k - 0.5], [0, intr.fy / k, (intr.cy + 0.5) / k - 0.5], [0, 0, 1.0]])
     return K, d
 
+
+
+def _fill_baseline_shadows(d: np.ndarray, hole: np.ndarray, fx_px: float, sensor: SensorModel) -> None:
+    """In place: each run of `hole` along a row, between two readings, no wider than the shadow the
+    nearer one casts on the farther one along the baseline (SensorModel), takes the nearer reading.
+    A black board beside nothing nearer keeps its hole: with rims at one depth the shadow is 0 px."""
+    rows, cols = np.nonzero(hole)
+    if not len(rows):
+        return
+    w = d.shape[1]
+    # runs: consecutive hole pixels in one row
+    brk = np.flatnonzero((np.diff(rows) != 0) | (np.diff(cols) != 1)) + 1
+    starts, ends = np.r_[0, brk], np.r_[brk, len(rows)] - 1
+    r, a, b = rows[starts], cols[starts], cols[ends]
+    inner = (a > 0) & (b < w - 1)
+    r, a, b = r[inner], a[inner], b[inner]
+    z_l, z_r = d[r, a - 1], d[r, b + 1]
+    ok = np.isfinite(z_l) & np.isfinite(z_r) & (z_l > 0) & (z_r > 0)
+    r, a, b, z_l, z_r = r[ok], a[ok], b[ok], z_l[ok], z_r[ok]
+    shadow_px = fx_px * sensor.baseline_m * np.abs(1.0 / z_l - 1.0 / z_r)
+    fill = (b - a + 1) <= shadow_px * sensor.shadow_slack + sensor.shadow_slack_px
+    for ri, ai, bi, z in zip(r[fill], a[fill], b[fill], np.minimum(z_l, z_r)[fill]):
+        d[ri, ai:bi + 1] = z
 
 
 def _fill_thin_holes(d: np.ndarray, enclosed: np.ndarray, lab: np.ndarray, n: int, thin_px: float) -> None:

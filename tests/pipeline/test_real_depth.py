@@ -77,3 +77,34 @@ def test_noise_margin_grows_with_range_squared():
     k = sensor_model("kinect")
     assert k.sigma_m(2.0) / k.sigma_m(1.0) == pytest.approx((k.sigma0_m + 4 * k.sigma_z2) / (k.sigma0_m + k.sigma_z2))
     assert k.sigma_m(1.0) > sensor_model("zed").sigma_m(1.0)
+
+
+def test_a_baseline_shadow_takes_the_near_reading_and_other_holes_stay_unseen():
+    """Along an image row, a hole between a near edge (1 m) and the far surface it shadows (2 m) is
+    f B (1/1 - 1/2) = 18.75 px wide for a 7.5 cm baseline at f = 500 px: it takes the near reading.
+    The same hole between two readings at one depth (a black board on the wall), or one three times
+    the shadow's width beside the same edge, is a surface that returned nothing: unseen."""
+    intr = CameraIntrinsics(500, 500, 319.5, 239.5, 640, 480)
+    depth = np.full((480, 640), 2.0, np.float32)
+    depth[100:420, 300:340] = 1.0        # a near box
+    depth[100:200, 282:300] = 0          # 18 px: its shadow on the wall
+    depth[250:420, 240:300] = 0          # 60 px beside the same box: too wide for a shadow
+    depth[100:200, 450:468] = 0          # 18 px on the wall, nothing nearer beside it
+    valid = depth > 0
+    kinect = sensor_model("kinect")
+    _, d = free_space_depth(depth, valid, intr, 640, thin_px=kinect.hole_thin_px, sensor=kinect)
+    assert d[150, 290] == pytest.approx(1.0)
+    assert np.isnan(d[300, 270]) and np.isnan(d[150, 459])
+    _, d_no_rule = free_space_depth(depth, valid, intr, 640, thin_px=kinect.hole_thin_px)
+    assert np.isnan(d_no_rule[150, 290])
+
+
+def test_the_shadow_beside_a_desk_edge_is_not_an_obstacle_over_the_spot_next_to_it(rgbd_real):
+    """next_to_object-09 and container-02 (YCB-Video frames 4 and 3: the sensor's shadow between the
+    desk's far edge and the carpet or the chair, 30-40 px): with the shadow rule the columns over
+    the spots are free higher up and both stay within 5 cm of the marker (without it: moved 5.0 and
+    5.8 cm, misses, the shadow read as a surface that returned nothing)."""
+    rows = [r for r in run_real_benchmark(rgbd_real, methods=("pixel",)) if r["id"] in ("next_to_object-09", "container-02")]
+    assert len(rows) == 2
+    for r in rows:
+        assert r["status"] == "ok" and r["pe_cm"] <= 5.0, r
