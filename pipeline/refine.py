@@ -174,7 +174,7 @@ def _seen_or_floor(crop: _Crop) -> np.ndarray:
 
 
 def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, cfg: RefineConfig,
-                 obj_height_m: float) -> tuple[np.ndarray, np.ndarray]:
+                 obj_height_m: float, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per cell, the highest z (up to free_column_m above the marker's surface) the camera did not
     see free, NaN where the column was seen free. Cells within a margin above their observed surface
     are exempt (depth noise, and a ray grazing a surface sees little just above it).
@@ -195,22 +195,28 @@ def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, 
     surface_m = np.maximum(surface_m, cv2.dilate(np.where(known, seen_m, _NEG).astype(np.float32), np.ones((3, 3), np.uint8)))
     exempt_to_m = surface_m.astype(np.float64) + tol.unseen_margin_m
     rows, cols = np.mgrid[0:seen_m.shape[0], 0:seen_m.shape[1]]
+    todo = np.ones(seen_m.shape, bool)
+    if window is not None:
+        todo = (np.abs(rows - crop.mid_row) <= window) & (np.abs(cols - crop.mid_col) <= window)
     band = {}
     if cfg.occluded_band:
         # only over the marker's own seen surface: an object resting there has its whole volume
         # seen free below the band (a floor seen under a hidden table top is not this)
         on_surface = known & (np.abs(seen_m - z_init) <= tol.lift_m)
-        band = dict(band_lo_m=z_init + obj_height_m + cfg.band_clear_m, band_cells=on_surface.ravel(),
+        band = dict(band_lo_m=z_init + obj_height_m + cfg.band_clear_m, band_cells=on_surface[todo],
                     occluder_clear_m=cfg.occluder_clear_m)
-    top, band_top = hmap.unseen_top_banded(cols.ravel() + crop.col0, rows.ravel() + crop.row0, exempt_to_m.ravel(),
+    top_w, band_w = hmap.unseen_top_banded(cols[todo] + crop.col0, rows[todo] + crop.row0, exempt_to_m[todo],
                                            z_init + tol.lift_m + cfg.free_column_m, cfg.visibility_step_m,
                                            z_fine=z_init + tol.lift_m + cfg.fine_column_m,
-                                           fine_band_m=cfg.fine_column_m, **band)
-    return top.reshape(seen_m.shape), band_top.reshape(seen_m.shape)
+                                           fine_band_m=cfg.fine_column_m, levels_from_m=float(np.nanmin(exempt_to_m)),
+                                           **band)
+    top, band_top = np.full(seen_m.shape, np.nan), np.full(seen_m.shape, np.nan)
+    top[todo], band_top[todo] = top_w, band_w
+    return top, band_top
 
 
 def _support_tops(hmap: HeightMap, crop: _Crop, unseen_top_m: np.ndarray | None, tol: _Tolerances,
-                  cfg: RefineConfig) -> np.ndarray:
+                  cfg: RefineConfig, window: int | None = None) -> np.ndarray:
     """Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
     continue the lower neighbouring surface. For *support* only, fill unseen cells within
     fill_radius_m of seen ones with the lowest seen height nearby; collision uses seen cells only,
@@ -222,6 +228,9 @@ def _support_tops(hmap: HeightMap, crop: _Crop, unseen_top_m: np.ndarray | None,
     k_fill = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_fill + 1, 2 * r_fill + 1))
     low = cv2.erode(np.where(known, seen_m, np.float32(1e6)).astype(np.float32), k_fill)
     fill = (low < 1e5) & ~known
+    if window is not None:   # the cells outside it are not asked for (refine.prepare, near_only)
+        r, c = np.mgrid[0:fill.shape[0], 0:fill.shape[1]]
+        fill &= (np.abs(r - crop.mid_row) <= window) & (np.abs(c - crop.mid_col) <= window)
     if unseen_top_m is not None and fill.any():
         # ...but not where the camera saw through that height (a point just below it is seen
         # free): beyond a table's edge nothing is there; behind a box or between the sub-sampled
@@ -357,11 +366,15 @@ class Prepared:
     band_top_m: np.ndarray | None
     n: int                    # search radius in cells
     cell_m: float
+    near_only: bool = False   # the maps are right only under a footprint at P_init (prepare)
 
 
 def prepare(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap, cfg: RefineConfig, noise_m: float,
-            kernel: np.ndarray) -> Prepared:
-    """The crop reaches the search radius plus `kernel`'s size on each side."""
+            kernel: np.ndarray, near_only: bool = False) -> Prepared:
+    """The crop reaches the search radius plus `kernel`'s size on each side. near_only: the
+    visibility work only for the cells a footprint of `kernel` at P_init can cover - enough for
+    the verdict at the marker (fits_at_marker, its result, exactly as with the whole crop), ~1/5 of
+    the cost; the search needs prepare() again without it (Prepared.near_only says which)."""
     p_init = np.asarray(p_init_world, float)
     z_init = p_init[2]
     n = int(np.ceil(cfg.search_radius_m / hmap.cell_m))
@@ -376,13 +389,15 @@ def prepare(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap, cfg:
     # Visibility: the highest space in each column that the camera did not see free acts as an
     # obstacle, so "lift until free" also lifts out of shadows.
     unseen_top_m = band_top_m = None
+    window = max(kernel.shape) if near_only else None   # covers the footprint wherever its anchor is
     collision_top_m = _seen_or_floor(crop)
     if cfg.visibility and getattr(hmap, "has_visibility", False):
-        unseen_top_m, band_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg, obj.height_m)
+        unseen_top_m, band_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg, obj.height_m, window)
         collision_top_m = np.where(np.isnan(unseen_top_m), collision_top_m,
                                    np.maximum(collision_top_m, unseen_top_m.astype(np.float32))).astype(np.float32)
-    support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg)
-    return Prepared(p_init, crop, tol, collision_top_m, support_top_m, unseen_top_m, band_top_m, n, hmap.cell_m)
+    support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg, window)
+    return Prepared(p_init, crop, tol, collision_top_m, support_top_m, unseen_top_m, band_top_m, n, hmap.cell_m,
+                    near_only)
 
 
 def fits_at_marker(cd: _Candidates, pr: Prepared, cfg: RefineConfig) -> tuple[bool, float]:
@@ -396,12 +411,14 @@ def refine(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap,
     """noise_m: depth noise (1 sigma, metres) on the marker's surface, from the grounding stage.
     The object keeps its held yaw (refine_yaw.refine_with_yaw also turns it)."""
     kernel, ax, ay = footprint_kernel(obj, hmap.cell_m, cfg.footprint_margin_m)
-    pr = prepare(obj, p_init_world, hmap, cfg, noise_m, kernel)
+    pr = prepare(obj, p_init_world, hmap, cfg, noise_m, kernel, near_only=True)
     cd = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
     fits, sup0 = fits_at_marker(cd, pr, cfg)
     _check_at_p_init(cd, pr.crop, pr.p_init[2], cfg)
     if fits:
         return result(obj, pr, cd, 0, sup0, False, cfg)
+    pr = prepare(obj, p_init_world, hmap, cfg, noise_m, kernel)   # the search needs the whole crop
+    cd = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
     found = _nearest_supported(cd, pr.support_top_m, pr.p_init[2], pr.tol, cfg)
     if found is None:
         raise no_free_point(pr, cd, kernel, ax, ay, sup0, cfg)

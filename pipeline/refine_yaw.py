@@ -189,11 +189,18 @@ def refine_with_yaw(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightM
     # one crop for every turned footprint: the held footprint's when that reaches far enough (the
     # maps, and so the held yaw's verdict, then are exactly refine.refine's), else a wider one
     reach = int(np.ceil((np.hypot(*np.abs(hull).max(axis=0)) + m) / c)) + 2
-    pr = prepare(obj, p_init_world, hmap, cfg, noise_m,
-                 kernel if reach <= min(kernel.shape) else np.ones((reach, reach), bool))
+    crop_kernel = kernel if reach <= min(kernel.shape) else np.ones((reach, reach), bool)
+    # the held yaw at the marker first, from the maps under that footprint only (most placements
+    # end here); anything further needs the whole crop
+    pr = prepare(obj, p_init_world, hmap, cfg, noise_m, crop_kernel, near_only=yaw_deg is None)
     cd0 = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
     fits0, sup0 = fits_at_marker(cd0, pr, cfg)
     _check_at_p_init(cd0, pr.crop, pr.p_init[2], cfg)
+    if yaw_deg is None and fits0:
+        return held(result(obj, pr, cd0, 0, sup0, False, cfg), "held")
+    if pr.near_only:
+        pr = prepare(obj, p_init_world, hmap, cfg, noise_m, crop_kernel)
+        cd0 = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
     if yaw_deg is not None:
         if not np.isfinite(yaw_deg):
             raise ValueError(f"yaw_deg must be a finite angle, got {yaw_deg!r}")

@@ -169,7 +169,7 @@ class HeightMap:
                           step_m: float = 0.02, z_fine: float | None = None, coarse_m: float = 0.05,
                           fine_band_m: float | None = None, band_lo_m: float | None = None,
                           band_cells: np.ndarray | None = None,
-                          occluder_clear_m: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+                          occluder_clear_m: float = 0.02, levels_from_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Highest z in [z_lo, z_hi] of the column over each cell (ix, iy) that the camera did not
         see free, NaN where the whole range was seen free (or lies outside the view). A point behind
         the first surface along its ray, or where the camera has no reading, is unseen. Sampled every
@@ -183,14 +183,17 @@ class HeightMap:
         the column, not over it: its readings would be in the height map there) are reported in the
         second array (their top) instead of the first. Anything in that band would have to hang over
         the cell or overhang from its side, since the space under it was seen free. Holes (no reading)
-        and samples below band_lo_m always count as unseen."""
+        and samples below band_lo_m always count as unseen.
+
+        levels_from_m: the lowest level (default: the lowest z_lo), so that a subset of the cells
+        is sampled at the very levels the whole set would be."""
         ix, iy = np.asarray(ix).ravel(), np.asarray(iy).ravel()
         z_lo = np.broadcast_to(np.asarray(z_lo, np.float64), ix.shape).ravel()
         out = np.full(ix.shape, np.nan)
         band_top = np.full(ix.shape, np.nan)
         if not self.has_visibility or len(ix) == 0 or not np.isfinite(z_lo).any():
             return out, band_top
-        zmin = float(np.nanmin(z_lo))
+        zmin = float(np.nanmin(z_lo)) if levels_from_m is None else float(levels_from_m)
         z_fine = z_hi if z_fine is None else min(z_fine, z_hi)
         # fine within fine_below_m under z_fine's band too (the marker's surface), coarse further down
         lo_fine = max(zmin, z_fine - 2 * fine_band_m) if fine_band_m else zmin

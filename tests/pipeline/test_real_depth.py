@@ -108,3 +108,35 @@ def test_the_shadow_beside_a_desk_edge_is_not_an_obstacle_over_the_spot_next_to_
     assert len(rows) == 2
     for r in rows:
         assert r["status"] == "ok" and r["pe_cm"] <= 5.0, r
+
+
+def test_the_verdict_at_the_marker_from_the_footprints_cells_alone_is_the_whole_crops(rgbd_real):
+    """refine.prepare(near_only=True) does the visibility work only under a footprint at P_init;
+    on every real target (noisy real depth, shadows, occluded bands) the maps there, the verdict
+    at the marker and its result are exactly those from the whole crop."""
+    from pipeline.objects import object_geometry
+    from pipeline.bench.real import _scene_config, object_observation, surface_point_cam
+    from pipeline.refine import _candidates, fits_at_marker, footprint_kernel, prepare, result
+    from pipeline.scene_model import build_scene_model
+    doc = load_targets()
+    frames, fits = {}, 0
+    for t in doc["targets"]:
+        if t["frame"] not in frames:
+            rf = load_real_frame(rgbd_real, t["frame"], doc["frames"][t["frame"]])
+            cfg = _scene_config(rf.sensor)
+            frames[t["frame"]] = (rf, cfg, build_scene_model(rf.frame, cfg.scene))
+        rf, cfg, hm = frames[t["frame"]]
+        og = object_geometry(object_observation(tuple(t.get("object_size_m", (0.05, 0.08, 0.035)))), cfg.object)
+        p_cam, _ = surface_point_cam(rf, t["pixel"], 0.04, t["gt"]["kind"] == "floor")
+        p_init = rf.frame.T_world_cam[:3, :3] @ p_cam + rf.frame.T_world_cam[:3, 3]
+        kernel, ax, ay = footprint_kernel(og, hm.cell_m, cfg.refine.footprint_margin_m)
+        out = []
+        for near in (True, False):
+            pr = prepare(og, p_init, hm, cfg.refine, 0.0, kernel, near_only=near)
+            cd = _candidates(pr.crop, pr.collision_top_m, pr.support_top_m, kernel, ax, ay, pr.n)
+            ok, sup = fits_at_marker(cd, pr, cfg.refine)
+            r = result(og, pr, cd, 0, sup, False, cfg.refine) if ok else None
+            out.append((ok, sup, cd.rest_z_m[0], None if r is None else (tuple(r.p_star_world), r.message)))
+        assert out[0] == out[1], t["id"]
+        fits += out[0][0]
+    assert 20 <= fits < len(doc["targets"])     # both verdicts are exercised
