@@ -103,9 +103,22 @@ export function bindHold(btn, hint, done, early = "Released too early: press and
     btn.querySelector(".fill").style.width = "0";
     if (wasEarly && !wasDone) hint.textContent = early;
   };
-  btn.addEventListener("pointerdown", (ev) => { ev.preventDefault(); start(); });
+  // The pointer is captured for the hold: the page moving under a still pointer (telemetry text
+  // re-wrapping, a panel re-rendering) must not end it; the operator moving off the button does.
+  btn.addEventListener("pointerdown", (ev) => {
+    ev.preventDefault();
+    if (btn.disabled) return;
+    try { btn.setPointerCapture(ev.pointerId); } catch { /* a synthetic event without a live pointer */ }
+    start();
+  });
   btn.addEventListener("pointerup", () => end(true));
-  btn.addEventListener("pointerleave", () => end(true));
+  btn.addEventListener("pointercancel", () => end(true));
+  btn.addEventListener("lostpointercapture", () => end(true));
+  btn.addEventListener("pointermove", (ev) => {
+    if (!h) return;
+    const r = btn.getBoundingClientRect();
+    if (ev.clientX < r.left || ev.clientX > r.right || ev.clientY < r.top || ev.clientY > r.bottom) end(true);
+  });
   btn.addEventListener("keydown", (ev) => { if ((ev.key === " " || ev.key === "Enter") && !ev.repeat) { ev.preventDefault(); start(); } });
   btn.addEventListener("keyup", (ev) => { if (ev.key === " " || ev.key === "Enter") end(true); });
   btn.addEventListener("click", (ev) => ev.preventDefault());  // a single click never confirms

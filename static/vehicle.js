@@ -45,6 +45,17 @@ function renderVehicle() {
     facts.innerHTML = `mode <b>${esc(v.flight_mode || "–")}</b> · ${v.armed ? "<b>armed</b>" : "disarmed"} · body <b id="vehicle-body">${esc(fmt(v.p_body_world, 2))}</b> m · gripper <b>${esc(fmt(v.p_gripper_world, 2))}</b> m · battery <b>${b}</b>`
       + profileFacts(v);
   } else facts.innerHTML = (v && v.last_error ? `last error: ${esc(v.last_error)}` : "") + (v ? profileFacts(v) : "");
+  holdHeight(facts);
+}
+
+// The sticky bar grows with its telemetry but does not shrink back while the page is open (a
+// resize starts over): values re-wrapping every update would move everything below it under the
+// operator's pointer, a held Confirm among it.
+let heldWidth = 0;
+function holdHeight(el) {
+  if (window.innerWidth !== heldWidth) { heldWidth = window.innerWidth; el.style.minHeight = ""; }
+  const h = el.getBoundingClientRect().height;
+  if (h > parseFloat(el.style.minHeight || "0")) el.style.minHeight = `${Math.ceil(h)}px`;
 }
 
 export function fenceText(f) {
