@@ -25,7 +25,11 @@ run_group() {  # name paths...; leaves its exit code in $OUT/name.rc
   local paths=() rc=0
   for p in "$@"; do [ -e "${p%%::*}" ] && paths+=("$p"); done
   if [ ${#paths[@]} -eq 0 ]; then echo "no tests collected (group $name absent)" > "$OUT/$name.log"; echo 5 > "$OUT/$name.rc"; return; fi
-  "$PY" -m pytest -q -p no:cacheprovider "${paths[@]}" > "$OUT/$name.log" 2>&1 || rc=$?
+  # the pipeline group is pure CPU with no clock of its own to keep: it yields to the groups whose
+  # simulated flights must stream setpoints and telemetry on time (a starved one reads as link loss)
+  local nice_=()
+  [ "$name" = "pipeline" ] && nice_=(nice -n 10)
+  "${nice_[@]}" "$PY" -m pytest -q -p no:cacheprovider "${paths[@]}" > "$OUT/$name.log" 2>&1 || rc=$?
   echo "$rc" > "$OUT/$name.rc"
 }
 started=0
