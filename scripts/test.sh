@@ -14,7 +14,10 @@ mkdir -p "$OUT"
 if [ "${1:-}" = "--fast" ]; then
   GROUPS_=("pipeline:tests/pipeline" "server-api:tests/server/test_api.py tests/server/test_fuzz.py")
 else
-  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "vehicle:tests/vehicle" "server:tests/server" "client:tests/client" "e2e:tests/e2e")
+  # "|" is a barrier: PX4 SITL flies with only the (niced) pipeline group beside it - its release
+  # gate and stall-detection bounds are real-time, and two more flight groups on a 2-core host
+  # starved it (CI: settle timeouts, a stall seen 1.3 s late); the rest then run JOBS at once
+  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "|" "vehicle:tests/vehicle" "server:tests/server" "client:tests/client" "e2e:tests/e2e")
 fi
 JOBS=${AERMANI_TEST_JOBS:-3}
 t0=$(date +%s)
@@ -34,6 +37,7 @@ run_group() {  # name paths...; leaves its exit code in $OUT/name.rc
 }
 started=0
 for g in "${GROUPS_[@]}"; do
+  if [ "$g" = "|" ]; then wait; continue; fi
   name=${g%%:*}; paths=${g#*:}
   # at most JOBS groups at once: started minus finished (their .rc files)
   while [ $((started - $(ls "$OUT"/*.rc 2>/dev/null | wc -l))) -ge "$JOBS" ]; do sleep 1; done
