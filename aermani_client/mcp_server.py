@@ -73,19 +73,29 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
                  agent_name: str = "MCP agent", confirm_timeout_s: float = 300.0) -> MCPServer:
     c = AsyncClient(console_url, token=token)
     mcp = MCPServer("aermani-place", instructions=INSTRUCTIONS, log_level="WARNING")
+    _add_planning_tools(mcp, c)
+    _add_flight_tools(mcp, c, allow_agent_confirm, agent_name, confirm_timeout_s)
+    _add_image_resources(mcp, c)
+    return mcp
 
-    async def call(coro):
-        try:
-            return await coro
-        except ClientError as e:
-            raise _tool_error(e) from None
+
+async def _call(coro):
+    """A client call whose typed error becomes the tool error the agent reads."""
+    try:
+        return await coro
+    except ClientError as e:
+        raise _tool_error(e) from None
+
+
+def _add_planning_tools(mcp: MCPServer, c: AsyncClient) -> None:
+    """Scenes and plans: nothing here flies."""
 
     @mcp.tool(annotations=READ)
     async def list_scenes() -> list[dict[str, Any]]:
         """The console's scene library: id, label, stored instruction, whether a stored model edit exists
         (localizer `replay` works offline) and whether the held object was captured."""
         return [{"scene_id": s.id, "label": s.label, "instruction": s.instruction, "has_edit": s.has_edit,
-                 "has_object": s.has_object} for s in await call(c.scenes())]
+                 "has_object": s.has_object} for s in await _call(c.scenes())]
 
     @mcp.tool(annotations=ADD)
     async def capture_scene(name: str | None = None) -> dict[str, Any]:
@@ -112,9 +122,9 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
         if scene_id is None:
             scene_id = (await capture(None)).scene_id
         config = {"pixel": [pixel_u, pixel_v]} if pixel_u is not None and pixel_v is not None else {}
-        job = await call(c.create_job(scene_id, instruction, localizer, config))
+        job = await _call(c.create_job(scene_id, instruction, localizer, config))
         if job.state == "localizing":
-            job = await call(c.wait_for(job.id, {"awaiting_confirmation", "created"}, wait_s))
+            job = await _call(c.wait_for(job.id, {"awaiting_confirmation", "created"}, wait_s))
         return job_summary(job)
 
     @mcp.tool(annotations=READ)
@@ -122,14 +132,19 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
         """A job: state, allowed actions, plan revision, the plan (P*, how far refinement moved it and why,
         release point, approach height, duration), why it failed, the flight's outcome, the operator's answer,
         and its images as resources (scene, edit with the marker, overlay)."""
-        return job_summary(await call(c.job(job_id)))
+        return job_summary(await _call(c.job(job_id)))
 
     @mcp.tool(annotations=ADD)
     async def override_point(job_id: str, pixel_u: float, pixel_v: float) -> dict[str, Any]:
         """Plan again from this point (u right, v down, pixels on the scene image): a new plan revision,
         which needs its own confirm. Also rescues a failed localization."""
-        return job_summary(await call(c.override(job_id, (pixel_u, pixel_v))))
+        return job_summary(await _call(c.override(job_id, (pixel_u, pixel_v))))
 
+
+def _add_flight_tools(mcp: MCPServer, c: AsyncClient, allow_agent_confirm: bool, agent_name: str,
+                      confirm_timeout_s: float) -> None:
+    """The operator's confirm asked for and awaited, following, stopping; the agent's own confirm
+    only when the server was started to allow it."""
     confirm_note = "" if not allow_agent_confirm else (
         " (This server may also confirm by itself with confirm_placement, on the simulated vehicle only.)")
 
@@ -140,11 +155,11 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
         "unless they confirm later). note: what the operator should know." + confirm_note))
     async def request_confirmation(job_id: str, plan_revision: int | None = None, note: str = "",
                                    timeout_s: float = confirm_timeout_s) -> dict[str, Any]:
-        job = await call(c.job(job_id))
+        job = await _call(c.job(job_id))
         rev = plan_revision or job.revision
-        job = await call(c.request_confirmation(job_id, rev, by=agent_name, note=note))
+        job = await _call(c.request_confirmation(job_id, rev, by=agent_name, note=note))
         outcome, seen = await decision(c, job_id, rev, min(max(timeout_s, 1.0), 3600.0))
-        job = await call(c.job(job_id))
+        job = await _call(c.job(job_id))
         return {"outcome": outcome, "flying": outcome == "confirmed" and job.state == "executing",
                 "job": job_summary(seen if seen is not None and outcome == "confirmed" else job)}
 
@@ -162,13 +177,13 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
     @mcp.tool(annotations=STOP)
     async def abort(job_id: str, reason: str = "aborted by the agent") -> dict[str, Any]:
         """Stop the job: cancels its localization, drops its plan, or aborts its flight (the vehicle holds)."""
-        return job_summary(await call(c.abort(job_id, reason)))
+        return job_summary(await _call(c.abort(job_id, reason)))
 
     @mcp.tool(annotations=READ)
     async def vehicle_status() -> dict[str, Any]:
         """The vehicle: connected, simulated, armed, flight mode, position (world, m), which job flies it,
         whether it can fly and why not."""
-        v = await call(c.vehicle())
+        v = await _call(c.vehicle())
         return {k: getattr(v, k) for k in ("connected", "simulated", "link_ok", "armed", "flight_mode", "landed_state",
                                            "p_body_world", "holder_job_id", "ready", "can_fly", "fly_refusal")}
 
@@ -178,10 +193,14 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
             "--allow-agent-confirm, and only while the console's vehicle is the simulated one (refused otherwise). "
             "Prefer request_confirmation."))
         async def confirm_placement(job_id: str, plan_revision: int) -> dict[str, Any]:
-            v = await call(c.vehicle())
+            v = await _call(c.vehicle())
             if not v.simulated:
                 raise ToolError(AGENT_CONFIRM_REFUSED.format(why="the console's vehicle is not simulated now"))
-            return job_summary(await call(c.confirm(job_id, plan_revision)))
+            return job_summary(await _call(c.confirm(job_id, plan_revision)))
+
+
+def _add_image_resources(mcp: MCPServer, c: AsyncClient) -> None:
+    """The job's scene, the model's edit and the detected point as image resources."""
 
     async def image(job_id: str, name: str) -> bytes:
         try:
@@ -204,8 +223,6 @@ def build_server(console_url: str, token: str | None, allow_agent_confirm: bool 
                   description="the detected placement point drawn on the edit (or the scene image)")
     async def overlay_png(job_id: str) -> bytes:
         return await image(job_id, "overlay")
-
-    return mcp
 
 
 def serve_http(mcp: MCPServer, host: str, port: int, token: str) -> None:
