@@ -174,7 +174,7 @@ def _seen_or_floor(crop: _Crop) -> np.ndarray:
 
 
 def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, cfg: RefineConfig,
-                 obj_height_m: float, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 obj_height_m: float, todo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per cell, the highest z (up to free_column_m above the marker's surface) the camera did not
     see free, NaN where the column was seen free. Cells within a margin above their observed surface
     are exempt (depth noise, and a ray grazing a surface sees little just above it).
@@ -195,9 +195,8 @@ def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, 
     surface_m = np.maximum(surface_m, cv2.dilate(np.where(known, seen_m, _NEG).astype(np.float32), np.ones((3, 3), np.uint8)))
     exempt_to_m = surface_m.astype(np.float64) + tol.unseen_margin_m
     rows, cols = np.mgrid[0:seen_m.shape[0], 0:seen_m.shape[1]]
-    todo = np.ones(seen_m.shape, bool)
-    if window is not None:
-        todo = (np.abs(rows - crop.mid_row) <= window) & (np.abs(cols - crop.mid_col) <= window)
+    if todo is None:
+        todo = np.ones(seen_m.shape, bool)
     band = {}
     if cfg.occluded_band:
         # only over the marker's own seen surface: an object resting there has its whole volume
@@ -216,7 +215,7 @@ def _unseen_tops(hmap: HeightMap, crop: _Crop, z_init: float, tol: _Tolerances, 
 
 
 def _support_tops(hmap: HeightMap, crop: _Crop, unseen_top_m: np.ndarray | None, tol: _Tolerances,
-                  cfg: RefineConfig, window: int | None = None) -> np.ndarray:
+                  cfg: RefineConfig, todo: np.ndarray | None = None) -> np.ndarray:
     """Occlusion: a bin's floor behind its near wall, the table behind an object, are unseen but
     continue the lower neighbouring surface. For *support* only, fill unseen cells within
     fill_radius_m of seen ones with the lowest seen height nearby; collision uses seen cells only,
@@ -228,9 +227,8 @@ def _support_tops(hmap: HeightMap, crop: _Crop, unseen_top_m: np.ndarray | None,
     k_fill = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_fill + 1, 2 * r_fill + 1))
     low = cv2.erode(np.where(known, seen_m, np.float32(1e6)).astype(np.float32), k_fill)
     fill = (low < 1e5) & ~known
-    if window is not None:   # the cells outside it are not asked for (refine.prepare, near_only)
-        r, c = np.mgrid[0:fill.shape[0], 0:fill.shape[1]]
-        fill &= (np.abs(r - crop.mid_row) <= window) & (np.abs(c - crop.mid_col) <= window)
+    if todo is not None:   # the cells outside it are not asked for (prepare, near_only)
+        fill &= todo
     if unseen_top_m is not None and fill.any():
         # ...but not where the camera saw through that height (a point just below it is seen
         # free): beyond a table's edge nothing is there; behind a box or between the sub-sampled
@@ -389,13 +387,17 @@ def prepare(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap, cfg:
     # Visibility: the highest space in each column that the camera did not see free acts as an
     # obstacle, so "lift until free" also lifts out of shadows.
     unseen_top_m = band_top_m = None
-    window = max(kernel.shape) if near_only else None   # covers the footprint wherever its anchor is
+    todo = None
+    if near_only:   # the cells within the kernel's size of P_init: its footprint wherever its anchor is
+        rows, cols = np.mgrid[0:crop.seen_top_m.shape[0], 0:crop.seen_top_m.shape[1]]
+        w = max(kernel.shape)
+        todo = (np.abs(rows - crop.mid_row) <= w) & (np.abs(cols - crop.mid_col) <= w)
     collision_top_m = _seen_or_floor(crop)
     if cfg.visibility and getattr(hmap, "has_visibility", False):
-        unseen_top_m, band_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg, obj.height_m, window)
+        unseen_top_m, band_top_m = _unseen_tops(hmap, crop, z_init, tol, cfg, obj.height_m, todo)
         collision_top_m = np.where(np.isnan(unseen_top_m), collision_top_m,
                                    np.maximum(collision_top_m, unseen_top_m.astype(np.float32))).astype(np.float32)
-    support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg, window)
+    support_top_m = _support_tops(hmap, crop, unseen_top_m, tol, cfg, todo)
     return Prepared(p_init, crop, tol, collision_top_m, support_top_m, unseen_top_m, band_top_m, n, hmap.cell_m,
                     near_only)
 

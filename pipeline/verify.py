@@ -114,7 +114,7 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
                                                f"within {cfg.radius_m * 100:.0f} cm of P* between the scene and the "
                                                "capture after the flight; look at the kept capture")
     rows, cols, xy = best
-    xy = _extent_centre(p_after, changed, rows, cols, ref, c, cfg)
+    xy = _extent_centre(p_after, changed, rows, cols, ref, c, cfg, fallback_xy=xy)
     under = h_before[rows, cols]
     under = under[np.isfinite(under)]
     if len(under) >= cfg.min_cells // 2:   # it rests on what was there before: the surface under its footprint
@@ -127,10 +127,10 @@ def find_placed(before: RGBDFrame, after: RGBDFrame, p_star_world, object_height
                         rise_m=float(np.median(rise[rows, cols])))
 
 
-def _extent_centre(p_after, changed, rows, cols, ref, c, cfg: VerifyConfig):
+def _extent_centre(p_after, changed, rows, cols, ref, c, cfg: VerifyConfig, fallback_xy):
     """The midpoint of the trimmed x/y extent of the risen points over the patch, grown back by
-    two cells into the changed cells (what the opening took off its edges); the cells' centroid
-    when too few points are there."""
+    two cells into the changed cells (what the opening took off its edges); fallback_xy (the
+    cells' centroid) when too few points are there."""
     import cv2
     patch = np.zeros_like(changed)
     patch[rows, cols] = 1
@@ -140,8 +140,7 @@ def _extent_centre(p_after, changed, rows, cols, ref, c, cfg: VerifyConfig):
     col, row = ij[:, 0], ij[:, 1]
     sel = patch[row, col].astype(bool) & (p[:, 2] > ref[row, col] + cfg.min_rise_m)
     if sel.sum() < cfg.min_extent_points:
-        centers = (np.arange(changed.shape[0]) + 0.5) * cfg.cell_m + (np.asarray(c) - cfg.radius_m)[:, None]
-        return np.array([centers[0][cols].mean(), centers[1][rows].mean()])
+        return fallback_xy
     lo, hi = np.percentile(p[sel, :2], [cfg.extent_trim_pct, 100 - cfg.extent_trim_pct], axis=0)
     return (lo + hi) / 2
 
