@@ -46,6 +46,9 @@ class PlanConfig:
     body_radius_m: float = 0.25           # rotor disk radius
     clearance_m: float = 0.10             # transit clearance to the scene
     descent_clearance_m: float = 0.05     # body clearance at the release height
+    # sideways margin from the rotor tips to the scene at the release: the executor's release gate
+    # holds the gripper within 1 cm, PX4 SITL tracked the descent within 1.7 cm, plus a 1 cm cell
+    body_margin_xy_m: float = 0.03
     v_max: float = 1.0                    # m/s
     a_max: float = 1.0                    # m/s^2
     j_max: float = 3.0                    # m/s^3
@@ -170,11 +173,15 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
 
     # the body must clear everything around it at the lowest point of the descent
     body_z = release[2] + cfg.body_offset_m
-    h_body = hmap.max_within(cfg.body_radius_m, release[:1], release[1:2])[0]
+    # (exact over the disk: the transit's pooled max_within reaches up to 12 cm farther, which refused
+    # releases whose rotor tips cleared a monitor by 5 cm)
+    reach = cfg.body_radius_m + cfg.body_margin_xy_m
+    h_body = hmap.max_in_disk(reach, float(release[0]), float(release[1]))
     if not np.isnan(h_body) and body_z - cfg.descent_clearance_m < h_body:
         raise StageFailure(Status.PLAN_FAILED,
                            f"the vehicle body would come within {cfg.descent_clearance_m * 100:.0f} cm of the scene at the "
-                           f"release height (surface at z={h_body:.2f} m within {cfg.body_radius_m:.2f} m, body at "
+                           f"release height (surface at z={h_body:.2f} m within {reach:.2f} m - the rotor disk's "
+                           f"{cfg.body_radius_m:.2f} m and a {cfg.body_margin_xy_m * 100:.0f} cm margin -, body at "
                            f"z={body_z:.2f} m): pick a spot farther from tall objects or lengthen the arm")
     approach = release + [0.0, 0.0, cfg.h_offset_m]
     approach[2] = max(approach[2], chk.min_free_z(approach[0], approach[1]) + 0.01)

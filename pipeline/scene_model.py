@@ -290,6 +290,24 @@ class HeightMap:
             return float(self.height[iy, ix]) if self.inside(ix, iy) else float("nan")
         return float(self.max_within(radius_m, np.array([x]), np.array([y]))[0])
 
+    def max_in_disk(self, radius_m: float, x: float, y: float) -> float:
+        """Highest z over the cells any part of which lies within radius_m of (x, y), at full
+        resolution (NaN if none observed): the exact answer for one point, where max_within's pooled
+        copy reaches up to ~1.5 pooled cells farther (12 cm at 25 cm, 1 cm cells)."""
+        ny, nx = self.shape
+        c = self.cell_m
+        i0, i1 = max(0, int(np.floor((x - radius_m - self.x0) / c))), min(nx, int(np.floor((x + radius_m - self.x0) / c)) + 1)
+        j0, j1 = max(0, int(np.floor((y - radius_m - self.y0) / c))), min(ny, int(np.floor((y + radius_m - self.y0) / c)) + 1)
+        if i0 >= i1 or j0 >= j1:
+            return float("nan")
+        # distance from (x, y) to each cell's square (0 inside it)
+        gx = np.maximum(0.0, np.abs(self.x0 + (np.arange(i0, i1) + 0.5) * c - x) - c / 2)
+        gy = np.maximum(0.0, np.abs(self.y0 + (np.arange(j0, j1) + 0.5) * c - y) - c / 2)
+        near = np.hypot(gx[None, :], gy[:, None]) <= radius_m
+        h = self.height[j0:j1, i0:i1][near]
+        h = h[~np.isnan(h)]
+        return float(h.max()) if h.size else float("nan")
+
     def max_within(self, radius_m: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Highest z within radius_m of each (x, y) (NaN where nothing observed). Cached per radius.
 

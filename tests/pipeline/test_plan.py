@@ -78,6 +78,23 @@ def test_tall_object_beside_the_release_point_blocks_the_body():
     assert "vehicle body" in e.value.message
 
 
+@pytest.mark.parametrize("gap_m, flies", [(0.27, False), (0.30, True), (0.40, True)])
+def test_the_body_check_at_release_is_the_rotor_disk_and_its_margin(gap_m, flies):
+    """A monitor (50 cm above the table) gap_m beside the release point: inside the rotor disk plus
+    its 3 cm margin it refuses, outside it the vehicle descends (the pooled check refused 30 cm)."""
+    cfg = PlanConfig()
+    p_star = np.array([1.5, 0.0, 0.75])
+    monitor = (1.5 + gap_m + 0.001, 1.5 + gap_m + 0.05, -0.3, 0.3, 1.25)
+    if flies:
+        plan = plan_top_down(p_star, 0.035, _flat(walls=[monitor]), cfg)
+        assert plan.release_p_world[2] + cfg.body_offset_m < 1.25   # the body is below the monitor's top
+    else:
+        with pytest.raises(StageFailure) as e:
+            plan_top_down(p_star, 0.035, _flat(walls=[monitor]), cfg)
+        assert e.value.status == Status.PLAN_FAILED
+        assert "within 0.28 m" in e.value.message and "rotor disk" in e.value.message
+
+
 def test_trajectory_json_round_trip():
     plan = plan_top_down(np.array([1.5, 0.3, 0.75]), 0.035, _flat())
     doc = plan.trajectory.plan_json()
