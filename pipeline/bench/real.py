@@ -241,24 +241,30 @@ def run_real_benchmark(root: str | Path, methods=METHODS, targets_path: str | Pa
 
 
 def summarize_real(rows: list[dict[str, Any]], ps_threshold_cm: float = 5.0) -> dict[str, Any]:
-    """Per method and category: n, PS (% of all that end `ok` with PE <= 5 cm), mean PE over those
-    placed (`ok`), statuses; per method the share of open-surface targets whose refined P* lies
-    within 1 cm of P_init (the scene model's verdict: counted where refinement gave a P*, even if
-    the plan then refused the vehicle's body clearance - that is the vehicle's size, listed apart)."""
+    """Per method and category: n, PS, the flyable PS, mean PE, statuses; per method the share of
+    open-surface targets whose P* lies within 1 cm of P_init.
+
+    PS is the synthetic benchmark's and the paper's (metrics.summarize): % of all targets with a P*
+    within 5 cm of the truth - the placement point. A P* the default vehicle then refuses to fly
+    (`plan_failed`: its 25 cm rotor disk would meet a monitor beside the release point) is a right
+    placement this vehicle cannot reach, so it is counted apart: `ps_flyable` = % of all targets that
+    end `ok` with PE <= 5 cm. Mean PE is over the targets with a P*."""
     out: dict[str, Any] = {}
     for m in dict.fromkeys(r["method"] for r in rows):
         mr = [r for r in rows if r["method"] == m]
         cats = {}
         for c in [c for c in CATEGORIES if any(r["category"] == c for r in mr)] + ["all"]:
             cr = mr if c == "all" else [r for r in mr if r["category"] == c]
-            pes = [r["pe_cm"] for r in cr if r["pe_cm"] is not None and r["status"] == "ok"]
+            placed = [r for r in cr if r["pe_cm"] is not None]
+            right = [r for r in placed if r["pe_cm"] <= ps_threshold_cm]
             shifts = [r["shift_cm"] for r in cr if r["shift_cm"] is not None]
             statuses: dict[str, int] = {}
             for r in cr:
                 statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-            cats[c] = {"n": len(cr), "n_placed": len(pes),
-                       "ps": round(100.0 * sum(p <= ps_threshold_cm for p in pes) / len(cr), 1),
-                       "pe_mean_cm": round(float(np.mean(pes)), 2) if pes else None,
+            cats[c] = {"n": len(cr), "n_placed": len(placed),
+                       "ps": round(100.0 * len(right) / len(cr), 1),
+                       "ps_flyable": round(100.0 * sum(r["status"] == "ok" for r in right) / len(cr), 1),
+                       "pe_mean_cm": round(float(np.mean([r["pe_cm"] for r in placed])), 2) if placed else None,
                        "shift_mean_cm": round(float(np.mean(shifts)), 2) if shifts else None,
                        "statuses": dict(sorted(statuses.items()))}
         op = [r for r in mr if r["category"] in OPEN_CATEGORIES]
@@ -276,13 +282,15 @@ def real_markdown(summary: dict[str, Any]) -> str:
         cells = []
         for c in cats:
             x = s["categories"].get(c)
-            cells.append("" if x is None else f"{x['ps']:.0f} % / {x['pe_mean_cm'] if x['pe_mean_cm'] is not None else '-'} cm")
+            cells.append("" if x is None else f"{x['ps']:.0f} % ({x['ps_flyable']:.0f} %) / "
+                                              f"{x['pe_mean_cm'] if x['pe_mean_cm'] is not None else '-'} cm")
         lines.append(f"| {m} | " + " | ".join(cells) + f" | {s['open_within_1cm_pct']:.0f} % |")
     first = next(iter(summary.values()))
-    n = {c: next(iter(summary.values()))["categories"][c]["n"] for c in cats}
+    n = {c: first["categories"][c]["n"] for c in cats}
     lines.append("")
-    lines.append("Cells: PS@5cm (status ok and PE <= 5 cm) / mean PE where placed. Open within 1 cm: refined P* "
-                 f"within 1 cm of P_init over the {first['open_n']} open_table + textured targets "
+    lines.append("Cells: PS@5cm (P* within 5 cm of the truth, as the synthetic benchmark scores it) (in brackets: of "
+                 "those, the plans the default vehicle flies - status ok) / mean PE over the targets with a P*. Open "
+                 f"within 1 cm: P* within 1 cm of P_init over the {first['open_n']} open_table + textured targets "
                  f"({first['open_plan_failed']} of them then plan_failed on the vehicle body's clearance). "
                  "Targets per category: " + ", ".join(f"{c} {n[c]}" for c in cats) + ". Statuses (all targets, first method): "
                  + ", ".join(f"{k} {v}" for k, v in first["categories"]["all"]["statuses"].items()) + ".")

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.bench.real import CATEGORIES, OPEN_CATEGORIES, load_real_frame, load_targets, make_task, run_real_benchmark
+from pipeline.bench.real import (CATEGORIES, OPEN_CATEGORIES, load_real_frame, load_targets, make_task, run_real_benchmark,
+                                 summarize_real)
 from pipeline.errors import InputError
 from pipeline.geometry import CameraIntrinsics
 from pipeline.scene_model import SENSORS, free_space_depth, sensor_model
@@ -43,6 +44,26 @@ def test_open_surface_placements_stay_at_the_marker(rgbd_real):
                                                    if r not in within]
     placed = [r["pe_cm"] for r in rows if r["status"] == "ok"]
     assert np.mean(placed) <= 1.5
+
+
+def test_every_category_is_placed_right_and_what_the_vehicle_refuses_is_counted_apart(rgbd_real):
+    s = summarize_real(run_real_benchmark(rgbd_real, methods=("pixel",)))["pixel"]["categories"]
+    assert all(s[c]["ps"] >= 90.0 for c in CATEGORIES), {c: s[c]["ps"] for c in CATEGORIES}
+    assert s["all"]["pe_mean_cm"] <= 1.0
+    # the refusals are the body clearance only, and they are not hidden: flyable <= placed
+    assert set(s["all"]["statuses"]) <= {"ok", "plan_failed"}
+    assert s["all"]["ps_flyable"] == pytest.approx(100.0 * s["all"]["statuses"]["ok"] / s["all"]["n"], abs=0.1)
+
+
+def test_the_real_summary_scores_the_placement_point_and_the_flyable_plan_apart():
+    def row(i, status, pe):
+        return {"id": str(i), "category": "open_table", "method": "m", "status": status, "pe_cm": pe,
+                "shift_cm": None if pe is None else 0.0}
+    rows = [row(0, "ok", 1.0), row(1, "plan_failed", 2.0), row(2, "ok", 6.0), row(3, "no_depth", None)]
+    c = summarize_real(rows)["m"]["categories"]["open_table"]
+    assert (c["ps"], c["ps_flyable"], c["n_placed"]) == (50.0, 25.0, 3)
+    assert c["pe_mean_cm"] == 3.0
+    assert c["statuses"] == {"no_depth": 1, "ok": 2, "plan_failed": 1}
 
 
 def test_unknown_sensor_is_refused_with_the_known_names(tmp_path, sample_task):
