@@ -19,7 +19,9 @@ biases upwards by a few sigma; far from the camera (a stereo camera's sigma grow
 squared) that alone can exceed a fixed lift tolerance and send a correct point sideways. So the
 lift and contact tolerances widen to `noise_sigmas` times the depth noise measured on the marker's
 surface by the grounding stage. For the same reason P*.z, when the object rests on the marker's
-own surface, is P_init's z (a median of depths) rather than the height map's (a max); otherwise
+own surface, is P_init's z (a median of depths) rather than the height map's (a max), lifted by
+the part of the noise every reading there shares (`rest_lift_sigmas`, the sensor's `common_frac`:
+no median removes it, and below the true top the object would be inside its support); otherwise
 it is the median height of the supporting cells.
 """
 from __future__ import annotations
@@ -48,6 +50,10 @@ class RefineConfig:
     max_support_offset: float = 0.4  # touching cells' centroid within this share of the half-footprint
     footprint_margin_m: float = 0.005
     noise_sigmas: float = 4.0        # tolerances >= this many measured noise sigmas
+    # resting on the marker's own surface, the base sits this many of the sensor's common-noise sigmas
+    # (HeightMap.sensor.common_frac x the measured noise) above the marker's median depth: that part of
+    # the error is shared by every reading there, and a pose below its support is inside it
+    rest_lift_sigmas: float = 1.0
     # visibility: space the scene camera did not see free is an obstacle for the object's column
     visibility: bool = True
     free_column_m: float = 0.5       # the column must be seen free this far above the marker's surface (= plan h_offset)
@@ -132,6 +138,7 @@ class _Tolerances:
     lift_m: float            # resting this much above P_init is still "at P_init"
     contact_m: float         # a cell this close below the rest height touches the object
     unseen_margin_m: float   # unseen space this close above a surface is not an obstacle
+    rest_lift_m: float = 0.0  # P*.z above the marker's median depth when resting on its surface
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,10 +169,18 @@ def _crop(hmap: HeightMap, p_init: np.ndarray, n: int, kernel: np.ndarray) -> _C
     return _Crop(seen_top_m, sx0, sy0, mx, my)
 
 
-def _tolerances(cfg: RefineConfig, noise_m: float) -> _Tolerances:
+def _tolerances(cfg: RefineConfig, noise_m: float, hmap: HeightMap | None = None,
+                p_init: np.ndarray | None = None) -> _Tolerances:
     sigma = float(noise_m) if np.isfinite(noise_m) else 0.0
     wide = cfg.noise_sigmas * sigma
-    return _Tolerances(max(cfg.lift_tol_m, wide), max(cfg.contact_tol_m, wide), max(cfg.unseen_margin_m, wide))
+    # the rest lift: the measured scatter (0 on clean depth), at most the sensor's sigma at that range
+    # (a window across two surfaces scatters more, and that is no sensor noise)
+    lift = 0.0
+    if hmap is not None and p_init is not None and hmap.sensor.common_frac > 0:
+        z = hmap.camera_depth_m(p_init)
+        cap = float(hmap.sensor.sigma_m(z)) if z is not None else sigma
+        lift = cfg.rest_lift_sigmas * hmap.sensor.common_frac * min(sigma, cap)
+    return _Tolerances(max(cfg.lift_tol_m, wide), max(cfg.contact_tol_m, wide), max(cfg.unseen_margin_m, wide), lift)
 
 
 def _seen_or_floor(crop: _Crop) -> np.ndarray:
@@ -377,13 +392,13 @@ def prepare(obj: ObjectGeometry, p_init_world: np.ndarray, hmap: HeightMap, cfg:
     z_init = p_init[2]
     n = int(np.ceil(cfg.search_radius_m / hmap.cell_m))
     crop = _crop(hmap, p_init, n, kernel)
-    tol = _tolerances(cfg, noise_m)
+    tol = _tolerances(cfg, noise_m, hmap, p_init)
     if cfg.visibility and getattr(hmap, "has_visibility", False):
         # a noisy sensor cannot see the space just above a far surface free (sigma ~ z^2): the
         # exemption above each surface covers that band (Kinect at 2.5 m: ~6.5 cm)
         band = hmap.surface_band_m(p_init)
         if band > tol.unseen_margin_m:
-            tol = _Tolerances(tol.lift_m, tol.contact_m, band)
+            tol = _Tolerances(tol.lift_m, tol.contact_m, band, tol.rest_lift_m)
     # Visibility: the highest space in each column that the camera did not see free acts as an
     # obstacle, so "lift until free" also lifts out of shadows.
     unseen_top_m = band_top_m = None
@@ -460,7 +475,9 @@ def _result(obj: ObjectGeometry, p_init: np.ndarray, cd: _Candidates, crop: _Cro
     dx, dy = cd.off_x[best] * cell_m, cd.off_y[best] * cell_m
     z_star = _contact_z(cd, crop, best, tol)
     if not searched and abs(z_star - z_init) <= tol.contact_m:
-        z_star = z_init  # resting on the marker's own surface: its median depth beats a max of cells
+        # resting on the marker's own surface: its median depth beats a max of cells, lifted by the
+        # error its readings share (the max of cells is biased up already)
+        z_star = z_init + tol.rest_lift_m
     p_star = np.array([p_init[0] + dx, p_init[1] + dy, z_star])
     msg = ("placed at the marker" if not searched else
            f"moved {np.hypot(dx, dy) * 100:.1f} cm sideways to the nearest collision-free, supported spot")

@@ -56,6 +56,10 @@ class SensorModel:
     baseline_m: float = 0.0          # projector-camera / stereo baseline along image rows (0: no shadow rule)
     shadow_slack: float = 1.25       # a shadow run may be this much wider than f B (1/z_n - 1/z_f) ...
     shadow_slack_px: float = 2.0     # ... plus this (edge pixels the flying-pixel filter dropped)
+    # the part of a reading's error its neighbours share (a correlated disparity error, the sensor's
+    # low-frequency distortion), as a multiple of the local scatter: no average over the marker's
+    # readings removes it, so a surface height from them is this uncertain (refine's rest lift)
+    common_frac: float = 0.0
 
     def sigma_m(self, z_m):
         return self.sigma0_m + self.sigma_z2 * np.square(z_m)
@@ -64,9 +68,13 @@ class SensorModel:
 # Kinect v1 / PrimeSense / RealSense D4xx-like: 1/8-px disparity steps and ~0.1 px matching noise
 # give ~1.5-2 mm at 1 m, ~1 cm at 2.3 m (the TUM desk frames' 1.5 cm depth steps there); ZED-like
 # stereo (12 cm baseline, HD720): the generator's StereoNoiseModel, 0.85 mm at 1 m.
+# common_frac: zed, the generator's stereo model (0.04 px correlated over 0.08 px white disparity
+# noise); kinect, measured on the 8 real frames (13 px patches' median offset from the table plane
+# over their scatter: 0.54-1.71, median 1.1; docs/scene-model.md part 4).
 SENSORS = {
-    "zed": SensorModel("zed", sigma0_m=0.0005, sigma_z2=0.00085, hole_thin_px=6.0, baseline_m=0.12),
-    "kinect": SensorModel("kinect", sigma0_m=0.0005, sigma_z2=0.002, hole_thin_px=6.0, baseline_m=0.075),
+    "zed": SensorModel("zed", sigma0_m=0.0005, sigma_z2=0.00085, hole_thin_px=6.0, baseline_m=0.12, common_frac=0.5),
+    "kinect": SensorModel("kinect", sigma0_m=0.0005, sigma_z2=0.002, hole_thin_px=6.0, baseline_m=0.075,
+                          common_frac=1.0),
 }
 DEFAULT_SENSOR = "zed"   # the synthetic benchmark's camera; a scene names its own (task.json scene.sensor)
 
@@ -129,12 +137,17 @@ class HeightMap:
         """How far above a surface point the free-space test cannot see: a point must be the free
         margin in front of the reading to count as free, and the (min-pooled) reading itself lies up
         to ~2 sigma in front of the true surface; 0 without visibility or behind the camera."""
-        if not self.has_visibility:
-            return 0.0
-        z = float((self.T_cam_world[:3, :3] @ np.asarray(p_world, float) + self.T_cam_world[:3, 3])[2])
-        if z <= 0:
+        z = self.camera_depth_m(p_world)
+        if not self.has_visibility or z is None:
             return 0.0
         return float(self._margin(np.array([z], np.float32))[0] + 2.0 * self.sensor.sigma_m(z))
+
+    def camera_depth_m(self, p_world: np.ndarray) -> float | None:
+        """The scene camera's depth (z) of a world point; None without a camera pose or behind it."""
+        if self.T_cam_world is None:
+            return None
+        z = float((self.T_cam_world[:3, :3] @ np.asarray(p_world, float) + self.T_cam_world[:3, 3])[2])
+        return z if z > 0 else None
 
     def observed_free(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(free, in_view) per world point (N, 3): in_view = projects into the image; free = in view

@@ -139,3 +139,38 @@ def test_depth_noise_far_from_the_camera_does_not_push_a_good_point_sideways(sam
     fixed = place(frame, sample_task.object, pixel=gt_pixel(sample_task, target),
                   config=PlaceConfig(refine=RefineConfig(noise_sigmas=0.0)))
     assert not fixed.ok or fixed.refinement.searched
+
+
+def test_a_far_shelf_top_under_correlated_stereo_noise_is_not_rested_inside_the_board():
+    """Generated task 24 (stereo, the parcel on a shelf top 2.5 m out): every reading under the marker
+    shares one correlated disparity error, so their median lies 4 mm below the true top and the object
+    rested there is in the board (python-fcl on the true meshes). The rest lifts by the sensor's common
+    share of the measured scatter; clean depth keeps the median depth."""
+    from dataclasses import replace
+
+    from pipeline.bench.fcl_judge import object_collides, scene_objects
+    from pipeline.bench.generate import generate_task
+    from pipeline.place import config_for_task, place_task
+    parts: list = []
+    task = generate_task(24, 0, "direct_surface", parts_out=parts)
+    objs, gt = scene_objects(parts), task.ground_truth
+    res = place_task(task, pixel=tuple(gt["pixel"]))
+    assert res.ok and not res.refinement.searched, res.message
+    hm, sigma = res.scene_model, res.grounding.noise_m
+    cap = hm.sensor.sigma_m(hm.camera_depth_m(res.p_init_world))
+    lift = res.p_star_world[2] - res.p_init_world[2]
+    assert lift == pytest.approx(hm.sensor.common_frac * min(sigma, cap), abs=1e-6) and lift > 0.001
+    assert not object_collides(objs, gt["object_shape"], gt["object_size_m"], res.p_star_world)
+    # control: resting at the marker's median depth, the same pose is in the board
+    base = config_for_task(task)
+    flat = place_task(task, pixel=tuple(gt["pixel"]), config=replace(base, refine=replace(base.refine, rest_lift_sigmas=0.0)))
+    assert flat.p_star_world[2] == pytest.approx(flat.p_init_world[2])
+    assert object_collides(objs, gt["object_shape"], gt["object_size_m"], flat.p_star_world)
+
+
+def test_on_clean_depth_the_object_rests_at_the_markers_depth(sample_task):
+    target = [1.55, -0.05, 0.75]                       # open table between bin and tray
+    from pipeline.place import place
+    res = place(sample_task.scene, sample_task.object, pixel=gt_pixel(sample_task, target))
+    assert res.ok and not res.refinement.searched, res.message
+    assert abs(res.p_star_world[2] - res.p_init_world[2]) < 0.0005
