@@ -5,6 +5,14 @@ edges, and a marker on a bin's rim sits exactly on such an edge. So we look at a
 split its valid depths into surfaces (gaps larger than a depth-relative threshold), and take the
 median of the surface under the pixel itself — or, if the pixel has no reading, of the surface
 nearest to it — widening the window when it holds no reading at all.
+
+Seen obliquely, a flat table's depth changes along the image rows (7 mm per 6 px at 2.3 m), so the
+median depth is the depth at the middle of the readings, not at the pixel: beside an object (whose
+readings are another surface and drop out) the window is one-sided, and the median put the point
+7 mm farther along the ray, 4 mm into the table (generated task 025, clean depth). So the pixel's
+ray meets a plane fitted to the chosen surface's readings (one refit without points beyond 3
+sigma); the median depth remains where the fit has too few points, meets the ray at a grazing
+angle, or lands outside the surface's depth range.
 """
 from __future__ import annotations
 
@@ -24,6 +32,7 @@ class GroundConfig:
     gap_m: float = 0.02             # depth gap that separates two surfaces...
     gap_rel: float = 0.015          # ...or this fraction of the depth, whichever is larger
     min_support: int = 3            # readings a surface needs to count
+    plane_fit: bool = True          # the ray meets the surface's fitted plane (False: its median depth)
 
 
 @dataclass(frozen=True)
@@ -79,6 +88,41 @@ def robust_depth(depth_m: np.ndarray, u: float, v: float, cfg: GroundConfig = Gr
     return out
 
 
+def _plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centre, unit normal, residuals) of the total-least-squares plane through points p (N, 3)."""
+    c = p.mean(axis=0)
+    normal = np.linalg.svd(p - c, full_matrices=False)[2][-1]
+    return c, normal, (p - c) @ normal
+
+
+def ray_plane_depth(p_cam: np.ndarray, u: float, v: float, intr, max_scatter_m: float | None = None) -> float | None:
+    """Depth (camera z) where pixel (u, v)'s ray meets the plane fitted to p_cam (the chosen
+    surface's readings, camera frame); None when the fit cannot be trusted (see the module doc).
+    max_scatter_m: readings scattering more about the plane are two surfaces the gap test merged
+    (an object's face beside the table, under noise) - a plane through both is tilted, the median
+    is not."""
+    if len(p_cam) < 8:
+        return None
+    c, n, r = _plane(p_cam)
+    sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    if max_scatter_m is not None and sigma > max_scatter_m:
+        return None
+    keep = np.abs(r - np.median(r)) <= max(3.0 * sigma, 1e-4)
+    if keep.sum() < 8:
+        return None
+    c, n, _ = _plane(p_cam[keep])
+    ray = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+    den = float(n @ ray)
+    if abs(den) < 0.2 * np.linalg.norm(ray):      # within ~12 deg of grazing: the depth is ill-posed
+        return None
+    z = float(n @ c) / den
+    zs = p_cam[keep, 2]
+    slack = max(0.5 * float(zs.max() - zs.min()), 1e-3)
+    if not (zs.min() - slack <= z <= zs.max() + slack):
+        return None
+    return z
+
+
 def surface_noise_m(p: np.ndarray) -> float:
     """Robust 1-sigma residual of points about their best-fit plane (0 with too few points)."""
     if len(p) < 8:
@@ -89,12 +133,18 @@ def surface_noise_m(p: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
-def ground_pixel(scene: RGBDFrame, pixel, cfg: GroundConfig = GroundConfig()) -> Grounding:
-    """Pixel on the scene image -> P_init in the world frame."""
+def ground_pixel(scene: RGBDFrame, pixel, cfg: GroundConfig = GroundConfig(), sensor=None) -> Grounding:
+    """Pixel on the scene image -> P_init in the world frame. sensor: the scene camera's
+    SensorModel; readings scattering over 1.5 of its sigmas (+1 mm) about a plane are no one plane."""
     u, v = validate_pixel(pixel, scene.width, scene.height)
     d, n, r, su, sv, sd = robust_depth(scene.depth_m, u, v, cfg, return_pixels=True)
+    pts = back_project(su, sv, sd, scene.intrinsics)
+    if cfg.plane_fit:
+        cap = None if sensor is None else 1.5 * float(sensor.sigma_m(d)) + 0.001
+        z = ray_plane_depth(pts, u, v, scene.intrinsics, cap)
+        d = d if z is None else z
     p_cam = back_project(u, v, d, scene.intrinsics)[0]
     p_world = transform_points(scene.T_world_cam, p_cam[None])[0]
-    noise = surface_noise_m(back_project(su, sv, sd, scene.intrinsics))
+    noise = surface_noise_m(pts)
     return Grounding(pixel=(u, v), depth_m=d, p_cam=p_cam, p_init_world=p_world, n_readings=n, window_px=r,
                      noise_m=noise)

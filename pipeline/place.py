@@ -18,7 +18,7 @@ from .objects import ObjectConfig, ObjectGeometry, object_geometry
 from .plan import Plan, PlanConfig, plan_top_down
 from .refine import Refinement, RefineConfig
 from .refine_yaw import refine_with_yaw
-from .scene_model import HeightMap, SceneModelConfig, build_scene_model
+from .scene_model import HeightMap, SceneModelConfig, build_scene_model, sensor_model
 from .task import ObjectObservation, PlacementTask
 
 STAGES = ("localize", "ground", "object", "scene", "refine", "plan")
@@ -159,7 +159,7 @@ def place(scene: RGBDFrame, obj: ObjectObservation | None, pixel=None, edited: n
         res.pixel = validate_pixel(pixel, scene.width, scene.height)
         clock.lap("localize")
         # 3. ground
-        g = ground_pixel(scene, res.pixel, config.ground)
+        g = ground_pixel(scene, res.pixel, config.ground, sensor_model(config.scene.sensor))
         res.grounding, res.p_init_world = g, g.p_init_world
         clock.lap("ground")
         # 4. object

@@ -53,3 +53,54 @@ def test_grounding_respects_the_camera_pose():
     g2 = ground_pixel(frame, (319.5 + 100, 239.5))
     assert g2.p_init_world[2] == pytest.approx(0.0, abs=1e-6)
     assert np.hypot(*g2.p_init_world[:2]) == pytest.approx(100 * 3.0 / 500, abs=1e-6)
+
+
+def _oblique_table(eye=(-1.6, 0.0, 1.6)):
+    """An analytic depth image of the table plane z = 0 seen from eye at ~45 deg, 640x480."""
+    intr = CameraIntrinsics(525, 525, 319.5, 239.5, 640, 480)
+    T = look_at(eye=eye, target=(0, 0, 0))
+    vv, uu = np.mgrid[0:480, 0:640].astype(float)
+    rays_cam = np.stack([(uu - intr.cx) / intr.fx, (vv - intr.cy) / intr.fy, np.ones_like(uu)], -1)
+    rays_w = rays_cam @ T[:3, :3].T
+    t = -T[2, 3] / rays_w[..., 2]                      # camera z = t along a ray with z_cam = 1
+    return intr, T, np.where(t > 0, t, 0).astype(np.float32)
+
+
+def test_a_one_sided_window_on_an_oblique_table_still_grounds_on_the_table():
+    """Beside an object (its readings another surface) the window holds table only above the pixel;
+    the median depth lies up the slope, 4 mm into the table here. The ray meets the fitted plane."""
+    from pipeline.ground import GroundConfig
+    intr, T, depth = _oblique_table()
+    u, v = 320.0, 240.0
+    depth[244:, :] -= 0.3                              # an object's face, 30 cm nearer, just below the pixel
+    frame = RGBDFrame(np.zeros((480, 640, 3), np.uint8), depth, intr, T)
+    g = ground_pixel(frame, (u, v))
+    assert abs(g.p_init_world[2]) < 3e-4
+    median = ground_pixel(frame, (u, v), GroundConfig(plane_fit=False))
+    assert median.p_init_world[2] < -2e-3              # what the median depth gave: below the table
+
+
+def test_a_plane_fit_that_cannot_be_trusted_falls_back_to_the_median_depth():
+    from pipeline.ground import ray_plane_depth
+    intr = CameraIntrinsics(525, 525, 319.5, 239.5, 640, 480)
+    p = np.array([[0.0, 0.0, 2.0]] * 5)               # too few readings
+    assert ray_plane_depth(p, 319.5, 239.5, intr) is None
+    # a plane seen edge-on (it contains the ray): no depth along the ray
+    yy, zz = np.meshgrid(np.linspace(-0.05, 0.05, 6), np.linspace(1.9, 2.1, 6))
+    edge = np.stack([np.zeros(yy.size), yy.ravel(), zz.ravel()], -1)   # the plane x = 0 holds the optical axis
+    assert ray_plane_depth(edge, 319.5, 239.5, intr) is None
+    facing = np.stack([yy.ravel(), zz.ravel() - 2.0, np.full(yy.size, 2.0)], -1)   # the plane z = 2 m, facing the camera
+    assert ray_plane_depth(facing, 319.5, 239.5, intr) == pytest.approx(2.0)
+
+
+def test_two_surfaces_the_gap_test_merged_keep_the_median_depth():
+    """Readings scattering more about their plane than the sensor's noise allows are two surfaces
+    (an object's face beside the table under noise): a plane through both is tilted."""
+    from pipeline.ground import ray_plane_depth
+    intr = CameraIntrinsics(525, 525, 319.5, 239.5, 640, 480)
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.03, 0.03, (200, 2))
+    z = np.where(xy[:, 1] > 0.01, 2.0 - 0.015, 2.0) + rng.normal(0, 0.001, 200)   # a 1.5 cm step
+    p = np.column_stack([xy, z])
+    assert ray_plane_depth(p, 319.5, 239.5, intr) is not None            # no sensor: it fits something
+    assert ray_plane_depth(p, 319.5, 239.5, intr, max_scatter_m=0.004) is None
