@@ -6,13 +6,14 @@ split its valid depths into surfaces (gaps larger than a depth-relative threshol
 median of the surface under the pixel itself — or, if the pixel has no reading, of the surface
 nearest to it — widening the window when it holds no reading at all.
 
-Seen obliquely, a flat table's depth changes along the image rows (7 mm per 6 px at 2.3 m), so the
-median depth is the depth at the middle of the readings, not at the pixel: beside an object (whose
-readings are another surface and drop out) the window is one-sided, and the median put the point
-7 mm farther along the ray, 4 mm into the table (generated task 025, clean depth). So the pixel's
-ray meets a plane fitted to the chosen surface's readings (one refit without points beyond 3
-sigma); the median depth remains where the fit has too few points, meets the ray at a grazing
-angle, or lands outside the surface's depth range.
+Seen obliquely, a flat table's depth changes along the image rows (2.4 mm per row at 2.3 m), so
+the median depth is the depth at the middle of the readings, not at the pixel: beside an object
+(whose readings are another surface and drop out) the window is one-sided, and the median put the
+point 7 mm farther along the ray, 4.4 mm into the table (generated task 025, clean depth). So the
+pixel's ray meets a plane fitted to the chosen surface's readings (one refit without points beyond
+3 sigma); the median depth remains where the fit has too few points, meets the ray at a grazing
+angle, lands outside the surface's depth range, or the readings scatter about it more than the
+sensor's noise allows (two surfaces the gap test merged: a plane through both is tilted).
 """
 from __future__ import annotations
 
@@ -88,11 +89,15 @@ def robust_depth(depth_m: np.ndarray, u: float, v: float, cfg: GroundConfig = Gr
     return out
 
 
-def _plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _plane(p: np.ndarray, centre=np.mean) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centre, unit normal, residuals) of the total-least-squares plane through points p (N, 3)."""
-    c = p.mean(axis=0)
+    c = centre(p, axis=0)
     normal = np.linalg.svd(p - c, full_matrices=False)[2][-1]
     return c, normal, (p - c) @ normal
+
+
+def _mad_sigma(r: np.ndarray) -> float:
+    return 1.4826 * float(np.median(np.abs(r - np.median(r))))
 
 
 def ray_plane_depth(p_cam: np.ndarray, u: float, v: float, intr, max_scatter_m: float | None = None) -> float | None:
@@ -104,7 +109,7 @@ def ray_plane_depth(p_cam: np.ndarray, u: float, v: float, intr, max_scatter_m: 
     if len(p_cam) < 8:
         return None
     c, n, r = _plane(p_cam)
-    sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    sigma = _mad_sigma(r)
     if max_scatter_m is not None and sigma > max_scatter_m:
         return None
     keep = np.abs(r - np.median(r)) <= max(3.0 * sigma, 1e-4)
@@ -127,10 +132,7 @@ def surface_noise_m(p: np.ndarray) -> float:
     """Robust 1-sigma residual of points about their best-fit plane (0 with too few points)."""
     if len(p) < 8:
         return 0.0
-    c = p - np.median(p, axis=0)
-    normal = np.linalg.svd(c, full_matrices=False)[2][-1]
-    r = c @ normal
-    return float(1.4826 * np.median(np.abs(r - np.median(r))))
+    return _mad_sigma(_plane(p, np.median)[2])
 
 
 def ground_pixel(scene: RGBDFrame, pixel, cfg: GroundConfig = GroundConfig(), sensor=None) -> Grounding:
