@@ -180,8 +180,8 @@ def plan_top_down(p_star_world: np.ndarray, object_height_m: float, hmap: Height
     if not np.isnan(h_body) and body_z - cfg.descent_clearance_m < h_body:
         raise StageFailure(Status.PLAN_FAILED,
                            f"the vehicle body would come within {cfg.descent_clearance_m * 100:.0f} cm of the scene at the "
-                           f"release height (surface at z={h_body:.2f} m within {reach:.2f} m - the rotor disk's "
-                           f"{cfg.body_radius_m:.2f} m and a {cfg.body_margin_xy_m * 100:.0f} cm margin -, body at "
+                           f"release height (surface at z={h_body:.2f} m within {reach:.2f} m: the rotor disk's "
+                           f"{cfg.body_radius_m:.2f} m and a {cfg.body_margin_xy_m * 100:.0f} cm margin; body at "
                            f"z={body_z:.2f} m): pick a spot farther from tall objects or lengthen the arm")
     approach = release + [0.0, 0.0, cfg.h_offset_m]
     approach[2] = max(approach[2], chk.min_free_z(approach[0], approach[1]) + 0.01)

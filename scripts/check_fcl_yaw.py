@@ -32,6 +32,8 @@ def main() -> int:
     ap.add_argument("--sensor", choices=("zed", "kinect", "mixed"), default=None, help="as `bench generate --sensor`")
     ap.add_argument("--no-noise", action="store_true", help="as `bench generate --no-noise`")
     a = ap.parse_args()
+    if a.no_noise and a.sensor:
+        ap.error("--no-noise and --sensor exclude each other")
     cfg = GenConfig()
     if a.no_noise:
         cfg.noise = StereoNoiseModel.none()
