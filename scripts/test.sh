@@ -5,7 +5,7 @@
 # server's included: it is answered in the page), and PX4 SITL flights (skipped with a
 # reason when ../shared/tools/px4-sitl is absent).
 #   scripts/test.sh            all groups          scripts/test.sh --fast   no flights/browser/PX4
-#   AERMANI_TEST_JOBS=N        groups at once (default 3)
+#   AERMANI_TEST_JOBS=N        groups at once (default 2)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -17,9 +17,13 @@ else
   # "|" is a barrier: PX4 SITL flies with only the (niced) pipeline group beside it - its release
   # gate and stall-detection bounds are real-time, and two more flight groups on a 2-core host
   # starved it (CI: settle timeouts, a stall seen 1.3 s late); the rest then run JOBS at once
-  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "|" "vehicle:tests/vehicle" "server:tests/server" "client:tests/client" "e2e:tests/e2e")
+  # starved it (CI: settle timeouts, a stall seen 1.3 s late); the rest then run JOBS at once, the
+  # longest (server) first. Two, not three: a clean clone at b8c97c9 with three flight groups side by
+  # side on a host with steal time lost two simulated flights to the executor's link-loss check (no
+  # position for 0.81 s and 1.91 s, limit 0.8 s) - the host is CPU-bound, so a third group bought no time
+  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "|" "server:tests/server" "vehicle:tests/vehicle" "e2e:tests/e2e" "client:tests/client")
 fi
-JOBS=${AERMANI_TEST_JOBS:-3}
+JOBS=${AERMANI_TEST_JOBS:-2}
 t0=$(date +%s)
 pids=(); names=()
 rm -f "$OUT"/*.rc
