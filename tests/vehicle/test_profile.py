@@ -80,12 +80,14 @@ def test_shipped_profiles_load_by_name():
     assert load_profile("sim").name == "sim" and load_profile("px4-sitl").name == "px4-sitl"
 
 
-def test_sim_profile_is_exactly_todays_defaults():
+def test_sim_profile_is_exactly_todays_defaults_but_its_link_loss_time():
     """The simulated vehicle's tests keep their figures: sim.toml, the built-in profile and the
-    dataclass defaults are the same configuration, field for field."""
+    dataclass defaults are the same configuration, field for field - except that sim.toml allows
+    the simulated vehicle (a process on the console's own host) 1.5 s of silence (the comment there)."""
     sim = load_profile(PROFILES_DIR / "sim.toml")
     assert sim.simulated
-    assert same_config(executor_config(sim), ExecutorConfig()) == []
+    assert same_config(executor_config(sim), ExecutorConfig()) == ["stale_telemetry_s"]
+    assert executor_config(sim).stale_telemetry_s == 1.5 and ExecutorConfig().stale_telemetry_s == 0.8
     assert same_config(executor_config(None), ExecutorConfig()) == []
 
 
