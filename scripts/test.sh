@@ -14,14 +14,14 @@ mkdir -p "$OUT"
 if [ "${1:-}" = "--fast" ]; then
   GROUPS_=("pipeline:tests/pipeline" "server-api:tests/server/test_api.py tests/server/test_fuzz.py")
 else
-  # "|" is a barrier: PX4 SITL flies with only the (niced) pipeline group beside it - its release
-  # gate and stall-detection bounds are real-time, and two more flight groups on a 2-core host
-  # starved it (CI: settle timeouts, a stall seen 1.3 s late); the rest then run JOBS at once
-  # starved it (CI: settle timeouts, a stall seen 1.3 s late); the rest then run JOBS at once, the
-  # longest (server) first. Two, not three: a clean clone at b8c97c9 with three flight groups side by
-  # side on a host with steal time lost two simulated flights to the executor's link-loss check (no
-  # position for 0.81 s and 1.91 s, limit 0.8 s) - the host is CPU-bound, so a third group bought no time
-  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "|" "server:tests/server" "vehicle:tests/vehicle" "e2e:tests/e2e" "client:tests/client")
+  # "|" is a barrier: PX4 SITL flies alone - its release gate and stall-detection bounds are
+  # real-time; two more flight groups on a 2-core host starved it (a settle timeout, a stall seen
+  # 1.3 s late), and on a host with steal time it missed the gate (1.3, 1.7 cm) even with only the
+  # niced pipeline group beside it (clean clones at 36ac106, e3ae233). The rest then run JOBS at
+  # once, the longest (server) first. Two, not three: a clean clone at b8c97c9 with three flight
+  # groups side by side lost two simulated flights to the executor's link-loss check (no position
+  # for 0.81 s and 1.91 s, limit 0.8 s) - the host is CPU-bound, so a third group bought no time.
+  GROUPS_=("px4:tests/px4" "|" "server:tests/server" "pipeline:tests/pipeline" "vehicle:tests/vehicle" "e2e:tests/e2e" "client:tests/client")
 fi
 JOBS=${AERMANI_TEST_JOBS:-2}
 t0=$(date +%s)
