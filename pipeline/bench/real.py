@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import CameraIntrinsics, RGBDFrame, back_project, depth_to_points_cam, look_at
 from ..task import ObjectObservation, PlacementTask, read_color, read_depth
+from .metrics import PS_THRESHOLD_CM
 
 TARGETS_FILE = Path(__file__).with_name("real_targets.json")
 CATEGORIES = ("open_table", "textured", "next_to_object", "container", "table_edge", "occluded")
@@ -240,7 +241,7 @@ def run_real_benchmark(root: str | Path, methods=METHODS, targets_path: str | Pa
     return rows
 
 
-def summarize_real(rows: list[dict[str, Any]], ps_threshold_cm: float = 5.0) -> dict[str, Any]:
+def summarize_real(rows: list[dict[str, Any]], ps_threshold_cm: float = PS_THRESHOLD_CM) -> dict[str, Any]:
     """Per method and category: n, PS, the flyable PS, mean PE, statuses; per method the share of
     open-surface targets whose P* lies within 1 cm of P_init.
 
