@@ -123,8 +123,14 @@ async def test_abort_during_descent_holds(px4, px4_executor):
     ex.abort("test abort")
     res = await asyncio.wait_for(task, 20)
     assert res.status == VehicleStatus.ABORTED and "test abort" in res.message
+    # two steps with their own clocks: the executor stops where it is (0.1 s of the frozen setpoint)
+    # and asks PX4 to leave offboard; PX4 then reports Hold in its next HEARTBEAT, which it sends at
+    # 1 Hz - so the mode is seen up to ~1 s after PX4 switched. One bound over both (1.5 s) was met
+    # with 0.0002 s to spare on a loaded CI host (1.50 s).
+    leave = next(e for e in ex.bus.log if e.kind == "phase" and e.phase == "hold" and e.t_s > t_abort)
+    assert leave.t_s - t_abort <= 1.0, f"left offboard {leave.t_s - t_abort:.2f} s after the abort"
     hold = next(e for e in ex.bus.log if e.kind == "flight_mode" and e.mode == "HOLD" and e.t_s > t_abort)
-    assert hold.t_s - t_abort <= 1.5, f"in Hold {hold.t_s - t_abort:.2f} s after the abort"
+    assert hold.t_s - leave.t_s <= 2.0, f"PX4 reported Hold {hold.t_s - leave.t_s:.2f} s after it was asked"
     assert res.gripper is None  # never opened
     await asyncio.sleep(1.0)
     assert ex.flight_mode == "HOLD" and abs(ex.p_body_world[2] - z_abort) < 0.2

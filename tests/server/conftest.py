@@ -73,14 +73,19 @@ def client(client_factory):
 
 
 def wait_state(c, job_id: str, states, timeout_s: float = 30.0) -> dict:
+    """Poll the job: every 50 ms for its first second, then every 250 ms. Why not 50 ms throughout:
+    with the console in this process (TestClient) a GET of a planned job (~40 KB of JSON) holds the
+    GIL 12-20 ms on this host, so 20 polls a second through a flight took a quarter to a half of a
+    core from the executor's setpoint thread - a loaded CI host read it as setpoint stalls."""
     states = {states} if isinstance(states, str) else set(states)
-    t_end = time.monotonic() + timeout_s
+    t0 = time.monotonic()
+    t_end = t0 + timeout_s
     while True:
         j = c.get(f"/api/v1/jobs/{job_id}").json()
         if j["state"] in states:
             return j
         assert time.monotonic() < t_end, f"job {job_id} stayed {j['state']} (wanted {states}): {j.get('message')}"
-        time.sleep(0.05)
+        time.sleep(0.05 if time.monotonic() - t0 < 1.0 else 0.25)
 
 
 class ServeProcess:

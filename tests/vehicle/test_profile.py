@@ -80,14 +80,17 @@ def test_shipped_profiles_load_by_name():
     assert load_profile("sim").name == "sim" and load_profile("px4-sitl").name == "px4-sitl"
 
 
-def test_sim_profile_is_exactly_todays_defaults_but_its_link_loss_time():
+def test_sim_profile_is_exactly_todays_defaults_but_its_link_health_times():
     """The simulated vehicle's tests keep their figures: sim.toml, the built-in profile and the
     dataclass defaults are the same configuration, field for field - except that sim.toml allows
-    the simulated vehicle (a process on the console's own host) 1.5 s of silence (the comment there)."""
+    the simulated vehicle (a process on the console's own host) 1.5 s of silence and 0.9 s without
+    a new setpoint at the vehicle (the comments there), the latter still under its 1.0 s failsafe."""
+    from vehicle.px4 import COM_OF_LOSS_T_S
     sim = load_profile(PROFILES_DIR / "sim.toml")
     assert sim.simulated
-    assert same_config(executor_config(sim), ExecutorConfig()) == ["stale_telemetry_s"]
+    assert sorted(same_config(executor_config(sim), ExecutorConfig())) == ["stale_telemetry_s", "stall_detect_s"]
     assert executor_config(sim).stale_telemetry_s == 1.5 and ExecutorConfig().stale_telemetry_s == 0.8
+    assert executor_config(sim).stall_detect_s == 0.9 < COM_OF_LOSS_T_S and ExecutorConfig().stall_detect_s == 0.5
     assert same_config(executor_config(None), ExecutorConfig()) == []
 
 

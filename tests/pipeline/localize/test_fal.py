@@ -65,7 +65,9 @@ async def test_cdn_upload_transport(fal_emu, scene):
 
 async def test_timeout_cancels_the_request(fal_emu, scene):
     fal_emu.never_finish = True
-    r = await loc(fal_emu, timeout_s=0.5).localize(scene, INSTR)
+    # 2 s, not 0.5: on a loaded CI host the submit and the first status poll took over 0.5 s, so the
+    # deadline came before any queue state was seen and the message (rightly) named none
+    r = await loc(fal_emu, timeout_s=2.0).localize(scene, INSTR)
     assert r.status == "editor_timeout"
     assert "IN_QUEUE" in r.message
     assert fal_emu.matching(r"/cancel$") and fal_emu.matching(r"/cancel$")[0].method == "PUT"
