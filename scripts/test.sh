@@ -6,6 +6,7 @@
 # reason when ../shared/tools/px4-sitl is absent).
 #   scripts/test.sh            all groups          scripts/test.sh --fast   no flights/browser/PX4
 #   AERMANI_TEST_JOBS=N        groups at once (default 2)
+# Each group's log (build/test-logs/NAME.log) ends with its 12 slowest tests.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -36,7 +37,7 @@ run_group() {  # name paths...; leaves its exit code in $OUT/name.rc
   # simulated flights must stream setpoints and telemetry on time (a starved one reads as link loss)
   local nice_=()
   [ "$name" = "pipeline" ] && nice_=(nice -n 10)
-  "${nice_[@]}" "$PY" -m pytest -q -p no:cacheprovider "${paths[@]}" > "$OUT/$name.log" 2>&1 || rc=$?
+  "${nice_[@]}" "$PY" -m pytest -q -p no:cacheprovider --durations=12 "${paths[@]}" > "$OUT/$name.log" 2>&1 || rc=$?
   echo "$rc" > "$OUT/$name.rc"
 }
 started=0

@@ -96,10 +96,11 @@ def test_demo_click_and_replay_jobs_fly_to_done(serve_factory, scenes_dir):
     done = wait_state(c, j["id"], {"done", "failed", "aborted"}, timeout_s=120)
     assert done["state"] == "done", done["message"]
     res = done["execution"]["result"]
-    # the stream ran at about its 20 Hz and never stalled (a gap past stall_detect_s, 0.5 s, holds the
-    # vehicle); not >= 19 Hz: with the other test groups on the same 2 cores it read 17.95-18.55 twice
-    # (speed is the benchmark scripts' to measure, scripts/bench_setpoints.py)
-    assert res["release_error_m"] <= 0.03 and res["setpoint_rate_hz"] >= 15.0 and res["max_gap_ms"] < 500, res
+    # the stream ran at about its 20 Hz and never stalled (a gap past the sim profile's stall_detect_s,
+    # 0.9 s, holds the vehicle; 327-534 ms were read with two busy loops on this 2-core host); not
+    # >= 19 Hz: with the other test groups on the same 2 cores it read 17.95-18.55 twice (speed is the
+    # benchmark scripts' to measure, scripts/bench_setpoints.py)
+    assert res["release_error_m"] <= 0.03 and res["setpoint_rate_hz"] >= 15.0 and res["max_gap_ms"] < 900, res
     assert done["execution"]["outcome"]["rest_error_m"] < 0.03
     late.done.wait(20)
     kinds = [e[0] for e in late.events]
