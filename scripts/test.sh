@@ -57,7 +57,7 @@ for i in "${!pids[@]}"; do
   n=${names[$i]}
   rc=$(cat "$OUT/$n.rc" 2>/dev/null || echo 1)
   # pytest exit 5 = no tests collected in that group: not a failure of the suite
-  if [ $rc -ne 0 ] && [ $rc -ne 5 ]; then fail=1; echo "[test.sh] FAILED group $n (exit $rc); its log:"; tail -n 80 "$OUT/$n.log"; fi
+  if [ $rc -ne 0 ] && [ $rc -ne 5 ]; then fail=1; echo "[test.sh] FAILED group $n (exit $rc); its log:"; tail -n 100 "$OUT/$n.log"; fi
 done
 passed=0; failed=0; skipped=0; errors=0
 for n in "${names[@]}"; do
