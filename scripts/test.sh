@@ -15,14 +15,16 @@ mkdir -p "$OUT"
 if [ "${1:-}" = "--fast" ]; then
   GROUPS_=("pipeline:tests/pipeline" "server-api:tests/server/test_api.py tests/server/test_fuzz.py")
 else
-  # "|" is a barrier: PX4 SITL flies alone - its release gate and stall-detection bounds are
-  # real-time; two more flight groups on a 2-core host starved it (a settle timeout, a stall seen
-  # 1.3 s late), and on a host with steal time it missed the gate (1.3, 1.7 cm) even with only the
-  # niced pipeline group beside it (clean clones at 36ac106, e3ae233). The rest then run JOBS at
-  # once, the longest (server) first. Two, not three: a clean clone at b8c97c9 with three flight
-  # groups side by side lost two simulated flights to the executor's link-loss check (no position
-  # for 0.81 s and 1.91 s, limit 0.8 s) - the host is CPU-bound, so a third group bought no time.
-  GROUPS_=("px4:tests/px4" "|" "server:tests/server" "pipeline:tests/pipeline" "vehicle:tests/vehicle" "e2e:tests/e2e" "client:tests/client")
+  # "|" is a barrier. PX4 SITL flies first with only the pipeline group beside it, that one at
+  # SCHED_IDLE (below): PX4's release gate and stall bounds are real-time; two more flight groups on a
+  # 2-core host starved it (a settle timeout, a stall seen 1.3 s late), and with the pipeline group
+  # at nice 10 beside it a host with steal time missed the 1 cm gate (1.3, 1.7 cm; clean clones at
+  # 36ac106, e3ae233). SCHED_IDLE runs only on a CPU nothing else wants (a nice-0 task's weight is
+  # ~10x a nice-10 one's, ~340x a SCHED_IDLE one's). The rest then run JOBS at once, the longest
+  # (server) first. Two, not three: a clean clone at b8c97c9 with three flight groups side by side
+  # lost two simulated flights to the executor's link-loss check - the host is CPU-bound, so a
+  # third group bought no time.
+  GROUPS_=("px4:tests/px4" "pipeline:tests/pipeline" "|" "server:tests/server" "vehicle:tests/vehicle" "e2e:tests/e2e" "client:tests/client")
 fi
 JOBS=${AERMANI_TEST_JOBS:-2}
 t0=$(date +%s)
@@ -34,9 +36,12 @@ run_group() {  # name paths...; leaves its exit code in $OUT/name.rc
   for p in "$@"; do [ -e "${p%%::*}" ] && paths+=("$p"); done
   if [ ${#paths[@]} -eq 0 ]; then echo "no tests collected (group $name absent)" > "$OUT/$name.log"; echo 5 > "$OUT/$name.rc"; return; fi
   # the pipeline group is pure CPU with no clock of its own to keep: it yields to the groups whose
-  # simulated flights must stream setpoints and telemetry on time (a starved one reads as link loss)
+  # flights must stream setpoints and telemetry on time (a starved one reads as link loss) - at
+  # SCHED_IDLE where chrt is there (util-linux), else at nice 19
   local nice_=()
-  [ "$name" = "pipeline" ] && nice_=(nice -n 10)
+  if [ "$name" = "pipeline" ]; then
+    if command -v chrt > /dev/null && chrt --idle 0 true 2> /dev/null; then nice_=(chrt --idle 0); else nice_=(nice -n 19); fi
+  fi
   "${nice_[@]}" "$PY" -m pytest -q -p no:cacheprovider --durations=12 "${paths[@]}" > "$OUT/$name.log" 2>&1 || rc=$?
   echo "$rc" > "$OUT/$name.rc"
 }
