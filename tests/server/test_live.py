@@ -17,6 +17,7 @@ import pytest
 
 from tests.pipeline.localize.emulators import GeminiEmulator
 from tests.vehicle.conftest import SimProcess, free_udp_port
+from vehicle.profile import load_profile
 
 from .conftest import ROOT, TOKEN, children_of, gt_pixel, pid_alive, wait_state
 
@@ -102,7 +103,8 @@ def test_demo_click_and_replay_jobs_fly_to_done(serve_factory, scenes_dir):
     # process and with a busy loop beside two test groups on 2 cores it read 13.5 Hz on a flight that
     # released 4 mm from the plan (how fast it streams is scripts/bench_setpoints.py's to measure)
     assert res["release_error_m"] <= 0.03, res
-    assert res["setpoint_measured_at"] == "vehicle" and res["setpoint_rate_hz"] >= 10.0 and res["max_gap_ms"] < 900, (
+    stall_ms = load_profile("sim").stream.stall_detect_s * 1000.0      # the demo console's profile
+    assert res["setpoint_measured_at"] == "vehicle" and res["setpoint_rate_hz"] >= 10.0 and res["max_gap_ms"] < stall_ms, (
         {k: res[k] for k in ("setpoint_rate_hz", "setpoint_interval_p99_ms", "max_gap_ms", "setpoints_sent")})
     assert done["execution"]["outcome"]["rest_error_m"] < 0.03
     late.done.wait(20)
