@@ -68,6 +68,77 @@ WATCH_3D = """() => { window.__aermani_t = null; new Promise((resolve) => {
 }).then((t) => { window.__aermani_t = t; }, () => { window.__aermani_t = -3; }); }"""
 
 
+def _serve(tmp: Path, no_view3d: bool) -> tuple[subprocess.Popen, int]:
+    """`serve --demo` on a free port with its data under tmp, once it says it is ready."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp / "serve.log"
+    cmd = [sys.executable, "-m", "cli", "serve", "--demo", "--port", str(port), "--data", str(tmp / "data")]
+    if no_view3d:
+        cmd.append("--no-view3d")
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "AERMANI_SERVE_TOKEN": TOKEN}, stdout=open(log, "wb"),
+                            stderr=subprocess.STDOUT)
+    try:
+        while "Ctrl-C stops" not in log.read_text(errors="replace"):
+            if proc.poll() is not None:
+                raise SystemExit(f"serve exited:\n{log.read_text()[-2000:]}")
+            time.sleep(0.2)
+    except BaseException:   # Ctrl-C while it starts: it goes too
+        proc.terminate()
+        raise
+    return proc, port
+
+
+def _clicks(page, img, view, uv0, runs: int) -> tuple[list[float], list[float]]:
+    """Click near uv0 runs+1 times (the first only warms up); ms from each click until the page
+    (and the 3D view, when there is one) drew the new plan."""
+    u0, v0 = uv0
+    page_ms, view_ms = [], []
+    for i in range(runs + 1):
+        box = img.bounding_box()
+        du, dv = (i % 5 - 2) * 6, (i % 3 - 1) * 6
+        x, y = (u0 + du) / 1280 * box["width"], (v0 + dv) / 720 * box["height"]
+        page.evaluate(WATCH_PAGE, i + 1)          # the revision this click makes
+        w_3d = view is not None and i > 0
+        if w_3d:
+            view.evaluate(WATCH_3D)
+        t_click = page.evaluate("performance.timeOrigin + performance.now()")
+        img.click(position={"x": x, "y": y})
+        page.wait_for_function("window.__aermani_t !== null", timeout=15000)
+        t_page = page.evaluate("window.__aermani_t")
+        if os.environ.get("BENCH_DEBUG"):
+            print("click", i, "rev", i + 1, "t_page", t_page, "t_click", t_click, file=sys.stderr)
+        origin = page.evaluate("performance.timeOrigin")
+        if i == 0:
+            page.wait_for_timeout(1500)   # the first plan also draws the scene in 3D
+            continue
+        if t_page > 0:
+            page_ms.append(origin + t_page - t_click)
+        if w_3d:
+            view.wait_for_function("window.__aermani_t !== null", timeout=15000)
+            t3 = view.evaluate("window.__aermani_t")
+            if os.environ.get("BENCH_DEBUG"):
+                print("  3d", t3 - t_click if t3 > 0 else t3, file=sys.stderr)
+            if t3 > 0:
+                view_ms.append(t3 - t_click)
+        page.wait_for_timeout(300)
+    return page_ms, view_ms
+
+
+def _report(page_ms: list[float], view_ms: list[float], no_view3d: bool) -> None:
+    p = np.asarray(page_ms)
+    print(f"click -> new plan drawn in the page (1280x720, n={len(p)}): p50 {np.percentile(p, 50):.0f} ms, "
+          f"p90 {np.percentile(p, 90):.0f} ms   [target p50 <= 500 ms]")
+    if view_ms:
+        v = np.asarray(view_ms)
+        print(f"click -> new plan drawn in the 3D view (n={len(v)}): p50 {np.percentile(v, 50):.0f} ms, "
+              f"p90 {np.percentile(v, 90):.0f} ms   [target p50 <= 500 ms]")
+    elif not no_view3d:
+        print("3D view: no canvas change detected (no WebGL, or viser not connected)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=20)
@@ -80,23 +151,10 @@ def main() -> int:
     from server.demo import ensure_demo_library
     tmp = Path(tempfile.mkdtemp(prefix="aermani-bench-browser-"))
     ensure_demo_library(tmp / "data" / "scenes")
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    log = tmp / "serve.log"
-    cmd = [sys.executable, "-m", "cli", "serve", "--demo", "--port", str(port), "--data", str(tmp / "data")]
-    if args.no_view3d:
-        cmd.append("--no-view3d")
-    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "AERMANI_SERVE_TOKEN": TOKEN}, stdout=open(log, "wb"),
-                            stderr=subprocess.STDOUT)
-    page_ms, view_ms = [], []
+    proc, port = _serve(tmp, args.no_view3d)
     try:
-        while "Ctrl-C stops" not in log.read_text(errors="replace"):
-            assert proc.poll() is None, log.read_text()[-2000:]
-            time.sleep(0.2)
         sid = "demo-direct-surface"
-        u0, v0 = gt_pixel(load_task(tmp / "data" / "scenes" / sid))
+        uv0 = gt_pixel(load_task(tmp / "data" / "scenes" / sid))
         chromium = shutil.which("chromium") or "/usr/bin/chromium"
         flags = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -113,50 +171,13 @@ def main() -> int:
             if not args.no_view3d:
                 page.wait_for_timeout(4000)   # viser connects and draws the scene
                 view = next((f for f in page.frames if f != page.main_frame), None)
-            rev = 0
-            for i in range(args.runs + 1):
-                box = img.bounding_box()
-                du, dv = (i % 5 - 2) * 6, (i % 3 - 1) * 6
-                x, y = (u0 + du) / 1280 * box["width"], (v0 + dv) / 720 * box["height"]
-                rev += 1
-                page.evaluate(WATCH_PAGE, rev)
-                w_3d = view is not None and i > 0
-                if w_3d:
-                    view.evaluate(WATCH_3D)
-                t_click = page.evaluate("performance.timeOrigin + performance.now()")
-                img.click(position={"x": x, "y": y})
-                page.wait_for_function("window.__aermani_t !== null", timeout=15000)
-                t_page = page.evaluate("window.__aermani_t")
-                if os.environ.get("BENCH_DEBUG"):
-                    print("click", i, "rev", rev, "t_page", t_page, "t_click", t_click, file=sys.stderr)
-                origin = page.evaluate("performance.timeOrigin")
-                if i == 0:
-                    page.wait_for_timeout(1500)   # the first plan also draws the scene in 3D
-                    continue
-                if t_page > 0:
-                    page_ms.append(origin + t_page - t_click)
-                if w_3d:
-                    view.wait_for_function("window.__aermani_t !== null", timeout=15000)
-                    t3 = view.evaluate("window.__aermani_t")
-                    if os.environ.get("BENCH_DEBUG"):
-                        print("  3d", t3 - t_click if t3 > 0 else t3, file=sys.stderr)
-                    if t3 > 0:
-                        view_ms.append(t3 - t_click)
-                page.wait_for_timeout(300)
+            page_ms, view_ms = _clicks(page, img, view, uv0, args.runs)
             b.close()
     finally:
         proc.terminate()
         proc.wait(20)
         shutil.rmtree(tmp, ignore_errors=True)
-    p = np.asarray(page_ms)
-    print(f"click -> new plan drawn in the page (1280x720, n={len(p)}): p50 {np.percentile(p, 50):.0f} ms, "
-          f"p90 {np.percentile(p, 90):.0f} ms   [target p50 <= 500 ms]")
-    if view_ms:
-        v = np.asarray(view_ms)
-        print(f"click -> new plan drawn in the 3D view (n={len(v)}): p50 {np.percentile(v, 50):.0f} ms, "
-              f"p90 {np.percentile(v, 90):.0f} ms   [target p50 <= 500 ms]")
-    elif not args.no_view3d:
-        print("3D view: no canvas change detected (no WebGL, or viser not connected)")
+    _report(page_ms, view_ms, args.no_view3d)
     return 0
 
 

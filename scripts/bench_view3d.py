@@ -57,6 +57,67 @@ WATCH = """([rgb, tol, x, y, r, min]) => {
 }"""
 
 
+# the descent's colour as this renderer draws it (lines are shaded a little), its tolerance, the box's half-size
+DESCENT_RGB, TOL, BOX_R = list(COLOURS["descent"]), 40, 6
+
+FRAME_JS = """() => new Promise((res) => {
+  const t = []; window.__viserMutable.requestRender();
+  const f = () => { t.push(performance.now()); if (t.length < 12) requestAnimationFrame(f);
+    else { const d = t.slice(1).map((x, i) => x - t[i]).sort((a, b) => a - b); res(d[d.length >> 1]); } };
+  requestAnimationFrame(f); })"""
+
+
+def _count(page, x: int, y: int) -> int:
+    return page.evaluate("(a) => window.__countBox(a)", [DESCENT_RGB, TOL, x, y, BOX_R])
+
+
+def _descent_boxes(view, page, results) -> tuple[list[tuple[int, int]], list[int]]:
+    """Where each plan's descent is drawn (its pixels' median, once) and how many of its pixels lie there."""
+    boxes, full = [], []
+    for res in results:
+        view.show_plan(PlanView.from_result("bench", 0, res))
+        page.wait_for_timeout(3000)
+        img = canvas_rgb(page).astype(int)
+        vv, uu = np.nonzero(np.abs(img - DESCENT_RGB).max(axis=-1) <= TOL)
+        assert len(uu) > 20, "the descent is not on the canvas"
+        i = np.argsort(vv)[len(vv) // 2]
+        x, y = int(uu[i]), int(vv[i])
+        boxes.append((x, y))
+        full.append(_count(page, x, y))
+    return boxes, full
+
+
+def _rounds(view, page, results, boxes, need: int, rounds: int) -> tuple[list[float], list[float]]:
+    """Each round: clear the plan, then show the other one and time until its descent is drawn.
+    Returns the latencies and the show_plan() call times, ms."""
+    lat, call = [], []
+    for i in range(rounds):
+        k = i % 2
+        x, y = round(boxes[k][0]), round(boxes[k][1])
+        view.show_plan(None)
+        t_end = time.time() + 10
+        while _count(page, x, y) >= need and time.time() < t_end:
+            time.sleep(0.02)
+        page.evaluate(WATCH, [DESCENT_RGB, TOL, x, y, BOX_R, need])
+        t0 = time.time() * 1e3
+        view.show_plan(PlanView.from_result("bench", i + 1, results[k]))
+        call.append(time.time() * 1e3 - t0)
+        try:
+            page.wait_for_function("() => window.__seen !== null", timeout=30_000)
+        except Exception:
+            print("not seen; box count now", _count(page, x, y), "frames", len(page.evaluate("() => window.__frames")),
+                  view.state()["nodes"]["/plan/trajectory/descent"])
+            page.screenshot(path="/tmp/bench_fail.png")
+            raise
+        seen = page.evaluate("() => window.__seen")
+        frames = np.diff(page.evaluate("() => window.__frames"))
+        lat.append(seen["t_ms"] - t0)
+        print(f"round {i:2d}: drawn after {lat[-1]:7.1f} ms ({len(frames) + 1} frames watched, median interval "
+              f"{np.median(frames) if len(frames) else float('nan'):.0f} ms; show_plan call {call[-1]:5.1f} ms; "
+              f"{seen['n']} descent pixels in the box)", flush=True)
+    return lat, call
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=20)
@@ -77,7 +138,6 @@ def main() -> int:
     view.show_scene("bench", f, results[0].scene_model)
     view.show_plan(PlanView.from_result("bench", 0, results[0]))
     n_points = view.state()["n_scene_points"]
-    lat, call = [], []
     with sync_playwright() as pw:
         browser = launch_chromium(pw)
         page, errors = new_page(browser, args.width, args.height)
@@ -86,51 +146,10 @@ def main() -> int:
         dismiss_viser_notifications(page)
         page.wait_for_timeout(1000)
         page.evaluate(COUNT_JS)
-        # the descent's colour as this renderer draws it (lines are shaded a little)
-        rgb, tol, r = list(COLOURS["descent"]), 40, 6
-        boxes, full = [], []
-        for k in range(len(results)):   # where each plan's descent is drawn: its pixels' median, once
-            view.show_plan(PlanView.from_result("bench", 0, results[k]))
-            page.wait_for_timeout(3000)
-            img = canvas_rgb(page).astype(int)
-            vv, uu = np.nonzero(np.abs(img - rgb).max(axis=-1) <= tol)
-            assert len(uu) > 20, "the descent is not on the canvas"
-            i = np.argsort(vv)[len(vv) // 2]
-            x, y = int(uu[i]), int(vv[i])
-            boxes.append((x, y))
-            full.append(page.evaluate("(a) => window.__countBox(a)", [rgb, tol, x, y, r]))
+        boxes, full = _descent_boxes(view, page, results)
         print("descent boxes", np.round(boxes, 1).tolist(), "descent pixels in them", full, flush=True)
-        need = max(4, min(full) // 2)
-        for i in range(args.rounds):
-            k = i % 2
-            x, y = round(boxes[k][0]), round(boxes[k][1])
-            view.show_plan(None)
-            t_end = time.time() + 10
-            while page.evaluate("(a) => window.__countBox(a)", [rgb, tol, x, y, r]) >= need and time.time() < t_end:
-                time.sleep(0.02)
-            page.evaluate(WATCH, [rgb, tol, x, y, r, need])
-            t0 = time.time() * 1e3
-            view.show_plan(PlanView.from_result("bench", i + 1, results[k]))
-            call.append(time.time() * 1e3 - t0)
-            try:
-                page.wait_for_function("() => window.__seen !== null", timeout=30_000)
-            except Exception:
-                print("not seen; box count now", page.evaluate("(a) => window.__countBox(a)", [rgb, tol, x, y, r]),
-                      "frames", len(page.evaluate("() => window.__frames")), view.state()["nodes"]["/plan/trajectory/descent"])
-                page.screenshot(path="/tmp/bench_fail.png")
-                raise
-            seen = page.evaluate("() => window.__seen")
-            frames = np.diff(page.evaluate("() => window.__frames"))
-            lat.append(seen["t_ms"] - t0)
-            print(f"round {i:2d}: drawn after {lat[-1]:7.1f} ms ({len(frames) + 1} frames watched, median interval "
-                  f"{np.median(frames) if len(frames) else float('nan'):.0f} ms; show_plan call {call[-1]:5.1f} ms; "
-                  f"{seen['n']} descent pixels in the box)", flush=True)
-        # what one frame costs this renderer: ask viser for a render, time the animation frames
-        frame_ms = page.evaluate("""() => new Promise((res) => {
-          const t = []; window.__viserMutable.requestRender();
-          const f = () => { t.push(performance.now()); if (t.length < 12) requestAnimationFrame(f);
-            else { const d = t.slice(1).map((x, i) => x - t[i]).sort((a, b) => a - b); res(d[d.length >> 1]); } };
-          requestAnimationFrame(f); })""")
+        lat, call = _rounds(view, page, results, boxes, max(4, min(full) // 2), args.rounds)
+        frame_ms = page.evaluate(FRAME_JS)   # what one frame costs this renderer while viser renders
         errors.assert_none()
         browser.close()
     view.stop()
